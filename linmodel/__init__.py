@@ -1,0 +1,20 @@
+"""linmodel: robot description, suspension reduction (Eq. 1), CasADi dynamics (Eqs. 2-7).
+
+Knows nothing of controllers, files other than robot descriptions, or plots.
+"""
+
+from .config import RobotConfigError
+from .description import (Actuators, Controller, Link, Nominal, Payload, Robot, Sensors, Vehicle,
+                          Wheel, World, example_toml, load_robot, paper_robot, robot_from_dict,
+                          robot_to_toml)
+from .dynamics import N_VEHICLE, Body, Dynamics, derive
+from .suspension import cg_matrices, planar_suspension, series_element
+
+__all__ = [
+    "RobotConfigError", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
+    "Sensors", "Actuators", "Nominal", "load_robot", "robot_from_dict", "paper_robot",
+    "example_toml", "robot_to_toml", "Dynamics", "Body", "derive", "N_VEHICLE",
+    "cg_matrices", "planar_suspension", "series_element",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,204 @@
+"""Schema-driven loading of TOML tables into frozen dataclasses.
+
+Every configuration section (robot, scenario) is a frozen dataclass whose
+fields carry their validation rule in ``metadata``; :func:`build` walks the
+fields, so adding a section is adding a dataclass, not another parser.
+
+Errors are :class:`RobotConfigError` with the key path, the value and the rule,
+e.g. ``links[1].mass must be > 0 (got -3.0)``; unknown keys name the closest
+known key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, Callable
+
+__all__ = ["RobotConfigError", "spec", "build", "read_toml", "to_toml"]
+
+
+class RobotConfigError(ValueError):
+    """A robot or scenario file (or dict) breaks a rule; the message names key, value and rule."""
+
+
+Rule = Callable[[Any], "str | None"]
+
+
+def spec(default: Any = dataclasses.MISSING, *, rule: str | Rule | None = None,
+         length: int | str | None = None, doc: str = "", unit: str = "") -> Any:
+    """A dataclass field with its validation rule.
+
+    ``rule``: ``"positive"`` (> 0), ``"nonnegative"`` (>= 0), ``"fraction"`` (0..1),
+    or a callable returning an error text (``"must be ..."``) or None.
+    ``length``: the required length of a list field, an int or the name of a
+    context value (``"links"``: one entry per link), checked by :func:`build`.
+    """
+    meta = {"rule": rule, "length": length, "doc": doc, "unit": unit}
+    if isinstance(default, (list, dict)):
+        value = default
+        return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
+    if default is dataclasses.MISSING:
+        return dataclasses.field(metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+_RULES: dict[str, tuple[Callable[[float], bool], str]] = {
+    "positive": (lambda v: v > 0, "must be > 0"),
+    "nonnegative": (lambda v: v >= 0, "must be >= 0"),
+    "fraction": (lambda v: 0 <= v <= 1, "must be in [0, 1]"),
+}
+
+
+def _fmt(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def _check_rule(path: str, value: Any, rule: str | Rule | None) -> None:
+    if rule is None:
+        return
+    items = value if isinstance(value, tuple) else (value,)
+    if isinstance(rule, str):
+        test, text = _RULES[rule]
+        for i, v in enumerate(items):
+            if isinstance(v, (int, float)) and not test(v):
+                where = f"{path}[{i}]" if isinstance(value, tuple) else path
+                raise RobotConfigError(f"{where} {text} (got {_fmt(v)})")
+        return
+    message = rule(value)
+    if message:
+        raise RobotConfigError(f"{path} {message} (got {_fmt(value)})")
+
+
+def _convert(path: str, value: Any, tp: Any, meta: dict, context: dict) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        non_none = [a for a in args if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(path, value, non_none[0], meta, context)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise RobotConfigError(f"{path} must be a table (got {_fmt(value)})")
+        return build(tp, value, path, context)
+    if origin is tuple:
+        elem = args[0]
+        if not isinstance(value, (list, tuple)):
+            raise RobotConfigError(f"{path} must be a list (got {_fmt(value)})")
+        want = meta.get("length")
+        if isinstance(want, str):
+            want = context.get(want)
+        if want is not None and len(value) != want:
+            what = f"one entry per link ({want})" if meta.get("length") == "links" else f"{want} entries"
+            raise RobotConfigError(f"{path} must have {what} (got {len(value)}: {_fmt(list(value))})")
+        return tuple(_convert(f"{path}[{i}]", v, elem, {}, context) for i, v in enumerate(value))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RobotConfigError(f"{path} must be a number (got {_fmt(value)})")
+        if not math.isfinite(value):
+            raise RobotConfigError(f"{path} must be finite (got {_fmt(value)})")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise RobotConfigError(f"{path} must be an integer (got {_fmt(value)})")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise RobotConfigError(f"{path} must be true or false (got {_fmt(value)})")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise RobotConfigError(f"{path} must be a string (got {_fmt(value)})")
+        return value
+    raise TypeError(f"unsupported field type {tp!r} at {path}")  # a schema bug, not user input
+
+
+def build(cls: type, data: dict, path: str = "", context: dict | None = None) -> Any:
+    """Build dataclass ``cls`` from a TOML table, validating every field.
+
+    ``context`` carries values other fields' lengths refer to (``{"links": 3}``);
+    a class may define ``_validate(self, path)`` for rules across fields, and
+    ``_context(data)`` to add context for its children.
+    """
+    context = dict(context or {})
+    if hasattr(cls, "_context"):
+        context.update(cls._context(data))
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    prefix = f"{path}." if path else ""
+    for key in data:
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.5)
+            hint = f"; did you mean '{prefix}{close[0]}'?" if close else f"; known keys: {', '.join(fields)}"
+            raise RobotConfigError(f"{prefix}{key} is not a known key{hint}")
+    kwargs = {}
+    for name, f in fields.items():
+        key_path = f"{prefix}{name}"
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise RobotConfigError(f"{key_path} is required (missing)")
+            continue
+        value = _convert(key_path, data[name], hints[name], dict(f.metadata), context)
+        _check_rule(key_path, value, f.metadata.get("rule"))
+        kwargs[name] = value
+    obj = cls(**kwargs)
+    if hasattr(obj, "_validate"):
+        obj._validate(path)
+    return obj
+
+
+def read_toml(path: str | Path) -> dict:
+    """Parse a TOML file; syntax errors become RobotConfigError naming the file and line."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise RobotConfigError(f"{p}: cannot read file ({e.strerror or e})") from e
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise RobotConfigError(f"{p}: TOML syntax error: {e}") from e
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return str(v)
+
+
+def to_toml(obj: Any) -> str:
+    """Serialise a config dataclass back to TOML (tables and arrays of tables)."""
+    lines: list[str] = []
+
+    def emit(o: Any, name: str, array: bool) -> None:
+        scalars, tables = [], []
+        for f in dataclasses.fields(o):
+            v = getattr(o, f.name)
+            if v is None:
+                continue
+            if dataclasses.is_dataclass(v):
+                tables.append((f.name, v, False))
+            elif isinstance(v, tuple) and v and dataclasses.is_dataclass(v[0]):
+                tables.extend((f.name, x, True) for x in v)
+            else:
+                scalars.append((f.name, v))
+        if name:
+            lines.append(f"\n[[{name}]]" if array else f"\n[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars)
+        for k, v, arr in tables:
+            emit(v, f"{name}.{k}" if name else k, arr)
+
+    emit(obj, "", False)
+    return "\n".join(lines).lstrip() + "\n"

@@ -1,0 +1,200 @@
+"""Lagrangian dynamics of an n-link planar arm on a compliant vehicle (paper Eqs. 2-7).
+
+Coordinates (``../shared/DESIGN.md``): ``q = [x_v, y_v, theta_v, theta_1..theta_n]``,
+the vehicle CG position and rotation (zero at rest, CG at the world origin), then
+the joint angles, ``theta_1`` from the vehicle x axis and ``theta_i`` relative to
+link i-1. World y is up, gravity ``-g`` along y.
+
+    H(q) qdd + C(q, qd) qd + G(q) = Q + S(q, qd) + J(q)^T F          (Eq. 2)
+
+- ``H = sum_j m_j J_Lj^T J_Lj + I_j J_Aj^T J_Aj``                    (Eq. 3, 6)
+- ``C_ij = sum_k Gamma_ijk qd_k``, Christoffel symbols of the first kind,
+  ``Gamma_ijk = 1/2 (dH_ij/dq_k + dH_ik/dq_j - dH_jk/dq_i)``; computed as
+  ``C = 1/2 (Hdot + d(H qd)/dq - d(H qd)/dq^T)`` so ``Hdot - 2C`` is skew-symmetric.
+  (The paper's printed Eq. 4 is not the Christoffel form: see DESIGN.md.)
+- ``G = dV_g/dq``, ``V_g = sum_j m_j g y_j``                          (Eq. 5)
+- ``S = -K q_v - D qd_v + [0, M g, 0]`` on the vehicle rows: suspension spring,
+  damper, and the static preload that carries the whole weight ``M g`` at
+  ``y_v = 0`` (the arm's moment still tilts the vehicle).
+- ``F`` acts *on* the robot at the tip, world frame: ``[F_x, F_y]`` or
+  ``[F_x, F_y, M_z]``; ``J`` is the tip's position Jacobian with the last link's
+  angular row appended for the moment.
+
+Everything is built once as CasADi SX and wrapped in ``casadi.Function`` objects;
+all numeric work in the package evaluates these (no second copy of the dynamics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .description import Robot
+
+__all__ = ["Body", "Dynamics", "derive", "N_VEHICLE"]
+
+#: Number of vehicle coordinates at the front of q.
+N_VEHICLE = 3
+
+
+@dataclass(frozen=True)
+class Body:
+    """A rigid body of the model with its symbolic kinematics (SX in q)."""
+
+    name: str
+    mass: float
+    inertia: float      # about its centre of mass [kg m^2]
+    com: ca.SX          # 2x1 world position of the centre of mass [m]
+    angle: ca.SX        # absolute rotation [rad]
+
+
+def _unit(phi: ca.SX) -> ca.SX:
+    return ca.vertcat(ca.cos(phi), ca.sin(phi))
+
+
+class Dynamics:
+    """The derived model of one robot: CasADi functions plus NumPy wrappers.
+
+    Attributes
+    ----------
+    robot : the description it was derived from (never modified).
+    n, nq : number of joints, number of coordinates (n + 3).
+    q, qd : the SX symbols.
+    bodies : vehicle, links and payload with symbolic COM position and angle.
+    H_fn, C_fn, G_fn, S_fn, tip_fn, J_fn, fd_fn, HCG_fn, energy_fn : casadi.Function
+        ``H(q)``, ``C(q, qd)``, ``G(q)``, ``S(q, qd)``, ``tip(q)`` (2x1),
+        ``J(q)`` (3 x nq: x, y, last-link angle), ``fd(q, qd, Q, F3) -> qdd``,
+        ``HCG(q, qd) -> (H, C qd, G)``, ``energy(q, qd) -> (T, V)``.
+    """
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        n = self.n = robot.n
+        nq = self.nq = n + N_VEHICLE
+        q = self.q = ca.SX.sym("q", nq)
+        qd = self.qd = ca.SX.sym("qd", nq)
+        g = robot.world.gravity
+        veh = robot.vehicle
+
+        # Kinematics (Eq. 6): vehicle, joint chain, payload at the tip.
+        c, s = ca.cos(q[2]), ca.sin(q[2])
+        rot = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+        origin = q[0:2]
+        bodies = [Body("vehicle", veh.mass, veh.inertia, origin, q[2])]
+        joint = origin + rot @ ca.DM(veh.mount)
+        phi = q[2]
+        for i, link in enumerate(robot.links):
+            phi = phi + q[N_VEHICLE + i]
+            bodies.append(Body(f"link{i + 1}", link.mass, link.inertia,
+                               joint + link.com * link.length * _unit(phi), phi))
+            joint = joint + link.length * _unit(phi)
+        tip = joint
+        if robot.payload.mass > 0:
+            bodies.append(Body("payload", robot.payload.mass, 0.0, tip, phi))
+        self.bodies: tuple[Body, ...] = tuple(bodies)
+
+        # Inertia (Eq. 3), gravity (Eq. 5), Coriolis (Christoffel, first kind).
+        H = ca.SX.zeros(nq, nq)
+        Vg = 0
+        for b in bodies:
+            JL = ca.jacobian(b.com, q)
+            JA = ca.jacobian(b.angle, q)
+            H += b.mass * (JL.T @ JL) + b.inertia * (JA.T @ JA)
+            Vg += b.mass * g * b.com[1]
+        H = 0.5 * (H + H.T)
+        G = ca.gradient(Vg, q)
+        Hqd = H @ qd
+        dHqd = ca.jacobian(Hqd, q)                      # d(H qd)_i / dq_j
+        Hdot = ca.reshape(ca.jtimes(ca.vec(H), q, qd), nq, nq)
+        C = 0.5 * (Hdot + dHqd - dHqd.T)
+
+        # Suspension on the vehicle rows: spring, damper, weight preload.
+        K, D = veh.planar_matrices()
+        self.K_suspension, self.D_suspension = K, D
+        qv, qdv = q[:N_VEHICLE], qd[:N_VEHICLE]
+        preload = ca.DM([0.0, robot.total_mass * g, 0.0])
+        S = ca.vertcat(-ca.DM(K) @ qv - ca.DM(D) @ qdv + preload, ca.SX.zeros(n))
+
+        # Tip: position Jacobian plus the last link's angular row (for a moment M_z).
+        J = ca.vertcat(ca.jacobian(tip, q), ca.jacobian(phi, q))
+
+        Q = ca.SX.sym("Q", nq)
+        F = ca.SX.sym("F", 3)
+        qdd = ca.solve(H, Q + S + J.T @ F - C @ qd - G)
+
+        T = 0.5 * ca.dot(qd, Hqd)
+        V = Vg + 0.5 * ca.dot(qv, ca.DM(K) @ qv) - preload[1] * q[1]
+
+        fn = ca.Function
+        self.H_fn = fn("H", [q], [H], ["q"], ["H"])
+        self.C_fn = fn("C", [q, qd], [C], ["q", "qd"], ["C"])
+        self.G_fn = fn("G", [q], [G], ["q"], ["G"])
+        self.S_fn = fn("S", [q, qd], [S], ["q", "qd"], ["S"])
+        self.tip_fn = fn("tip", [q], [tip], ["q"], ["p"])
+        self.J_fn = fn("J", [q], [J], ["q"], ["J"])
+        self.HCG_fn = fn("HCG", [q, qd], [H, C @ qd, G], ["q", "qd"], ["H", "Cqd", "G"])
+        self.fd_fn = fn("forward_dynamics", [q, qd, Q, F], [qdd], ["q", "qd", "Q", "F"], ["qdd"])
+        self.energy_fn = fn("energy", [q, qd], [T, V], ["q", "qd"], ["T", "V"])
+
+    # -- NumPy wrappers -----------------------------------------------------
+    def H(self, q: Sequence[float]) -> np.ndarray:
+        """Augmented inertia matrix (nq x nq) at q."""
+        return self.H_fn(q).full()
+
+    def C(self, q: Sequence[float], qd: Sequence[float]) -> np.ndarray:
+        """Coriolis/centrifugal matrix (Christoffel), so that C(q, qd) qd is the velocity term."""
+        return self.C_fn(q, qd).full()
+
+    def G(self, q: Sequence[float]) -> np.ndarray:
+        """Generalised gravity force (nq,)."""
+        return self.G_fn(q).full().ravel()
+
+    def suspension(self, q: Sequence[float], qd: Sequence[float]) -> np.ndarray:
+        """Suspension spring, damper and preload forces S(q, qd) (nq,), zero on the joints."""
+        return self.S_fn(q, qd).full().ravel()
+
+    def tip(self, q: Sequence[float]) -> np.ndarray:
+        """Payload (tip) position in the world frame [m], shape (2,)."""
+        return self.tip_fn(q).full().ravel()
+
+    def tip_jacobian(self, q: Sequence[float]) -> np.ndarray:
+        """Tip position Jacobian d tip / d q, shape (2, nq)."""
+        return self.J_fn(q).full()[:2]
+
+    def forward_dynamics(self, q: Sequence[float], qd: Sequence[float], Q: Sequence[float],
+                         tip_force: Sequence[float] | None = None) -> np.ndarray:
+        """Accelerations qdd from Eq. 2.
+
+        ``Q``: generalised forces, length nq, or length n (joint torques; zero on the vehicle).
+        ``tip_force``: force on the robot at the tip, world frame, ``[F_x, F_y]`` or ``[F_x, F_y, M_z]``.
+        """
+        Q = np.asarray(Q, dtype=float).ravel()
+        if Q.size == self.n:
+            Q = np.concatenate([np.zeros(N_VEHICLE), Q])
+        if Q.size != self.nq:
+            raise ValueError(f"Q must have {self.n} (joint) or {self.nq} entries (got {Q.size})")
+        F = np.zeros(3)
+        if tip_force is not None:
+            f = np.asarray(tip_force, dtype=float).ravel()
+            if f.size not in (2, 3):
+                raise ValueError(f"tip_force must be [F_x, F_y] or [F_x, F_y, M_z] (got {f.size} entries)")
+            F[: f.size] = f
+        return self.fd_fn(q, qd, Q, F).full().ravel()
+
+    def energy(self, q: Sequence[float], qd: Sequence[float]) -> tuple[float, float]:
+        """Kinetic and potential energy (gravity + suspension spring - preload work) [J]."""
+        T, V = self.energy_fn(q, qd)
+        return float(T), float(V)
+
+    def rest_state(self, joints: Sequence[float] | None = None) -> np.ndarray:
+        """q with the vehicle at its rest position and the arm at ``joints`` (default: nominal)."""
+        joints = self.robot.nominal_joints if joints is None else np.asarray(joints, dtype=float)
+        return np.concatenate([np.zeros(N_VEHICLE), joints])
+
+
+def derive(robot: Robot) -> Dynamics:
+    """Derive the symbolic dynamics of ``robot`` and build its CasADi functions."""
+    return Dynamics(robot)

@@ -1,0 +1,75 @@
+"""The ``ddc`` command line.
+
+Exit status: 0 success; 1 the analysis answered "no" (not certified, task failed);
+2 bad input (one line on stderr naming the key, value and rule; nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import linmodel
+
+from . import commands
+
+__all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument"]
+
+
+class InputError(ValueError):
+    """Bad command-line input (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        raise InputError(f"{self.prog}: {message}")
+
+
+def add_robot_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", metavar="FILE", type=Path, default=None,
+                        help="robot TOML file (default: the paper's robot, see `ddc robot --example`)")
+
+
+def load_robot_arg(path: Path | None) -> linmodel.Robot:
+    """The robot named by ``--robot``, or the paper's."""
+    return linmodel.paper_robot() if path is None else linmodel.load_robot(path)
+
+
+def _command_modules():
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        yield importlib.import_module(f"{commands.__name__}.{info.name}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ddc", description="Design and check manipulators on compliant mobile bases "
+                                             "(Sujan & Meggiolaro): dynamics, DDC, certificates, reports.")
+    parser.add_argument("--version", action="version", version=f"mobile-ddc {linmodel.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for mod in _command_modules():
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "_run", None):
+            parser.print_help()
+            return 2
+        return int(args._run(args) or 0)
+    except (linmodel.RobotConfigError, InputError) as e:
+        print(f"ddc: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
