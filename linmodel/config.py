@@ -40,9 +40,8 @@ def spec(default: Any = dataclasses.MISSING, *, rule: str | Rule | None = None,
     context value (``"links"``: one entry per link), checked by :func:`build`.
     """
     meta = {"rule": rule, "length": length, "doc": doc, "unit": unit}
-    if isinstance(default, (list, dict)):
-        value = default
-        return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
+    if isinstance(default, list):
+        default = tuple(default)  # frozen descriptions hold tuples
     if default is dataclasses.MISSING:
         return dataclasses.field(metadata=meta)
     return dataclasses.field(default=default, metadata=meta)

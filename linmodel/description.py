@@ -140,8 +140,8 @@ class Robot:
     """A manipulator of n revolute links on a compliant planar vehicle."""
 
     vehicle: Vehicle
-    links: tuple[Link, ...]
-    controller: Controller
+    links: tuple[Link, ...] = spec(rule=lambda v: None if v else "must have at least one link")
+    controller: Controller = spec()
     name: str = spec("robot")
     payload: Payload = spec(Payload())
     world: World = spec(World())
@@ -155,8 +155,10 @@ class Robot:
         return {"links": len(links)} if isinstance(links, list) else {}
 
     def _validate(self, path: str) -> None:
-        if len(self.links) < 1:
-            raise RobotConfigError("links must have at least one link (got 0)")
+        last = self.links[-1]
+        if self.payload.mass == 0 and last.inertia == 0 and last.com == 0:
+            raise RobotConfigError(f"links[{self.n - 1}] has no inertia about its joint (inertia = 0, com = 0, "
+                                   "no payload): the inertia matrix would be singular (got inertia 0.0)")
 
     @property
     def n(self) -> int:

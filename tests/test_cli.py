@@ -1,0 +1,80 @@
+"""The ddc command: exit statuses, one-line errors, atomic output, the report."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+import linmodel
+from reports import report
+from reports.cli import main
+
+
+def test_robot_example_prints_a_loadable_file(capsys, tmp_path):
+    assert main(["robot", "--example"]) == 0
+    text = capsys.readouterr().out
+    path = tmp_path / "r.toml"
+    path.write_text(text)
+    assert linmodel.load_robot(path) == linmodel.paper_robot()
+    assert main(["robot", "--robot", str(path)]) == 0
+    assert linmodel.robot_from_dict(tomllib.loads(capsys.readouterr().out)) == linmodel.paper_robot()
+
+
+def test_bad_robot_file_is_one_line_exit_2_and_writes_nothing(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(linmodel.example_toml().replace("mass = 3.0", "mass = -3.0", 1))
+    out = tmp_path / "rep"
+    assert main(["report", "--robot", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "links[1].mass must be > 0 (got -3.0)" in err
+    assert not out.exists() and list(tmp_path.iterdir()) == [bad]
+
+
+def test_bad_flag_is_one_line_exit_2(capsys):
+    assert main(["report", "--no-such-flag"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--no-such-flag" in err
+    assert main(["no-such-command"]) == 2
+
+
+def test_report_is_written_and_self_contained(tmp_path):
+    out = tmp_path / "rep"
+    assert main(["report", "--out", str(out)]) == 0
+    page = (out / "index.html").read_text()
+    assert "Table 1" in page and "0.813" in page
+    assert "http://" not in page and "https://" not in page  # nothing to fetch: it stands alone
+    for mod in report.section_modules():
+        assert mod.TITLE in page
+
+
+def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch):
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "index.html").write_text("previous")
+
+    class Boom:
+        ORDER, TITLE = 99, "boom"
+
+        @staticmethod
+        def build(ctx):
+            raise RuntimeError("section failed")
+
+    monkeypatch.setattr(report, "section_modules", lambda: [Boom])
+    with pytest.raises(RuntimeError):
+        main(["report", "--out", str(out)])
+    assert (out / "index.html").read_text() == "previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+
+
+@pytest.mark.skipif(shutil.which("ddc") is None, reason="console script not installed")
+def test_console_script_prints_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicle]\nmass = 'heavy'\n")
+    r = subprocess.run(["ddc", "report", "--robot", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
+    assert "vehicle.mass must be a number (got 'heavy')" in r.stderr
