@@ -27,6 +27,7 @@ all numeric work in the package evaluates these (no second copy of the dynamics)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import casadi as ca
@@ -121,12 +122,10 @@ class Dynamics:
         # Tip: position Jacobian plus the last link's angular row (for a moment M_z).
         J = ca.vertcat(ca.jacobian(tip, q), ca.jacobian(phi, q))
 
-        Q = ca.SX.sym("Q", nq)
-        F = ca.SX.sym("F", 3)
-        qdd = ca.solve(H, Q + S + J.T @ F - C @ qd - G)
-
         T = 0.5 * ca.dot(qd, Hqd)
         V = Vg + 0.5 * ca.dot(qv, ca.DM(K) @ qv) - preload[1] * q[1]
+        # Kept for the Functions built on first use (HCG_fn, fd_fn, energy_fn, below).
+        self._expr = {"H": H, "Hqd": Hqd, "G": G, "S": S, "J": J, "T": T, "V": V}
 
         fn = ca.Function
         self.H_fn = fn("H", [q], [H], ["q"], ["H"])
@@ -135,9 +134,37 @@ class Dynamics:
         self.S_fn = fn("S", [q, qd], [S], ["q", "qd"], ["S"])
         self.tip_fn = fn("tip", [q], [tip], ["q"], ["p"])
         self.J_fn = fn("J", [q], [J], ["q"], ["J"])
-        self.HCG_fn = fn("HCG", [q, qd], [H, C @ qd, G], ["q", "qd"], ["H", "Cqd", "G"])
-        self.fd_fn = fn("forward_dynamics", [q, qd, Q, F], [qdd], ["q", "qd", "Q", "F"], ["qdd"])
-        self.energy_fn = fn("energy", [q, qd], [T, V], ["q", "qd"], ["T", "V"])
+
+    # -- Functions built on first use (derive stays fast; same results) -----
+    @cached_property
+    def _Cqd(self) -> ca.SX:
+        # C qd = Hdot qd - 1/2 d(qd^T H qd)/dq: C(q, qd) qd of the Christoffel C above,
+        # without forming the nq x nq matrix (about half the operations after CSE).
+        q, qd, Hqd = self.q, self.qd, self._expr["Hqd"]
+        return ca.jtimes(Hqd, q, qd) - 0.5 * ca.gradient(ca.dot(qd, Hqd), q)
+
+    @cached_property
+    def HCG_fn(self) -> ca.Function:
+        """``HCG(q, qd) -> (H, C qd, G)`` (casadi.Function)."""
+        e = self._expr
+        return ca.Function("HCG", [self.q, self.qd], [e["H"], self._Cqd, e["G"]],
+                           ["q", "qd"], ["H", "Cqd", "G"])
+
+    @cached_property
+    def fd_fn(self) -> ca.Function:
+        """``forward_dynamics(q, qd, Q, F3) -> qdd`` (Eq. 2 solved for qdd; casadi.Function)."""
+        e = self._expr
+        Q = ca.SX.sym("Q", self.nq)
+        F = ca.SX.sym("F", 3)
+        qdd = ca.solve(e["H"], Q + e["S"] + e["J"].T @ F - self._Cqd - e["G"])
+        return ca.Function("forward_dynamics", [self.q, self.qd, Q, F], [qdd],
+                           ["q", "qd", "Q", "F"], ["qdd"])
+
+    @cached_property
+    def energy_fn(self) -> ca.Function:
+        """``energy(q, qd) -> (T, V)`` (casadi.Function)."""
+        e = self._expr
+        return ca.Function("energy", [self.q, self.qd], [e["T"], e["V"]], ["q", "qd"], ["T", "V"])
 
     # -- NumPy wrappers -----------------------------------------------------
     def H(self, q: Sequence[float]) -> np.ndarray:
