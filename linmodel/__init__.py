@@ -8,6 +8,7 @@ from .description import (Actuators, Controller, Link, Nominal, Payload, Robot, 
                           Wheel, World, example_toml, load_robot, paper_robot, robot_from_dict,
                           robot_to_toml)
 from .dynamics import N_VEHICLE, Body, Dynamics, derive
+from .compiled import BatchHCG, FastHCG, batch_hcg, fast_hcg
 from .suspension import cg_matrices, planar_suspension, series_element
 
 __all__ = [
@@ -15,6 +16,7 @@ __all__ = [
     "Sensors", "Actuators", "Nominal", "load_robot", "robot_from_dict", "paper_robot",
     "example_toml", "robot_to_toml", "Dynamics", "Body", "derive", "N_VEHICLE",
     "cg_matrices", "planar_suspension", "series_element",
+    "FastHCG", "BatchHCG", "fast_hcg", "batch_hcg",
 ]
 
 __version__ = "0.1.0"

@@ -1,0 +1,167 @@
+"""linmodel.compiled: compiled H, C qd, G equal the SX functions; clean fallback without a compiler."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+import linmodel
+import pinocchio_model
+from linmodel import compiled
+from strategies import states
+
+HAVE_CC = compiled._find_compiler(None) is not None
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
+
+
+def _robot(n: int, mount=(0.1, -0.05), payload=2.0) -> linmodel.Robot:
+    links = [{"length": 0.4 + 0.1 * i, "mass": 1.0 + 0.5 * i, "inertia": 0.02 + 0.01 * i,
+              "com": 0.3 + 0.1 * (i % 4)} for i in range(n)]
+    gains = {k: [1.0] * n for k in ("kp", "kd", "ki", "kfp", "kfi")}
+    return linmodel.robot_from_dict({
+        "vehicle": {"mass": 12.0, "inertia": 1.3, "stiffness": [2e5, 2e5, 2e5],
+                    "damping": [1e3, 1e3, 1e3], "mount": list(mount)},
+        "links": links, "payload": {"mass": payload}, "controller": gains})
+
+
+ROBOTS = {"paper": linmodel.paper_robot(), "one_link_no_payload": _robot(1, payload=0.0),
+          "five_links": _robot(5)}
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A private library cache shared by this module's tests (compile once per robot)."""
+    path = tmp_path_factory.mktemp("mddc-cache")
+    old = os.environ.get("MOBILE_DDC_CACHE")
+    os.environ["MOBILE_DDC_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("MOBILE_DDC_CACHE", None)
+    else:
+        os.environ["MOBILE_DDC_CACHE"] = old
+
+
+@pytest.fixture(scope="module")
+def dyns():
+    return {k: linmodel.derive(r) for k, r in ROBOTS.items()}
+
+
+def _sx(dyn, q, qd):
+    H, Cqd, G = dyn.HCG_fn(q, qd)
+    return H.full(), Cqd.full().ravel(), G.full().ravel()
+
+
+def _assert_equal_to_sx(dyn, got, q, qd):
+    for a, b in zip(got, _sx(dyn, q, qd)):
+        scale = max(np.abs(b).max(), 1.0)
+        assert np.abs(a - b).max() <= 1e-12 * scale
+
+
+@needs_cc
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_compiled_single_equals_sx_function(cache, dyns, name):
+    dyn = dyns[name]
+    fast = compiled.fast_hcg(dyn)
+    assert fast.compiled and fast.backend == "ctypes" and fast.reason == ""
+    assert fast.library is not None and fast.library.parent == cache
+    for seed in range(5):
+        q, qd = states(dyn.nq, seed)
+        _assert_equal_to_sx(dyn, fast(q, qd), q, qd)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["paper", "five_links"])
+def test_compiled_batch_equals_sx_function_row_by_row(cache, dyns, name):
+    dyn, N = dyns[name], 37
+    batch = compiled.batch_hcg(dyn, N)
+    assert batch.compiled
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(-np.pi, np.pi, (N, dyn.nq))
+    QD = rng.uniform(-2.0, 2.0, (N, dyn.nq))
+    H, Cqd, G = batch(Q, QD)
+    assert H.shape == (N, dyn.nq, dyn.nq) and Cqd.shape == G.shape == (N, dyn.nq)
+    for k in range(N):
+        _assert_equal_to_sx(dyn, (H[k], Cqd[k], G[k]), Q[k], QD[k])
+
+
+@needs_cc
+def test_compiled_matches_pinocchio(cache, dyns):
+    """An independent path: Pinocchio's crba, nonLinearEffects - gravity and gravity."""
+    robot, dyn = ROBOTS["five_links"], dyns["five_links"]
+    model, data = pinocchio_model.build(robot)
+    fast = compiled.fast_hcg(dyn)
+    for seed in range(5):
+        q, qd = states(dyn.nq, seed)
+        for a, b in zip(fast(q, qd), pinocchio_model.hcg(model, data, q, qd)):
+            assert np.abs(a - b).max() <= 1e-9 * max(np.abs(b).max(), 1.0)
+
+
+@needs_cc
+def test_library_is_cached_and_loads_without_compiler(cache, dyns, monkeypatch):
+    dyn = dyns["paper"]
+    first = compiled.fast_hcg(dyn)
+    monkeypatch.setenv("PATH", "")
+    monkeypatch.delenv("CC", raising=False)
+    again = compiled.fast_hcg(dyn)
+    assert again.compiled and again.library == first.library
+    # The atomic write leaves only finished libraries behind, no temporary files.
+    assert all(p.suffix == ".so" and not p.name.startswith(".") for p in cache.iterdir())
+
+
+def test_fallback_without_compiler(tmp_path, dyns, monkeypatch):
+    monkeypatch.setenv("MOBILE_DDC_CACHE", str(tmp_path))       # empty: nothing cached
+    monkeypatch.setenv("PATH", "")
+    monkeypatch.delenv("CC", raising=False)
+    dyn = dyns["five_links"]
+    fast = compiled.fast_hcg(dyn)
+    assert not fast.compiled and fast.backend == "casadi-sx" and fast.library is None
+    assert "no C compiler" in fast.reason
+    for seed in range(3):
+        q, qd = states(dyn.nq, seed)
+        _assert_equal_to_sx(dyn, fast(q, qd), q, qd)
+    N = 9
+    batch = compiled.batch_hcg(dyn, N)
+    assert not batch.compiled and "no C compiler" in batch.reason
+    rng = np.random.default_rng(3)
+    Q, QD = rng.normal(size=(N, dyn.nq)), rng.normal(size=(N, dyn.nq))
+    H, Cqd, G = batch(Q, QD)
+    for k in range(N):
+        _assert_equal_to_sx(dyn, (H[k], Cqd[k], G[k]), Q[k], QD[k])
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(shutil.which("false") is None, reason="no `false` executable")
+def test_fallback_when_compilation_fails(tmp_path, dyns, monkeypatch):
+    monkeypatch.setenv("MOBILE_DDC_CACHE", str(tmp_path))
+    fast = compiled.fast_hcg(dyns["one_link_no_payload"], compiler="false")
+    assert not fast.compiled and "failed" in fast.reason
+    q, qd = states(fast.nq, 1)
+    _assert_equal_to_sx(dyns["one_link_no_payload"], fast(q, qd), q, qd)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("compiler", [None, False])
+def test_buffers_reused_and_bad_shapes_rejected(cache, dyns, compiler):
+    dyn = dyns["paper"]
+    fast = compiled.fast_hcg(dyn, compiler=compiler)
+    q1, qd1 = states(dyn.nq, 1)
+    q2, qd2 = states(dyn.nq, 2)
+    H1 = fast(q1, qd1)[0]
+    H1_copy = H1.copy()
+    H2 = fast(q2, qd2)[0]
+    assert H2 is H1 and not np.allclose(H1_copy, H2)      # documented: views, overwritten
+    with pytest.raises(ValueError, match="6 entries"):
+        fast(q1[:4], qd1)
+    batch = compiled.batch_hcg(dyn, 4, compiler=compiler)
+    with pytest.raises(ValueError, match=r"\(4, 6\)"):
+        batch(np.zeros((3, 6)), np.zeros((3, 6)))
+    with pytest.raises(ValueError, match="positive integer"):
+        compiled.batch_hcg(dyn, 0)
+
+
+def test_compiler_false_forces_fallback(cache, dyns):
+    fast = compiled.fast_hcg(dyns["paper"], compiler=False)
+    assert not fast.compiled and "disabled" in fast.reason
