@@ -10,6 +10,7 @@ from .description import (Actuators, Controller, Link, Nominal, Payload, Robot, 
 from .dynamics import N_VEHICLE, Body, Dynamics, derive
 from .compiled import BatchHCG, FastHCG, batch_hcg, fast_hcg
 from .suspension import cg_matrices, planar_suspension, series_element
+from .linearise import Linearisation, linearise
 
 __all__ = [
     "RobotConfigError", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
@@ -17,6 +18,7 @@ __all__ = [
     "example_toml", "robot_to_toml", "Dynamics", "Body", "derive", "N_VEHICLE",
     "cg_matrices", "planar_suspension", "series_element",
     "FastHCG", "BatchHCG", "fast_hcg", "batch_hcg",
+    "Linearisation", "linearise",
 ]
 
 __version__ = "0.1.0"
