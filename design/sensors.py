@@ -1,0 +1,114 @@
+"""Linear sensor blocks for the vehicle-motion measurements that feed DDC and gravity compensation.
+
+One channel per measured signal: a first-order low-pass at the sensor bandwidth, then
+a pure delay as a Pade approximation (``controller_spec.md``; the sampled simulation
+of issue 4 uses an exact whole-sample delay instead). ``robot.sensors.ideal`` (or
+``ideal=True``) makes the block a static identity.
+
+Channels (input -> output, ``_meas`` suffix):
+
+- ``xv_ddot, yv_ddot``: accelerometers (``accel_bandwidth_hz``).
+- ``xv_dot, yv_dot``: the accelerometers integrated. In the linear model integrating the
+  low-passed acceleration equals low-passing the velocity, so the channel is the
+  accelerometer's low-pass on the velocity; integrator drift and bias (and the
+  high-pass that would bound them) are time-domain effects, not modelled here.
+- ``thv_dot``: gyro (``gyro_bandwidth_hz``).
+- ``thv_ddot``: the gyro rate differentiated; ``s LP(s) thv_dot = LP(s) thv_ddot``, so the
+  channel is the gyro's low-pass on the angular acceleration (exact, and proper).
+- ``theta_v``: attitude, the true ``theta_v`` through the gyro's low-pass and delay
+  (an idealised inclinometer/gyro fusion).
+
+Noise densities, biases and encoder quantisation are time-domain quantities
+(issue 4); joint encoders are ideal in the linear model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from scipy.linalg import block_diag
+
+import linmodel
+from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT
+
+__all__ = ["SensorModel", "sensor_block", "SENSOR_INPUTS", "SENSOR_OUTPUTS", "measured"]
+
+#: Inputs of the sensor block (true vehicle motion), in this order.
+SENSOR_INPUTS = ("theta_v",) + VEHICLE_DOT + VEHICLE_DDOT
+
+
+def measured(name: str) -> str:
+    """The measured signal's name: ``thv_ddot`` -> ``thv_ddot_meas``."""
+    return f"{name}_meas"
+
+
+#: Outputs of the sensor block.
+SENSOR_OUTPUTS = tuple(measured(s) for s in SENSOR_INPUTS)
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """The linear sensor assumptions: bandwidths [Hz], delay [s], Pade order, or ideal."""
+
+    ideal: bool = False
+    accel_bandwidth_hz: float = 200.0
+    gyro_bandwidth_hz: float = 200.0
+    delay_s: float = 1e-3
+    pade_order: int = 3
+
+    @classmethod
+    def from_robot(cls, robot: linmodel.Robot, *, ideal: bool | None = None,
+                   pade_order: int = 3) -> "SensorModel":
+        """From ``robot.sensors`` (``ideal`` overrides the file's flag when given)."""
+        s = robot.sensors
+        return cls(ideal=s.ideal if ideal is None else bool(ideal),
+                   accel_bandwidth_hz=s.accel_bandwidth_hz, gyro_bandwidth_hz=s.gyro_bandwidth_hz,
+                   delay_s=s.delay_s, pade_order=int(pade_order))
+
+    def bandwidth_hz(self, signal: str) -> float:
+        """The low-pass corner of the channel measuring ``signal`` [Hz]."""
+        return self.accel_bandwidth_hz if signal.startswith(("xv", "yv")) else self.gyro_bandwidth_hz
+
+    def describe(self) -> str:
+        if self.ideal:
+            return "ideal sensors (perfect, instantaneous)"
+        return (f"accelerometers {self.accel_bandwidth_hz:g} Hz and gyro {self.gyro_bandwidth_hz:g} Hz "
+                f"first-order low-pass, delay {self.delay_s * 1e3:g} ms (Pade order {self.pade_order})")
+
+
+def _channel(bandwidth_hz: float, delay_s: float, order: int) -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of LP(s) * Pade(delay): LP = 1 / (s / (2 pi f_c) + 1)."""
+    wc = 2 * np.pi * bandwidth_hz
+    A, B, C, D = np.array([[-wc]]), np.array([[wc]]), np.array([[1.0]]), np.array([[0.0]])
+    if delay_s > 0 and order > 0:
+        num, den = ct.pade(delay_s, order)
+        P = ct.tf2ss(num, den)
+        Ap, Bp, Cp, Dp = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (P.A, P.B, P.C, P.D))
+        # series: LP then Pade
+        A = np.block([[A, np.zeros((1, Ap.shape[0]))], [Bp @ C, Ap]])
+        B = np.vstack([B, Bp @ D])
+        C, D = np.hstack([Dp @ C, Cp]), Dp @ D
+    return A, B, C, D
+
+
+def sensor_block(model: SensorModel, name: str = "sensors") -> ct.StateSpace:
+    """The sensor block: inputs :data:`SENSOR_INPUTS`, outputs :data:`SENSOR_OUTPUTS`.
+
+    Each channel is ``LP(s) exp(-s T)``, ``LP = 1 / (s / (2 pi f_c) + 1)``, the delay by
+    a Pade approximant of ``model.pade_order``; a static identity when ``model.ideal``.
+    """
+    m = len(SENSOR_INPUTS)
+    if model.ideal:
+        return ct.ss(np.zeros((0, 0)), np.zeros((0, m)), np.zeros((m, 0)), np.eye(m), name=name,
+                     inputs=list(SENSOR_INPUTS), outputs=list(SENSOR_OUTPUTS))
+    parts = [_channel(model.bandwidth_hz(s), model.delay_s, model.pade_order) for s in SENSOR_INPUTS]
+    A = block_diag(*[p[0] for p in parts])
+    B = block_diag(*[p[1] for p in parts])
+    C = block_diag(*[p[2] for p in parts])
+    D = block_diag(*[p[3] for p in parts])
+    states = [f"{s}_{'lp' if k == 0 else f'pade{k}'}" for s, p in zip(SENSOR_INPUTS, parts)
+              for k in range(p[0].shape[0])]
+    return ct.ss(A, B, C, D, name=name, inputs=list(SENSOR_INPUTS), outputs=list(SENSOR_OUTPUTS),
+                 states=states)
