@@ -68,13 +68,14 @@ class BodeData:
     def rows(self) -> list[dict[str, Any]]:
         """One row per requested frequency, input and output (the ``ddc bode --json`` rows)."""
         out = []
-        for f, k in zip(self.requested_hz, self.marked):
-            for i, inp in enumerate(self.inputs):
-                for o, outp in enumerate(self.outputs):
-                    out.append({"frequency_hz": float(f), "input": inp, "output": outp,
-                                "gain_without_ddc": float(abs(self.response["without_ddc"][o, i, k])),
-                                "gain_with_ddc": float(abs(self.response["with_ddc"][o, i, k]))})
-        return out
+        for i, inp in enumerate(self.inputs):
+            for o, outp in enumerate(self.outputs):
+                g0, g1 = self.gain("without_ddc", outp, inp), self.gain("with_ddc", outp, inp)
+                for n, (f, k) in enumerate(zip(self.requested_hz, self.marked)):
+                    out.append((n, i, o, {"frequency_hz": float(f), "input": inp, "output": outp,
+                                          "gain_without_ddc": float(g0[k]),
+                                          "gain_with_ddc": float(g1[k])}))
+        return [r for *_, r in sorted(out, key=lambda t: t[:3])]
 
     def suppression(self, output: str, input: str) -> np.ndarray:
         """Gain without DDC / gain with DDC over ``frequencies_hz`` (inf where with-DDC is 0)."""

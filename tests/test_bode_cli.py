@@ -1,0 +1,82 @@
+"""ddc bode: the JSON structure, the figure and the JSON from one BodeData, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+
+import linmodel
+from design.frequency import TABLE2_HZ, bode_data, bode_json
+from reports.cli import main
+from reports.figures_bode import bode_figure
+
+
+@pytest.fixture(scope="module")
+def data():
+    return bode_data(linmodel.paper_robot(), [0.5, 1.0, 100.0], dense=60)
+
+
+def test_json_structure_and_values(capsys):
+    assert main(["bode", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"rows", "margins"}
+    rows = doc["rows"]
+    assert len(rows) == len(TABLE2_HZ) * 3 * 4
+    assert {r["frequency_hz"] for r in rows} == set(TABLE2_HZ)
+    assert {r["input"] for r in rows} == {"x_v", "y_v", "theta_v"}
+    assert {r["output"] for r in rows} == {"x_err_vehicle", "y_err_vehicle", "x_err_world", "y_err_world"}
+    for r in rows:
+        assert set(r) == {"frequency_hz", "input", "output", "gain_without_ddc", "gain_with_ddc"}
+    assert [m["joint"] for m in doc["margins"]] == ["theta1", "theta2", "theta3"]
+    for m in doc["margins"]:
+        assert {"gain_margin", "gain_margin_db", "phase_margin_deg"} <= set(m)
+    # The JSON is the design layer's rows, unchanged.
+    ref = bode_json(bode_data(linmodel.paper_robot(), dense=0))
+    assert doc["rows"] == ref["rows"]
+
+
+def test_freq_flag(capsys):
+    assert main(["bode", "--json", "--freq", "2", "0.3"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["frequency_hz"] for r in rows[::12]] == [2.0, 0.3]
+
+
+def test_figure_markers_are_the_json_gains(data):
+    fig = bode_figure(data)
+    marks = {}
+    for ax in fig.axes:
+        for line in ax.get_lines():
+            gid = line.get_gid()
+            if gid and gid.startswith("mark:"):
+                marks[gid] = np.asarray(line.get_ydata(), float)
+    rows = data.rows()
+    assert marks
+    for gid, y in marks.items():
+        _, key, out, inp = gid.split(":")
+        expect = [r[f"gain_{key}"] for r in rows if r["input"] == inp and r["output"] == out]
+        assert np.array_equal(y, expect)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("suffix,magic", [(".png", b"\x89PNG"), (".svg", b"<?xml")])
+def test_out_writes_png_or_svg(tmp_path, capsys, suffix, magic):
+    out = tmp_path / f"bode{suffix}"
+    assert main(["bode", "--out", str(out), "--freq", "1"]) == 0
+    assert out.read_bytes().startswith(magic)
+    assert "theta_v" in capsys.readouterr().out  # the table on stdout
+
+
+@pytest.mark.parametrize("argv,msg", [(["--freq", "-1"], "--freq"), (["--freq", "nan"], "--freq"),
+                                      (["--out", "x.pdf"], "--out")])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, msg):
+    argv = [a if a != "x.pdf" else str(tmp_path / "x.pdf") for a in argv]
+    assert main(["bode", *argv]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
