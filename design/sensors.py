@@ -93,17 +93,24 @@ def _channel(bandwidth_hz: float, delay_s: float, order: int) -> tuple[np.ndarra
     return A, B, C, D
 
 
-def sensor_block(model: SensorModel, name: str = "sensors") -> ct.StateSpace:
+def sensor_block(model: SensorModel, name: str = "sensors",
+                 ideal_channels: tuple[str, ...] = ()) -> ct.StateSpace:
     """The sensor block: inputs :data:`SENSOR_INPUTS`, outputs :data:`SENSOR_OUTPUTS`.
 
     Each channel is ``LP(s) exp(-s T)``, ``LP = 1 / (s / (2 pi f_c) + 1)``, the delay by
     a Pade approximant of ``model.pade_order``; a static identity when ``model.ideal``.
+    ``ideal_channels``: inputs (e.g. ``("theta_v",)``) measured perfectly, the others not.
     """
     m = len(SENSOR_INPUTS)
-    if model.ideal:
+    bad = set(ideal_channels) - set(SENSOR_INPUTS)
+    if bad:
+        raise ValueError(f"ideal_channels must be among {list(SENSOR_INPUTS)} (got {sorted(bad)})")
+    if model.ideal or set(ideal_channels) == set(SENSOR_INPUTS):
         return ct.ss(np.zeros((0, 0)), np.zeros((0, m)), np.zeros((m, 0)), np.eye(m), name=name,
                      inputs=list(SENSOR_INPUTS), outputs=list(SENSOR_OUTPUTS))
-    parts = [_channel(model.bandwidth_hz(s), model.delay_s, model.pade_order) for s in SENSOR_INPUTS]
+    ident = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.eye(1))
+    parts = [ident if s in ideal_channels else _channel(model.bandwidth_hz(s), model.delay_s, model.pade_order)
+             for s in SENSOR_INPUTS]
     A = block_diag(*[p[0] for p in parts])
     B = block_diag(*[p[1] for p in parts])
     C = block_diag(*[p[2] for p in parts])

@@ -80,3 +80,15 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, msg):
     err = capsys.readouterr().err
     assert msg in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())
+
+
+def test_report_section_builds_and_states_the_numbers():
+    from reports.report import ReportContext
+    from reports.sections import linear
+
+    ctx = ReportContext(linmodel.paper_robot())
+    html = linear.build(ctx)
+    assert "data:image/png;base64" in html and "45.0, -45.0, -45.0" in html
+    data = ctx.cache["bode_default"]
+    k = data.marked[data.requested_hz.index(1.0)]
+    assert f"{data.suppression('y_err_vehicle', 'theta_v')[k]:.4g}" in html
