@@ -16,7 +16,13 @@ Channels (input -> output, ``_meas`` suffix):
 - ``thv_ddot``: the gyro rate differentiated; ``s LP(s) thv_dot = LP(s) thv_ddot``, so the
   channel is the gyro's low-pass on the angular acceleration (exact, and proper).
 - ``theta_v``: attitude, the true ``theta_v`` through the gyro's low-pass and delay
-  (an idealised inclinometer/gyro fusion).
+  (an idealised inclinometer/gyro fusion). With ``attitude_prediction`` (the default) the
+  controller advances it by the chain's known latency with the measured rate,
+  ``thv_hat = thv_meas + T_lat thv_dot_meas``, ``T_lat = delay + 1 / (2 pi f_gyro)``
+  (:func:`attitude_latency_s`): a first-order predictor, the "model predictive" part of
+  the compensation applied to the attitude that gravity compensation uses. Without it
+  the lagged attitude leaves a gravity residual of about ``2 pi f T_lat`` of the tilt
+  torque, which dominates DDC's residual at low frequency.
 
 Noise densities, biases and encoder quantisation are time-domain quantities
 (issue 4); joint encoders are ideal in the linear model.
@@ -33,7 +39,8 @@ from scipy.linalg import block_diag
 import linmodel
 from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT
 
-__all__ = ["SensorModel", "sensor_block", "SENSOR_INPUTS", "SENSOR_OUTPUTS", "measured"]
+__all__ = ["SensorModel", "sensor_block", "SENSOR_INPUTS", "SENSOR_OUTPUTS", "measured",
+           "attitude_latency_s"]
 
 #: Inputs of the sensor block (true vehicle motion), in this order.
 SENSOR_INPUTS = ("theta_v",) + VEHICLE_DOT + VEHICLE_DDOT
@@ -57,6 +64,7 @@ class SensorModel:
     gyro_bandwidth_hz: float = 200.0
     delay_s: float = 1e-3
     pade_order: int = 3
+    attitude_prediction: bool = True
 
     @classmethod
     def from_robot(cls, robot: linmodel.Robot, *, ideal: bool | None = None,
@@ -65,7 +73,15 @@ class SensorModel:
         s = robot.sensors
         return cls(ideal=s.ideal if ideal is None else bool(ideal),
                    accel_bandwidth_hz=s.accel_bandwidth_hz, gyro_bandwidth_hz=s.gyro_bandwidth_hz,
-                   delay_s=s.delay_s, pade_order=int(pade_order))
+                   delay_s=s.delay_s, pade_order=int(pade_order),
+                   attitude_prediction=s.attitude_prediction)
+
+    @property
+    def attitude_latency_s(self) -> float:
+        """The attitude predictor's horizon [s] (0 when ideal or prediction is off)."""
+        if self.ideal or not self.attitude_prediction:
+            return 0.0
+        return self.delay_s + 1.0 / (2 * np.pi * self.gyro_bandwidth_hz)
 
     def bandwidth_hz(self, signal: str) -> float:
         """The low-pass corner of the channel measuring ``signal`` [Hz]."""
@@ -74,8 +90,21 @@ class SensorModel:
     def describe(self) -> str:
         if self.ideal:
             return "ideal sensors (perfect, instantaneous)"
+        pred = (f"; attitude advanced by {self.attitude_latency_s * 1e3:.2f} ms with the gyro rate"
+                if self.attitude_prediction else "; attitude not latency-compensated")
         return (f"accelerometers {self.accel_bandwidth_hz:g} Hz and gyro {self.gyro_bandwidth_hz:g} Hz "
-                f"first-order low-pass, delay {self.delay_s * 1e3:g} ms (Pade order {self.pade_order})")
+                f"first-order low-pass, delay {self.delay_s * 1e3:g} ms (Pade order {self.pade_order}){pred}")
+
+
+def attitude_latency_s(sensors: "linmodel.Sensors") -> float:
+    """Latency of the attitude chain [s], ``delay + 1 / (2 pi f_gyro)``, that the predictor removes.
+
+    0 for ideal sensors or with ``attitude_prediction = false``. The sampled simulation uses the
+    same horizon: ``thv_hat = thv_meas + attitude_latency_s * thv_dot_meas``.
+    """
+    if sensors.ideal or not sensors.attitude_prediction:
+        return 0.0
+    return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz)
 
 
 def _channel(bandwidth_hz: float, delay_s: float, order: int) -> tuple[np.ndarray, ...]:
@@ -115,6 +144,11 @@ def sensor_block(model: SensorModel, name: str = "sensors",
     B = block_diag(*[p[1] for p in parts])
     C = block_diag(*[p[2] for p in parts])
     D = block_diag(*[p[3] for p in parts])
+    if model.attitude_prediction and "theta_v" not in ideal_channels and "thv_dot" not in ideal_channels:
+        # thv_hat = thv_meas + T_lat thv_dot_meas: a row operation on the outputs.
+        M = np.eye(m)
+        M[SENSOR_INPUTS.index("theta_v"), SENSOR_INPUTS.index("thv_dot")] = model.attitude_latency_s
+        C, D = M @ C, M @ D
     states = [f"{s}_{'lp' if k == 0 else f'pade{k}'}" for s, p in zip(SENSOR_INPUTS, parts)
               for k in range(p[0].shape[0])]
     return ct.ss(A, B, C, D, name=name, inputs=list(SENSOR_INPUTS), outputs=list(SENSOR_OUTPUTS),

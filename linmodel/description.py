@@ -50,7 +50,10 @@ class Vehicle:
     wheels: tuple[Wheel, ...] = spec((), doc="tyre/suspension elements (Eq. 1), instead of stiffness/damping")
     mount: tuple[float, ...] = spec([0.0, 0.0], length=2, doc="joint 1 in the vehicle frame", unit="m")
     cg_height: float = spec(0.3, rule="positive", doc="CG above the ground line", unit="m")
-    footprint: tuple[float, ...] = spec([-0.5, 0.5], length=2,
+    # Default [-0.8, 0.8] (the paper gives none): the paper's nominal pose (45, -45, -45 deg) with its
+    # 8 kg payload puts the static ZMP at x = 0.664 m, so [-0.5, 0.5] would have the robot tip over
+    # standing still in the paper's own experiments; +-0.8 m keeps it inside by 0.14 m.
+    footprint: tuple[float, ...] = spec([-0.8, 0.8], length=2,
                                         doc="[x_rear, x_front] ground contact span, vehicle frame", unit="m")
 
     def _validate(self, path: str) -> None:
@@ -118,6 +121,8 @@ class Sensors:
     accel_bias: float = spec(0.0, unit="m/s^2")
     gyro_bias: float = spec(0.0, unit="rad/s")
     delay_s: float = spec(1e-3, rule="nonnegative", doc="one control period", unit="s")
+    attitude_prediction: bool = spec(True, doc="advance the measured attitude by the chain's latency "
+                                               "with the gyro rate (design.sensors.attitude_latency_s)")
     encoder_bits: int = spec(16, rule="positive", doc="joint encoder resolution per revolution")
 
 

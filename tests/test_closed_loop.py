@@ -44,7 +44,8 @@ def hand_response(robot, lin, lin_model, sensors: SensorModel, with_ddc: bool, s
         M = lin.H_M * sk**2 + kp + ki / sk + kd * sk / (tf * sk + 1)
         Sdiag = np.array([Sa, Sa, Sg])
         torque = -lin.F_v * sk**2                       # per unit x_v, y_v, theta_v
-        torque[:, 2] -= lin.gravity_vehicle[:, 2] * (1 - Sg)
+        # Gravity compensation sees the attitude advanced by T_lat with the measured rate.
+        torque[:, 2] -= lin.gravity_vehicle[:, 2] * (1 - Sg * (1 + sensors.attitude_latency_s * sk))
         if with_ddc:
             torque += lin_model.F_v * Sdiag * sk**2
         theta = np.linalg.solve(M, torque)
@@ -80,10 +81,7 @@ def test_payload_mismatch_of_the_ddc_model(robot, lin):
 
 RATIO_CASES = [(True, 0.5, "x_err_vehicle", 100), (True, 0.5, "y_err_vehicle", 100),
                (True, 1.0, "x_err_vehicle", 100), (True, 1.0, "y_err_vehicle", 100),
-               pytest.param(False, 0.5, "x_err_vehicle", 25, marks=pytest.mark.xfail(
-                   strict=True, reason="16x: at the 45/-45/-45 deg pose the x response without DDC sits "
-                   "near an anti-resonance at 0.5 Hz (0.047 m/rad), while the residual of the lagged "
-                   "attitude in the gravity compensation is not (see reports/sections/linear.py)")),
+               (False, 0.5, "x_err_vehicle", 25),
                (False, 0.5, "y_err_vehicle", 25),
                (False, 1.0, "x_err_vehicle", 25), (False, 1.0, "y_err_vehicle", 25)]
 
@@ -94,6 +92,19 @@ def test_ddc_suppression_acceptance(robot, lin, ideal, f_hz, output, factor):
     o = ["x_err_vehicle", "y_err_vehicle"].index(output)
     g = [abs(closed_loop(blocks, w).response([f_hz])[o, 2, 0]) for w in (False, True)]
     assert g[0] >= factor * g[1], f"{output} at {f_hz} Hz: {g[0]:.4g} vs {g[1]:.4g} ({g[0] / g[1]:.3g}x)"
+
+
+def test_attitude_prediction_is_what_lifts_x_at_half_a_hertz(robot, lin):
+    """Without the attitude predictor the lagged attitude's gravity residual dominates: x falls to ~16x."""
+    from dataclasses import replace
+    raw = replace(robot, sensors=replace(robot.sensors, attitude_prediction=False))
+    g = {}
+    for name, r in (("raw", raw), ("predicted", robot)):
+        blocks = default_blocks(r, linearisation=lin)
+        g[name] = [abs(closed_loop(blocks, w).response([0.5])[0, 2, 0]) for w in (False, True)]
+    # Gravity compensation uses the attitude with or without DDC, so both loops change a little.
+    assert g["raw"][0] == pytest.approx(g["predicted"][0], rel=0.05)
+    assert g["raw"][0] / g["raw"][1] < 25 < 100 < g["predicted"][0] / g["predicted"][1]
 
 
 def test_names_survive_interconnection_and_blocks_swap(robot, lin):

@@ -81,9 +81,11 @@ def build(ctx) -> str:
                                    "empty = no crossover (infinite margin)"))
     from design.closed_loop import closed_loop
     from design.sensors import sensor_block
-    swapped = data.blocks.replace(sensors=sensor_block(sm, ideal_channels=("theta_v",)))
+    from dataclasses import replace as _replace
+    raw_sm = _replace(sm, attitude_prediction=False)
+    swapped = data.blocks.replace(sensors=sensor_block(raw_sm))
     g0, g1 = (np.abs(closed_loop(swapped, w).response([0.5, 1.0])[:2, 2]) for w in (False, True))
-    att = g0 / g1
+    raw = g0 / g1
     x05 = data.suppression("x_err_vehicle", "theta_v")[data.marked[data.requested_hz.index(0.5)]] \
         if 0.5 in data.requested_hz else float("nan")
     f100 = data.suppression("y_err_vehicle", "theta_v")[data.marked[-1]]
@@ -102,15 +104,16 @@ def build(ctx) -> str:
         "anyway: its inertia holds the tip still in the world, so the vehicle-frame error is the "
         "vehicle's own motion at the tip's lever arm, and DDC (which would make the arm follow the "
         "vehicle) raises the world-frame error instead. "
-        f"The x error at 0.5 Hz is suppressed only {x05:.1f}x: at this pose the x response without DDC "
-        "has an anti-resonance near 0.5 Hz (a small gain to divide by), while the residual of the "
-        "lagged attitude in the gravity compensation, which passes through the same 1 - LP exp(-jwT) "
-        "but with the gravity direction instead of the inertial one, does not share that zero. "
-        "With an ideal attitude measurement (DDC's sensors unchanged; the sensor block swapped, "
-        f"computed now) the suppression is x {att[0, 0]:.0f}x / y {att[1, 0]:.0f}x at 0.5 Hz and "
-        f"x {att[0, 1]:.0f}x / y {att[1, 1]:.0f}x at 1 Hz. The nominal pose stays the documented "
-        "default (45, -45, -45 deg): the paper gives none, and choosing one to pass this ratio would "
-        "not be a justification. Joint 1's loop has a thin phase margin with the Table 1 gains on "
+        f"The x error at 0.5 Hz is suppressed {x05:.0f}x. At this pose the x response without DDC "
+        "has an anti-resonance near 0.5 Hz (a small gain to divide by), so x is the sensitive axis: "
+        "without the attitude predictor (sensors.attitude_prediction = false, the attitude only "
+        "low-passed and delayed) the lagged attitude's gravity residual, which does not share that "
+        "zero, dominates and the suppression falls to "
+        f"x {raw[0, 0]:.0f}x / y {raw[1, 0]:.0f}x at 0.5 Hz and x {raw[0, 1]:.0f}x / y {raw[1, 1]:.0f}x "
+        f"at 1 Hz (computed now). The predictor advances the attitude by "
+        f"{sm.attitude_latency_s * 1e3:.2f} ms with the gyro rate, leaving a second-order residual. "
+        "The nominal pose stays the documented default (45, -45, -45 deg): the paper gives none. "
+        "Joint 1's loop has a thin phase margin with the Table 1 gains on "
         "this 8 kg payload: the lightly damped mode near 0.25 Hz visible in the Bode plot. The paper reports 26-30x on both axes; its pose, "
         "sensor bandwidths and delays are not given.</p>"
         "<p class='how'>Linearisation: exact CasADi Jacobians of linmodel.derive's functions "
