@@ -72,4 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Under `python -m reports.cli` this file is __main__; the commands import reports.cli,
+    # whose InputError is the one they raise: run that module's main.
+    from reports.cli import main as _main
+    sys.exit(_main())
