@@ -1,0 +1,160 @@
+"""The zero-moment point of the whole system in the planar model (paper Eq. 20).
+
+The ground is the line ``y = y_g = -vehicle.cg_height`` (world frame, DESIGN.md). The
+only external actions on the robot are gravity, the force ``F = [F_x, F_y]`` and moment
+``M_z`` acting *on* the robot at the tip (the package's ``tip_force`` convention), and
+the ground's reaction through the suspension. The zero-moment point is the point
+``p = (x_p, y_g)`` about which the ground reaction has no moment. Balancing the rate of
+change of the total angular momentum about ``p`` (every body ``i``: mass ``m_i`` at
+``r_i = (x_i, y_i)``, inertia ``I_i`` about its centre of mass, absolute angle
+``phi_i``) against the external moments gives, with ``g`` the gravity magnitude,
+
+.. math::
+
+    x_p = \\frac{\\sum_i m_i (\\ddot y_i + g) x_i - \\sum_i m_i (y_i - y_g) \\ddot x_i
+               + \\sum_i I_i \\ddot\\phi_i - x_S F_y + (y_S - y_g) F_x - M_z}
+              {\\sum_i m_i (\\ddot y_i + g) - F_y}
+
+with ``(x_S, y_S)`` the tip. This is the paper's Eq. 20 in the x-y plane (its z up is
+our y; its ``M_y`` about the paper's y axis is ``-M_z`` about ours, since x cross z = -y)
+with the rotational terms ``I_i phi_ddot_i`` that the paper's point-mass sum leaves
+out. The denominator is the vertical ground reaction; the ZMP exists only while it is
+positive (``zmp`` returns ``nan`` otherwise).
+
+Both numerator and denominator are affine in the accelerations at a given state:
+``num = a + b . qdd``, ``den = c + d . qdd`` (:func:`zmp_affine`), which is what makes
+the tip-over filter (:mod:`design.zmp_filter`) a QP.
+
+The footprint: ``vehicle.footprint = [x_rear, x_front]`` is given in the vehicle frame,
+which coincides with the world frame at rest (CG at the world origin). The contact
+patches sit on the ground and do not move with the suspension's deflection (the body
+moves on its springs, the tyres stay put), so the footprint in the world frame is the
+same interval: :func:`footprint_world`.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+import linmodel
+
+__all__ = ["ZmpFunctions", "zmp", "zmp_affine", "zmp_functions", "footprint_world", "ground_height"]
+
+
+@dataclass(frozen=True)
+class ZmpFunctions:
+    """The CasADi functions of one Dynamics' zero-moment point (built once, cached).
+
+    Attributes
+    ----------
+    zmp_fn : ``(q, qd, qdd, F3) -> (x_zmp, num, den)``; ``F3 = [F_x, F_y, M_z]`` on the robot at
+        the tip (world frame). ``x_zmp = num / den`` [m, world x on the ground line].
+    affine_fn : ``(q, qd, F3) -> (a, b, c, d)`` with ``num = a + b qdd`` [N m] and
+        ``den = c + d qdd`` [N]; ``b``, ``d`` are 1 x nq rows.
+    y_ground : the ground line's world y [m] (``-vehicle.cg_height``).
+    """
+
+    zmp_fn: ca.Function
+    affine_fn: ca.Function
+    y_ground: float
+
+
+_CACHE: "weakref.WeakKeyDictionary[linmodel.Dynamics, ZmpFunctions]" = weakref.WeakKeyDictionary()
+
+
+def ground_height(robot: linmodel.Robot) -> float:
+    """World y of the ground line [m]: ``-vehicle.cg_height``."""
+    return -float(robot.vehicle.cg_height)
+
+
+def footprint_world(robot: linmodel.Robot) -> tuple[float, float]:
+    """The footprint ``[x_rear, x_front]`` in the world frame [m] (contact patches fixed on the ground)."""
+    rear, front = robot.vehicle.footprint
+    return float(rear), float(front)
+
+
+def _build(dyn: linmodel.Dynamics) -> ZmpFunctions:
+    q, qd = dyn.q, dyn.qd
+    nq = dyn.nq
+    qdd = ca.SX.sym("qdd", nq)
+    F = ca.SX.sym("F", 3)
+    g = dyn.robot.world.gravity
+    yg = ground_height(dyn.robot)
+    num = 0
+    den = 0
+    for b in dyn.bodies:
+        r = b.com
+        v = ca.jtimes(r, q, qd)
+        acc = ca.jtimes(r, q, qdd) + ca.jtimes(v, q, qd)
+        w = ca.jtimes(b.angle, q, qd)
+        alpha = ca.jtimes(b.angle, q, qdd) + ca.jtimes(w, q, qd)
+        num += b.mass * (acc[1] + g) * r[0] - b.mass * (r[1] - yg) * acc[0] + b.inertia * alpha
+        den += b.mass * (acc[1] + g)
+    tip = dyn.tip_fn(q)
+    num += -tip[0] * F[1] + (tip[1] - yg) * F[0] - F[2]
+    den += -F[1]
+    x = num / den
+    zmp_fn = ca.Function("zmp", [q, qd, qdd, F], [x, num, den], ["q", "qd", "qdd", "F"], ["x", "num", "den"])
+    bn = ca.jacobian(num, qdd)
+    bd = ca.jacobian(den, qdd)
+    zero = ca.SX.zeros(nq)
+    an = ca.substitute(num, qdd, zero)
+    ad = ca.substitute(den, qdd, zero)
+    affine_fn = ca.Function("zmp_affine", [q, qd, F], [an, bn, ad, bd], ["q", "qd", "F"], ["a", "b", "c", "d"])
+    return ZmpFunctions(zmp_fn, affine_fn, yg)
+
+
+def zmp_functions(dynamics: linmodel.Dynamics) -> ZmpFunctions:
+    """The ZMP's CasADi functions for ``dynamics``, built on first use and cached per Dynamics."""
+    fns = _CACHE.get(dynamics)
+    if fns is None:
+        fns = _CACHE[dynamics] = _build(dynamics)
+    return fns
+
+
+def tip_force3(tip_force: Sequence[float] | None) -> np.ndarray:
+    """``tip_force`` (None, ``[F_x, F_y]`` or ``[F_x, F_y, M_z]``, on the robot) as a length-3 array."""
+    F = np.zeros(3)
+    if tip_force is not None:
+        f = np.asarray(tip_force, dtype=float).ravel()
+        if f.size not in (2, 3):
+            raise ValueError(f"tip_force must be [F_x, F_y] or [F_x, F_y, M_z] (got {f.size} entries)")
+        F[: f.size] = f
+    return F
+
+
+def zmp(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
+        tip_force: Sequence[float] | None = None) -> float:
+    """World x of the zero-moment point on the ground line ``y = -vehicle.cg_height`` (Eq. 20).
+
+    Parameters
+    ----------
+    dynamics : from :func:`linmodel.derive`.
+    q, qd, qdd : coordinates, velocities and accelerations of all nq coordinates (vehicle and joints).
+    tip_force : force acting *on* the robot at the tip, world frame, ``[F_x, F_y]`` [N] or
+        ``[F_x, F_y, M_z]`` [N, N, N m]; None for none.
+
+    Returns
+    -------
+    x_zmp [m]; ``nan`` when the vertical ground reaction (the denominator) is not positive
+    (the vehicle would lift off: no zero-moment point exists).
+    """
+    fns = zmp_functions(dynamics)
+    x, _, den = fns.zmp_fn(q, qd, qdd, tip_force3(tip_force))
+    return float(x) if float(den) > 0 else float("nan")
+
+
+def zmp_affine(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float],
+               tip_force: Sequence[float] | None = None) -> tuple[float, np.ndarray, float, np.ndarray]:
+    """The ZMP's numerator and denominator as affine functions of qdd at a state (Eq. 20).
+
+    Returns ``(a, b, c, d)`` with ``num = a + b @ qdd`` [N m], ``den = c + d @ qdd`` [N]
+    (``b``, ``d`` of length nq), so ``x_zmp = num / den``.
+    """
+    a, b, c, d = zmp_functions(dynamics).affine_fn(q, qd, tip_force3(tip_force))
+    return float(a), b.full().ravel(), float(c), d.full().ravel()
