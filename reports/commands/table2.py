@@ -1,0 +1,76 @@
+"""ddc table2: the paper's Table 2 (base oscillation, with and without DDC) by nonlinear simulation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from .. import paper
+from ..cli import add_robot_argument, load_robot_arg
+
+NAME = "table2"
+HELP = "Table 2 by nonlinear simulation: end-effector amplitude under base oscillation, with/without DDC (mm)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_robot_argument(p)
+    p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
+                   help="scenario TOML with a [table2] table (amplitudes, centre of rotation, pose, ...)")
+    p.add_argument("--json", action="store_true",
+                   help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper"}], "scenario"} (mm)')
+
+
+def paper_row(frequency_hz: float) -> dict[str, Any]:
+    """The paper's Table 2 values at ``frequency_hz`` (None where it has none, or "sensor resolution")."""
+    for row in paper.TABLE2:
+        if abs(row["frequency_hz"] - frequency_hz) < 1e-9:
+            return {"without_ddc": dict(row["without_ddc"]), "with_ddc": dict(row["with_ddc"])}
+    empty = {"x_mm": None, "y_mm": None}
+    return {"without_ddc": dict(empty), "with_ddc": dict(empty)}
+
+
+def table2_json(result) -> dict[str, Any]:
+    """The issue's JSON: rows in mm with the paper's values beside ours, and the scenario."""
+    data = result.to_dict()
+    for row in data["rows"]:
+        row["paper"] = paper_row(row["frequency_hz"])
+    return data
+
+
+def run(args: argparse.Namespace) -> int:
+    from design.table2 import Table2Scenario, load_scenario, run_table2
+
+    robot = load_robot_arg(args.robot)
+    scenario = load_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
+    result = run_table2(robot, scenario)
+    if args.json:
+        json.dump(table2_json(result), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        return 0
+    _print(result)
+    return 0
+
+
+def _fmt(v: float | None) -> str:
+    return "*" if v is None else f"{v:.3g}"
+
+
+def _print(result) -> None:
+    sc = result.scenario
+    print(f"Table 2: roll {sc.roll_deg:g} deg, pitch {sc.pitch_deg:g} deg, payload {sc.payload_kg:g} kg; "
+          f"end-effector error amplitude [mm] ({sc.error_frame} frame)")
+    print(f"{'f [Hz]':>7} | {'without DDC x':>13} {'y':>7} | {'with DDC x':>10} {'y':>7} | {'ratio':>6} | "
+          f"{'paper w/o x':>11} {'y':>5} | {'paper DDC x':>11} {'y':>5} | {'max |tau| DDC [N m]':>20} {'sat':>5}")
+    for row in result.rows:
+        p = paper_row(row.frequency_hz)
+        a, b = row.without_ddc, row.with_ddc
+        taus = "/".join(f"{t:.0f}" for t in b.max_torque)
+        print(f"{row.frequency_hz:>7g} | {1e3 * a.x:>13.3g} {1e3 * a.y:>7.3g} | {1e3 * b.x:>10.3g} {1e3 * b.y:>7.3g} | "
+              f"{row.reduction:>6.3g} | {_fmt(p['without_ddc']['x_mm']):>11} {_fmt(p['without_ddc']['y_mm']):>5} | "
+              f"{_fmt(p['with_ddc']['x_mm']):>11} {_fmt(p['with_ddc']['y_mm']):>5} | {taus:>20} "
+              f"{100 * b.saturated_fraction:>4.0f}%")
+    print("paper '*': down to simulated sensor resolution. sat: control steps with a joint at its torque limit.")
+    print(f"reading: {result.notes['reading']}.")
