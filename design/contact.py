@@ -394,10 +394,13 @@ def state_normals_world(state: ContactState, theta: float, alpha: float,
 
 
 def detect_contacts(pose: Pose, geom: InsertionGeometry, tol: float = 1e-7,
-                    lookahead: float = 0.0, max_penetration: float = 5e-3) -> list[GeometricContact]:
+                    lookahead: float = 0.0, max_penetration: float | None = None) -> list[GeometricContact]:
     """Touching (``|gap| <= tol``) or nearly touching (``gap <= lookahead``) pairs at
     the world ``pose``: each object end corner against each site face, each mouth
-    edge against each object face, both within the face's extent (+ ``tol``)."""
+    edge against each object face, both within the face's extent (+ ``tol``).
+    Pairs penetrating by more than ``max_penetration`` (default ``tol``) are not
+    contacts (a vertex behind a face's line beyond its end)."""
+    max_penetration = tol if max_penetration is None else max_penetration
     rel = relative_pose(pose, geom.site)
     R, p = _rot(rel.theta), np.array([rel.x, rel.y])
     out: list[GeometricContact] = []
@@ -663,6 +666,7 @@ class _Hyp:
     point: np.ndarray | None = None
     contacts: tuple = ()
     admissible: tuple = ()
+    geo: float = 0.0
 
 
 def _edges(n: np.ndarray, half: float) -> list[np.ndarray]:
@@ -718,8 +722,10 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     pose_sigma : standard deviations of the believed pose's error relative to the
         site (x, y in m along the site axes; theta in rad).
     gate : a wrench whose smallest chi-square misfit over every state and feature
-        pairing (regardless of the pose) exceeds ``gate`` raises
-        :class:`InfeasibleWrenchError` (30: p ~ 1e-6 for 3 dof).
+        pairing plausible at the believed pose (geometric chi-square <= ``gate``;
+        "no contact" always is) exceeds ``gate`` raises :class:`InfeasibleWrenchError`
+        (30: p ~ 1e-6 for 3 dof).  Not every pose is restrictive: a wedged object's
+        two friction cones on opposite sides produce almost any wrench.
     scan : grid points along a face for two-point states' admissible sets.
     geometry_tol : standard deviation (m) of the geometric model itself (edges,
         widths), added to every geometric mismatch's variance.
@@ -893,18 +899,22 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
 
     # Scan two-point hypotheses where it can matter: plausible ones, or when nothing fits yet.
     single_best = min(h.cost for h in hyps if h.state.points < 2)
-    nothing_fits = min(h.resid for h in hyps) > gate
+    for h in hyps:
+        h.geo = h.cost - (h.resid if h.state.points < 2 else 0.0)
+    plausible = [h for h in hyps if h.geo <= gate]
+    nothing_fits = min(h.resid for h in plausible) > gate
     for hyp, c1, c2 in two:
-        if nothing_fits or hyp.cost < single_best + 40.0:
+        if (nothing_fits and hyp.geo <= gate) or hyp.cost < single_best + 40.0:
             scan_two(hyp, c1, c2)
         hyp.cost += hyp.resid
 
-    best_fit = min(h.resid for h in hyps)
+    best_fit = min(h.resid for h in plausible)
     if best_fit > gate:
         raise InfeasibleWrenchError(
-            f"wrench (F_x, F_y, M) = ({w[0]:.4g} N, {w[1]:.4g} N, {w[2]:.4g} N m) lies outside every contact "
-            f"state's friction cones (mu = {mu:g}): smallest chi-square misfit {best_fit:.3g} > gate {gate:g}; "
-            "check the sensor's sign convention (force on the object by the environment) and weight compensation")
+            f"wrench (F_x, F_y, M) = ({w[0]:.4g} N, {w[1]:.4g} N, {w[2]:.4g} N m) lies outside the friction cones "
+            f"(mu = {mu:g}) of every contact state plausible at the believed pose ({pose.x:.4g} m, {pose.y:.4g} m, "
+            f"{pose.theta:.4g} rad): smallest chi-square misfit {best_fit:.3g} > gate {gate:g}; check the sensor's "
+            "sign convention (force on the object by the environment), weight compensation and the pose")
     costs = np.array([h.cost for h in hyps])
     post = np.exp(-0.5 * (costs - costs.min()))
     post /= post.sum()

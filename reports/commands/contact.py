@@ -1,0 +1,77 @@
+"""ddc contact: Fig. 11 (contact-location error against F/T-sensor noise) and the insertion study."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from design.contact import paper_geometry
+from design.contact_montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
+from design.insertion_planner import insertion_study
+
+from ..cli import InputError
+
+NAME = "contact"
+HELP = ("contact-state estimation (Eqs. 21-25): Fig. 11 Monte Carlo of the contact-location error "
+        "against sensor noise, and the success rate of quasi-static insertion")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--trials", type=int, default=1000, help="Monte Carlo trials per noise level (default 1000)")
+    p.add_argument("--seed", type=int, default=11, help="seed of the numpy Generator (default 11)")
+    p.add_argument("--runs", type=int, default=20, help="insertion runs from random offsets/tilts (default 20; 0 skips)")
+    p.add_argument("--noise", type=float, nargs="+", metavar="N", default=list(DEFAULT_NOISE_LEVELS),
+                   help="force-noise standard deviations, N (default 0 0.05 0.1 0.2 0.5 1)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.trials < 1:
+        raise InputError(f"--trials must be >= 1 (got {args.trials})")
+    if args.runs < 0:
+        raise InputError(f"--runs must be >= 0 (got {args.runs})")
+    if any(not math.isfinite(s) or s < 0 for s in args.noise):
+        raise InputError(f"--noise values must be finite and >= 0 (got {args.noise})")
+    geom = paper_geometry()
+    st = location_error_study(geom, args.noise, trials=args.trials, seed=args.seed)
+    out = {
+        "noise_n": st.noise_n,
+        "rms_error_m": st.rms_error_m,
+        "trials_per_level": st.trials_per_level,
+        "state_accuracy": st.state_accuracy,
+        "details": {
+            "moment_noise_length_m": st.moment_length_m,
+            "pose_sigma": {"x_m": st.pose_sigma[0], "y_m": st.pose_sigma[1], "theta_rad": st.pose_sigma[2]},
+            "rms_error_by_state_m": st.rms_by_state_m,
+            "state_accuracy_by_state": st.accuracy_by_state,
+            "median_confidence": st.median_confidence,
+            "seed": st.seed,
+            "geometry": {"object_width_m": geom.obj.width, "object_length_m": geom.obj.length,
+                         "site_width_m": geom.site.width, "site_depth_m": geom.site.depth,
+                         "site_slant_rad": geom.site.slant, "mu": geom.mu},
+        },
+    }
+    if args.runs:
+        ins = insertion_study(geom, runs=args.runs, seed=args.seed)
+        blind = insertion_study(geom, runs=args.runs, seed=args.seed, planner="blind")
+        out["insertion"] = {p.planner: {"success_rate": p.success_rate, "runs": p.runs,
+                                        "peak_force_max_n": p.peak_force_max,
+                                        "peak_force_median_n": p.peak_force_median,
+                                        "mean_steps": p.mean_steps}
+                            for p in (ins, blind)}
+    if args.json:
+        json.dump(out, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(f"Fig. 11: contact-location RMS error vs F/T noise ({st.trials_per_level} trials per level, "
+          f"moment noise = force noise x {st.moment_length_m:g} m)")
+    print(f"{'noise N':>8} {'RMS mm':>8} {'state ok':>9}")
+    for s, e, a in zip(st.noise_n, st.rms_error_m, st.state_accuracy):
+        print(f"{s:8.3g} {1e3 * e:8.3f} {a:9.3f}")
+    if args.runs:
+        for name, v in out["insertion"].items():
+            print(f"insertion ({name}): success {v['success_rate']:.0%} of {v['runs']} runs, "
+                  f"peak contact force max {v['peak_force_max_n']:.3g} N, median {v['peak_force_median_n']:.3g} N")
+    return 0
