@@ -101,6 +101,8 @@ class ZmpFilterSettings:
     tol : constraint tolerance of the result, in the rows' scaled units (m for the ZMP rows,
         fraction of the limit for torque and acceleration rows).
     backend : ``"auto"`` (compiled C if gcc works, else CasADi), ``"c"`` or ``"casadi"``.
+    skip_admissible : return an admissible command without calling OSQP (False: solve every step,
+        for benchmarks).
     mode : ``"predicted"`` (the true ZMP ``horizon_s`` ahead) or ``"demand"`` (Eq. 20 with the
         vehicle's accelerations as given); see the module docstring.
     horizon_s : prediction horizon of the ``"predicted"`` mode [s] (default two 1 kHz periods).
@@ -113,6 +115,7 @@ class ZmpFilterSettings:
     min_normal_fraction: float = 0.05
     tol: float = 1e-6
     backend: str = "auto"
+    skip_admissible: bool = True
     mode: str = "predicted"
     horizon_s: float = 0.002
 
@@ -364,7 +367,7 @@ class ZmpFilter:
 
     # -- OSQP ----------------------------------------------------------------------------
     def _osqp_settings(self) -> dict:
-        return dict(verbose=False, warm_starting=True, polishing=True, eps_abs=1e-7, eps_rel=1e-7,
+        return dict(verbose=False, warm_starting=True, polishing=True, eps_abs=1e-5, eps_rel=1e-5,
                     polish_refine_iter=5, max_iter=2000, check_termination=5)
 
     def _setup_osqp(self) -> None:
@@ -458,36 +461,54 @@ class ZmpFilter:
             F = self._F0 if tip_force is None else tip_force3(tip_force)
             av = self._F0 if vehicle_accel is None else vehicle_accel
             out = self._evaluate(q, qd, F, av, a_cmd)
+            if not np.all(np.isfinite(self._data.inp)):
+                raise ValueError("state, command, tip force or vehicle_accel is not finite")
+            a_cmd = self._in_a.copy()
             sl = self._sl
             tol = self.settings.tol
-            if out[sl["viol"]][0] <= 0.1 * tol:
-                return FilterResult(np.array(a_cmd, dtype=float), out[sl["tau"]].copy(),
+            if out[sl["viol"]][0] <= 0.1 * tol and self.settings.skip_admissible:
+                return FilterResult(a_cmd, out[sl["tau"]].copy(),
                                     float(out[sl["zmp"]][0]), False, True, float(out[sl["viol"]][0]), "pass")
-            qp = self._qp
-            qp.update(q=self._neg_w * self._in_a, l=out[sl["l"]], u=out[sl["u"]], Ax=out[sl["A"]])
-            old = sys.stdout
-            sys.stdout = _NULL
-            try:
-                res = qp.solve(raise_error=False)
-            finally:
-                sys.stdout = old
-            a = res.x
+            a, status_val = self._solve(out)
             status = "solved"
-            if res.info.status_val not in (1, 2) or not np.all(np.isfinite(a)):   # solved / solved inaccurate
-                a = self._solve_relaxed(out, self._in_a.copy())
+            if status_val not in (1, 2) or not np.all(np.isfinite(a)):   # solved / solved inaccurate
+                a = self._solve_relaxed(out, a_cmd)
                 status = "infeasible"
-            else:
-                a = a.copy()
             out = self._evaluate(q, qd, F, av, a)
             viol = float(out[sl["viol"]][0])
             feasible = viol <= tol
             if status == "solved" and not feasible:
                 status = "inaccurate"
-            return FilterResult(a, out[sl["tau"]].copy(), float(out[sl["zmp"]][0]), True, feasible, viol, status)
+            active = bool(np.any(np.abs(a - a_cmd) > tol * self.accel_limit)) if status == "solved" else True
+            return FilterResult(a, out[sl["tau"]].copy(), float(out[sl["zmp"]][0]), active, feasible, viol, status)
         except Exception as exc:  # never raise inside the loop
             return self._fallback(a_cmd, exc)
 
     _F0 = np.zeros(3)
+
+    def _solve(self, out: np.ndarray) -> tuple[np.ndarray, int]:
+        """Update OSQP's data in place and solve (warm-started from the previous solution).
+
+        OSQP 1.x's Python ``update``/``solve`` wrappers cost ~20 us per call in bookkeeping (constant
+        look-ups, a results namespace, a derivative cache); the compiled solver object they wrap is
+        called directly when it is there, the public API otherwise.
+        """
+        sl = self._sl
+        q = self._neg_w * self._in_a
+        old = sys.stdout
+        sys.stdout = _NULL
+        try:
+            solver = getattr(self._qp, "_solver", None)
+            if solver is not None and hasattr(solver, "update_data_vec"):
+                solver.update_data_vec(q=q, l=out[sl["l"]], u=out[sl["u"]])
+                solver.update_data_mat(P_x=None, P_i=None, A_x=out[sl["A"]], A_i=None)
+                solver.solve()
+                return np.array(solver.solution.x), int(solver.info.status_val)
+            self._qp.update(q=q, l=out[sl["l"]], u=out[sl["u"]], Ax=out[sl["A"]])
+            res = self._qp.solve(raise_error=False)
+            return np.array(res.x), int(res.info.status_val)
+        finally:
+            sys.stdout = old
 
     def _fallback(self, a_cmd, exc: Exception) -> FilterResult:
         try:
