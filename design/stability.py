@@ -1,0 +1,356 @@
+"""Stability certificates (paper Eqs. 17-19 and beyond): :func:`certify`.
+
+Three parts, each a list of named :class:`Check` results (where it was evaluated, its
+numbers, a verdict and a signed margin: > 0 passed by that much, < 0 failed by that much):
+
+``paper``
+    The paper's argument for PD + gravity compensation + exact DDC with prescribed base
+    motion (:mod:`design.stability_lyapunov`): premises over the grid, and ``V`` of Eq. 17
+    along nonlinear simulations (non-increasing, Eq. 18's energy balance, LaSalle's
+    convergence).
+``sampled``
+    The loop actually used, PID with integral action sampled at
+    ``controller.sample_rate_hz`` (:mod:`design.stability_linear`, prescribed base motion):
+    eigenvalues ``|z| < 1`` at every grid point, a Lyapunov matrix ``P > 0`` from
+    ``control.dlyap`` at every grid point, gain and phase margins per joint loop (at the
+    vertices and the nominal pose), and a robust certificate: one quadratic Lyapunov
+    function for all vertices (:mod:`design.stability_lmi`), checked a posteriori on the
+    whole grid. Frozen-parameter stability (the eigenvalues) is what the exit status
+    requires by default; the common Lyapunov function (stability under arbitrarily fast
+    pose and payload changes) is reported, and required with ``require_robust=True``.
+``coupled``
+    The free compliant vehicle with the sensors and DDC in the loop: eigenvalues and
+    ``dlyap`` at every grid point, and the DDC self-loop gain (:func:`ddc_loop_gain`).
+
+``Certificate.to_dict()`` is self-contained (robot, grid, options, package version).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import control as ct
+import numpy as np
+
+import linmodel
+
+from .stability_grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
+                             certification_grid, evaluate_grid)
+from .stability_linear import (LoopOptions, SampledLoop, broken_loop, coupled_loop, ddc_loop_gain,
+                               prescribed_loop)
+from .stability_lmi import LMIResult, check_common_lyapunov, robust_lmi
+from .stability_lyapunov import check_premises, lyapunov_runs
+
+__all__ = ["Check", "Certificate", "certify", "SCOPES", "dlyap_certificates", "joint_margins", "loop_margins",
+           "SKEW_TOL", "BALANCE_TOL", "CONVERGENCE_RATIO"]
+
+SCOPES = ("paper", "sampled", "coupled")
+#: Tolerances of the numeric checks (relative).
+SKEW_TOL = 1e-9
+BALANCE_TOL = 1e-6
+INCREASE_TOL = 1e-8
+CONVERGENCE_RATIO = 1e-4
+LYAP_RESIDUAL_TOL = 1e-6
+
+
+@dataclass
+class Check:
+    """One check: ``margin > 0`` passed by that much (units in ``numbers['margin_unit']``)."""
+
+    name: str
+    part: str
+    where: str
+    verdict: str
+    margin: float
+    numbers: dict[str, Any] = field(default_factory=dict)
+    required: bool = True
+    note: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return self.verdict == "pass"
+
+
+def _check(name, part, where, ok, margin, numbers, required=True, note="") -> Check:
+    return Check(name, part, where, "pass" if ok else "fail", float(margin), numbers, required, note)
+
+
+@dataclass
+class Certificate:
+    """The outcome of :func:`certify`."""
+
+    robot: linmodel.Robot
+    grid: CertificationGrid
+    scope: tuple[str, ...]
+    options: dict
+    checks: list[Check]
+    seconds: float
+    extras: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def passed(self) -> bool:
+        """True when every required check passed."""
+        return all(c.passed for c in self.checks if c.required)
+
+    def failed(self) -> list[Check]:
+        return [c for c in self.checks if c.required and not c.passed]
+
+    def to_dict(self) -> dict:
+        """JSON-ready, self-contained (robot TOML, grid, options, version)."""
+        return {
+            "certificate": "mobile-ddc stability", "version": linmodel.__version__,
+            "verdict": "certified" if self.passed else "not certified",
+            "passed": self.passed, "scope": list(self.scope),
+            "failed_checks": [c.name for c in self.failed()],
+            "robot": {"name": self.robot.name, "toml": linmodel.robot_to_toml(self.robot)},
+            "grid": self.grid.describe(), "options": self.options, "seconds": round(self.seconds, 3),
+            "checks": [_jsonable(asdict(c)) for c in self.checks],
+        }
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _point(grid: CertificationGrid, k: int) -> dict:
+    return {"index": int(k), "joints_deg": np.round(np.rad2deg(grid.joints[k]), 4).tolist(),
+            "payload_kg": float(grid.masses[k])}
+
+
+def dlyap_certificates(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per loop: ``P`` from ``control.dlyap(A.T, I)`` (python-control solves
+    ``A X A^T - X + Q = 0``; the certificate ``A^T P A - P = -I`` needs ``A.T``), its
+    smallest eigenvalue normalised by the largest, and the relative residual."""
+    N, n, _ = A.shape
+    I = np.eye(n)
+    lam, res = np.zeros(N), np.zeros(N)
+    for k in range(N):
+        P = ct.dlyap(A[k].T, I)
+        P = 0.5 * (P + P.T)
+        w = np.linalg.eigvalsh(P)
+        lam[k] = w[0] / max(abs(w[-1]), 1e-300)
+        res[k] = np.abs(A[k].T @ P @ A[k] - P + I).max() / max(np.abs(P).max(), 1.0)
+    return lam, res
+
+
+def loop_margins(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, Ts: float,
+                 points: int = 4000) -> dict:
+    """Gain and phase margins of a discrete SISO loop ``L(z)`` (negative feedback) from its
+    frequency response on ``points`` log-spaced frequencies up to Nyquist.
+
+    ``control.stability_margins`` returned inconsistent numbers here for loops with
+    poles at ``z = 1`` (the PID's integrator on a double integrator), so the crossings are
+    found directly: phase crossovers where ``Im L`` changes sign with ``Re L < 0`` (gain
+    margin ``1 / |L|``: the upper one from crossings with ``|L| < 1``, the lower one from
+    those with ``|L| > 1``), gain crossovers where ``|L|`` crosses 1 (phase margin
+    ``180 deg + angle L``, the smallest in magnitude).
+    """
+    w = np.logspace(np.log10(1e-3), np.log10(np.pi / Ts * 0.999), points)
+    z = np.exp(1j * w * Ts)
+    n = A.shape[0]
+    X = np.linalg.solve(z[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (z.size,) + B.shape))
+    L = (C @ X)[:, 0, 0] + D.item()
+    re, im, mag = L.real, L.imag, np.abs(L)
+    upper, lower, wpc = np.inf, 0.0, None
+    for k in np.flatnonzero(np.sign(im[:-1]) != np.sign(im[1:])):
+        f = im[k] / (im[k] - im[k + 1])
+        r = re[k] + f * (re[k + 1] - re[k])
+        if r < 0:
+            g = 1.0 / abs(r)
+            if g > 1 and g < upper:
+                upper, wpc = g, float(w[k])
+            elif g <= 1:
+                lower = max(lower, g)
+    pm, wgc = np.inf, None
+    for k in np.flatnonzero(np.sign(mag[:-1] - 1) != np.sign(mag[1:] - 1)):
+        ph = np.degrees(np.angle(-L[k]))          # 180 + angle(L), wrapped to (-180, 180]
+        if abs(ph) < abs(pm):
+            pm, wgc = float(ph), float(w[k])
+    return {"gain_margin": float(upper), "gain_margin_db": float(20 * np.log10(upper)),
+            "lower_gain_margin": float(lower), "phase_margin_deg": float(pm),
+            "phase_crossover_rad_s": wpc, "gain_crossover_rad_s": wgc}
+
+
+def joint_margins(loop: SampledLoop, points: Sequence[int]) -> list[dict]:
+    """Gain (ratio and dB) and phase [deg] margins per joint loop at grid ``points``, one
+    SISO loop at a time with the others closed (:func:`loop_margins`)."""
+    n = loop.Bd.shape[2]
+    out = []
+    for k in points:
+        for j in range(n):
+            A, B, C, D = broken_loop(loop, int(k), j)
+            out.append({"point": int(k), "joint": j + 1, **loop_margins(A, B, C, D, loop.Ts)})
+    return out
+
+
+def _eig_check(name: str, part: str, A: np.ndarray, grid: CertificationGrid, Ts: float,
+               extras: dict, key: str) -> Check:
+    ev = np.linalg.eigvals(A)
+    rho = np.abs(ev).max(axis=1)
+    extras[key] = ev
+    k = int(rho.argmax())
+    worst = float(rho[k])
+    sigma = float(-np.log(worst) / Ts) if worst > 0 else float("inf")
+    return _check(name, part, f"all {grid.size} grid points (worst at point {k})", worst < 1.0,
+                  1.0 - worst,
+                  {"max_abs_z": worst, "min_abs_z_worst_point": float(np.abs(ev[k]).min()),
+                   "slowest_decay_rate_1_per_s": sigma, "unstable_points": int((rho >= 1).sum()),
+                   "states": int(A.shape[1]), "worst_point": _point(grid, k),
+                   "margin_unit": "1 - max|z|"})
+
+
+def _lyap_check(name: str, part: str, A: np.ndarray, grid: CertificationGrid) -> Check:
+    lam, res = dlyap_certificates(A)
+    k = int(lam.argmin())
+    ok = bool(lam.min() > 0 and res.max() < LYAP_RESIDUAL_TOL)
+    return _check(name, part, f"all {grid.size} grid points (worst at point {k})", ok, float(lam.min()),
+                  {"min_eig_ratio": float(lam.min()), "max_residual": float(res.max()),
+                   "worst_point": _point(grid, k), "margin_unit": "lambda_min(P)/lambda_max(P)"},
+                  note="P solves A^T P A - P = -I (control.dlyap(A.T, I))")
+
+
+def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
+            payload_range: Sequence[float] | None = None,
+            pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
+            options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
+            require_robust: bool = False, lmi_points: str = "vertices") -> Certificate:
+    """Certify the stability of ``robot``'s joint controller over a pose x payload box.
+
+    Parameters
+    ----------
+    robot : the robot (gains, sensors, sample rate from its file).
+    n_per_axis : grid points per joint axis and on the payload axis.
+    payload_range : (min, max) [kg]; default ``(0, robot.payload.mass)``.
+    pose_halfwidth : box half-width about the nominal pose [rad].
+    scope : which parts to run (:data:`SCOPES`).
+    options : the loop variant (gain overrides, DDC model payload, sensors).
+    seed : seeds the random initial errors and velocities.
+    simulations : number of nonlinear Lyapunov simulations.
+    require_robust : make the common-Lyapunov (LMI) check count for the verdict.
+    """
+    t0 = time.perf_counter()
+    bad = [s for s in scope if s not in SCOPES]
+    if bad:
+        raise ValueError(f"scope entries must be among {SCOPES} (got {bad})")
+    rng = np.random.default_rng(seed)
+    grid = certification_grid(robot, n_per_axis, payload_range, pose_halfwidth)
+    data = evaluate_grid(robot, grid)
+    checks: list[Check] = []
+    extras: dict = {"grid_data": data}
+    kp = np.asarray(options.kp if options.kp is not None else robot.controller.kp, float)
+    kd = np.asarray(options.kd if options.kd is not None else robot.controller.kd, float)
+    lo, hi = grid.payload_range
+    m = robot.payload.mass
+    checks.append(_check("operating_point_covered", "set", "robot file", lo <= m <= hi,
+                         min(m - lo, hi - m),
+                         {"payload_kg": m, "payload_range_kg": [lo, hi], "margin_unit": "kg"},
+                         note="the robot's own payload must lie in the certified payload range"))
+
+    if "paper" in scope:
+        pr = check_premises(robot, data, rng, kp=kp, kd=kd)
+        w = f"all {grid.size} grid points"
+        checks.append(_check("kp_positive_definite", "paper", "K_P", pr.kp_symmetric and pr.kp_min_eig > 0,
+                             pr.kp_min_eig, {"min_eig": pr.kp_min_eig, "symmetric": pr.kp_symmetric,
+                                             "margin_unit": "N m/rad"}))
+        checks.append(_check("kd_positive_definite", "paper", "K_D", pr.kd_symmetric and pr.kd_min_eig > 0,
+                             pr.kd_min_eig, {"min_eig": pr.kd_min_eig, "symmetric": pr.kd_symmetric,
+                                             "margin_unit": "N m s/rad"},
+                             note="Eq. 18 needs K_D > 0 for Vdot = -e_dot^T K_D e_dot <= 0"))
+        checks.append(_check("inertia_positive_definite", "paper", w, pr.hm_min_eig > 0, pr.hm_min_eig,
+                             {"min_eig_kgm2": pr.hm_min_eig, "max_eig_kgm2": pr.hm_max_eig,
+                              "min_at": _point(grid, pr.hm_argmin), "max_at": _point(grid, pr.hm_argmax),
+                              "margin_unit": "kg m^2"}))
+        checks.append(_check("skew_symmetry", "paper", w + " at random joint and vehicle velocities",
+                             pr.skew_residual < SKEW_TOL, SKEW_TOL - pr.skew_residual,
+                             {"relative_residual": pr.skew_residual, "tolerance": SKEW_TOL,
+                              "max_abs_Hdot_M": pr.skew_scale, "margin_unit": "relative"},
+                             note="Hdot_M - 2 h_M with h_M = C[3:, 3:](q, qd), full qd"))
+        runs = lyapunov_runs(robot, grid, rng, count=simulations, kp=kp, kd=kd)
+        extras["lyapunov_runs"] = runs
+        where = f"{len(runs)} nonlinear simulations, base oscillating 0.5 Hz, 11 deg roll"
+        inc = max(r.max_increase for r in runs)
+        bal = max(r.balance_error for r in runs)
+        ratio = max(r.final_ratio for r in runs)
+        div = [i for i, r in enumerate(runs) if r.diverged]
+        sims = [{"payload_kg": r.payload, "theta_d_deg": np.rad2deg(r.theta_d).round(3).tolist(),
+                 "e0_deg": np.rad2deg(r.e0).round(3).tolist(), "duration_s": float(r.t[-1]),
+                 "max_increase": r.max_increase, "balance_error": r.balance_error,
+                 "final_ratio": r.final_ratio, "final_error_rad": r.final_error,
+                 "diverged": r.diverged, "message": r.message} for r in runs]
+        checks.append(_check("lyapunov_nonincreasing", "paper", where, not div and inc <= INCREASE_TOL,
+                             INCREASE_TOL - inc, {"max_relative_increase": inc, "tolerance": INCREASE_TOL,
+                                                  "simulations": sims, "margin_unit": "relative to V(0)"}))
+        checks.append(_check("energy_balance", "paper", where, not div and bal <= BALANCE_TOL,
+                             BALANCE_TOL - bal, {"max_relative_error": bal, "tolerance": BALANCE_TOL,
+                                                 "margin_unit": "relative to V(0)"},
+                             note="V(t) - V(0) = -int e_dot^T K_D e_dot dt (Eq. 18 integrated)"))
+        checks.append(_check("lasalle_convergence", "paper", where, not div and ratio <= CONVERGENCE_RATIO,
+                             CONVERGENCE_RATIO - ratio,
+                             {"max_final_ratio": ratio, "threshold": CONVERGENCE_RATIO,
+                              "max_final_error_rad": max(r.final_error for r in runs),
+                              "margin_unit": "V(T)/V(0) below the threshold"}))
+
+    if "sampled" in scope:
+        loop = prescribed_loop(robot, data, options)
+        A = loop.A
+        extras["sampled_A"] = A
+        checks.append(_eig_check("sampled_eigenvalues", "sampled", A, grid, loop.Ts, extras, "sampled_eigs"))
+        checks.append(_lyap_check("sampled_lyapunov_matrix", "sampled", A, grid))
+        near = np.flatnonzero(grid.nominal_mask())
+        pts = np.array([near[grid.masses[near] == m][0] for m in grid.payloads])
+        mg = joint_margins(loop, pts)
+        gm_db = min(x["gain_margin_db"] for x in mg)
+        pm = min(x["phase_margin_deg"] for x in mg)
+        checks.append(_check("joint_margins", "sampled",
+                             f"{len(pts)} points (nominal pose, every payload), each joint loop",
+                             gm_db > 0 and pm > 0, min(gm_db, pm),
+                             {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
+                              "min_phase_margin_deg": pm, "loops": mg,
+                              "margin_unit": "min(dB, deg) above 0"}))
+        vidx = np.flatnonzero(grid.vertex_mask())
+        centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
+        lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
+        extras["lmi"] = lmi
+        nums = {"status": lmi.status, "solver": lmi.solver, "lmi_margin_1_per_s": lmi.margin,
+                "vertices": lmi.vertices, "reason": lmi.reason, "margin_unit": "1/s (scaled coordinates)"}
+        ok = lmi.certified
+        if lmi.P is not None:
+            post = check_common_lyapunov(lmi.P, A, loop.Ts)
+            nums["a_posteriori_max_eig"] = float(post.max())
+            nums["a_posteriori_points"] = grid.size
+            ok = ok and bool(post.max() < 0)
+        checks.append(_check("robust_common_lyapunov", "sampled", f"{len(vidx)} box vertices (LMI), "
+                             f"then all {grid.size} grid points", ok, lmi.margin if np.isfinite(lmi.margin) else -1.0,
+                             nums, required=require_robust,
+                             note="" if ok else (lmi.reason or "the common P fails at some grid point")))
+
+    if "coupled" in scope:
+        cl = coupled_loop(robot, data, options)
+        Ac = cl.A
+        checks.append(_eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs"))
+        checks.append(_lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid))
+        g = ddc_loop_gain(data) if options.ddc else np.zeros(grid.size)
+        checks.append(_check("ddc_self_loop_gain", "coupled", f"all {grid.size} grid points", g.max() < 1,
+                             1 - float(g.max()), {"max_gain": float(g.max()), "min_gain": float(g.min()),
+                                                  "margin_unit": "1 - gain"}, required=False,
+                             note="per-sample gain of DDC through the vehicle's reaction; above 1 a "
+                                  "delayed acceleration measurement makes DDC diverge"))
+    opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
+    opts.update({"seed": seed, "simulations": simulations, "require_robust": require_robust,
+                 "sample_rate_hz": robot.controller.sample_rate_hz})
+    return Certificate(robot, grid, tuple(scope), opts, checks, time.perf_counter() - t0, extras)

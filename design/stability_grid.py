@@ -1,0 +1,204 @@
+"""The pose x payload set a stability certificate covers, and the model data on it.
+
+A certificate (:mod:`design.stability`) holds on a *box*: every joint angle within
+``pose_halfwidth`` of the nominal pose (``robot.nominal_joints``), the payload mass in
+``[payload_min, payload_max]``. :func:`certification_grid` samples the box with
+``n_per_axis`` points on each joint axis and on the payload axis (linspace, end points
+included; one point = the centre, for the payload the upper end), so the grid has
+``n_per_axis ** n_joints * n_payloads`` points; its corners are the box's vertices
+(used by the robust LMI of :mod:`design.stability_lmi`).
+
+:func:`evaluate_grid` evaluates, at every grid point and in batches
+(``casadi.Function.map`` over the poses, one derivation of the robot per payload value:
+``linmodel.derive`` takes 20 ms), the pieces every linearisation below needs:
+
+- ``H`` (nq x nq, Eq. 3) and ``dG/dq`` (nq x nq, the Jacobian of Eq. 5's G) with the
+  vehicle at rest (``q = [0, 0, 0, theta]``): the prescribed-motion loop;
+- the same at the *equilibrium* of the free vehicle on its suspension (the arm's weight
+  tilts it): ``K q_v = [0, M g, 0] - G_v(q)`` solved by fixed-point iteration
+  (converges because the suspension is stiff; the residual is reported), for the coupled loop.
+
+Everything is evaluated from the CasADi functions of :func:`linmodel.derive`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+import linmodel
+from linmodel.dynamics import N_VEHICLE
+
+__all__ = ["CertificationGrid", "certification_grid", "GridData", "evaluate_grid",
+           "DEFAULT_GRID", "DEFAULT_POSE_HALFWIDTH"]
+
+#: Points per axis of the default grid: 6 ** 3 poses x 6 payloads = 1,296 points.
+DEFAULT_GRID = 6
+#: Default half-width of the pose box about the nominal pose [rad] (15 deg).
+DEFAULT_POSE_HALFWIDTH = np.deg2rad(15.0)
+
+
+@dataclass(frozen=True, eq=False)
+class CertificationGrid:
+    """A grid over the pose x payload box.
+
+    Attributes
+    ----------
+    nominal : (n,) centre of the pose box [rad].
+    pose_halfwidth : half-width of the box on every joint [rad].
+    payload_range : (min, max) payload mass [kg].
+    n_per_axis : points per axis.
+    poses : (P, n) joint angles [rad]; payloads : (M,) [kg].
+    joints : (N, n) and masses : (N,) the points, N = P * M (payload-major order:
+        all poses at payloads[0], then at payloads[1], ...).
+    """
+
+    nominal: np.ndarray
+    pose_halfwidth: float
+    payload_range: tuple[float, float]
+    n_per_axis: int
+    poses: np.ndarray
+    payloads: np.ndarray
+    joints: np.ndarray = field(repr=False)
+    masses: np.ndarray = field(repr=False)
+
+    @property
+    def size(self) -> int:
+        return int(self.masses.size)
+
+    def vertex_mask(self) -> np.ndarray:
+        """Boolean (N,) mask of the grid points that are vertices of the box."""
+        lo, hi = self.nominal - self.pose_halfwidth, self.nominal + self.pose_halfwidth
+        at_corner = np.all(np.isclose(self.joints, lo) | np.isclose(self.joints, hi), axis=1)
+        pm = self.payload_range
+        at_mass = np.isclose(self.masses, pm[0]) | np.isclose(self.masses, pm[1])
+        if self.pose_halfwidth == 0:
+            at_corner = np.ones_like(at_corner)
+        return at_corner & at_mass
+
+    def nominal_mask(self) -> np.ndarray:
+        """(N,) mask of the points nearest to the nominal pose (one per payload value)."""
+        d = np.abs(self.joints - self.nominal).max(axis=1)
+        return np.isclose(d, d.min())
+
+    def describe(self) -> dict:
+        """A JSON-ready description (degrees at this edge, SI otherwise)."""
+        return {"points": self.size, "points_per_axis": self.n_per_axis,
+                "poses": int(self.poses.shape[0]), "payloads_kg": self.payloads.tolist(),
+                "nominal_joints_deg": np.rad2deg(self.nominal).tolist(),
+                "pose_halfwidth_deg": float(np.rad2deg(self.pose_halfwidth)),
+                "payload_range_kg": list(self.payload_range)}
+
+
+def certification_grid(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
+                       payload_range: Sequence[float] | None = None,
+                       pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH) -> CertificationGrid:
+    """The grid over ``nominal +- pose_halfwidth`` (every joint) x ``payload_range``.
+
+    Parameters
+    ----------
+    robot : the robot (its ``nominal_joints`` are the box centre).
+    n_per_axis : points per axis (>= 1).
+    payload_range : (min, max) [kg]; default ``(0, robot.payload.mass)``.
+    pose_halfwidth : [rad], >= 0.
+    """
+    n_per_axis = int(n_per_axis)
+    if n_per_axis < 1:
+        raise ValueError(f"n_per_axis must be >= 1 (got {n_per_axis})")
+    lo, hi = (0.0, robot.payload.mass) if payload_range is None else map(float, payload_range)
+    if not (0 <= lo <= hi):
+        raise ValueError(f"payload_range must satisfy 0 <= min <= max (got [{lo}, {hi}])")
+    if pose_halfwidth < 0:
+        raise ValueError(f"pose_halfwidth must be >= 0 (got {pose_halfwidth})")
+    nom = robot.nominal_joints
+    n = robot.n
+    axis = (np.array([0.0]) if n_per_axis == 1 or pose_halfwidth == 0
+            else np.linspace(-pose_halfwidth, pose_halfwidth, n_per_axis))
+    mesh = np.meshgrid(*([axis] * n), indexing="ij")
+    poses = nom + np.stack([m.ravel() for m in mesh], axis=1)
+    payloads = (np.array([hi]) if n_per_axis == 1 or hi == lo
+                else np.linspace(lo, hi, n_per_axis))
+    joints = np.tile(poses, (payloads.size, 1))
+    masses = np.repeat(payloads, poses.shape[0])
+    return CertificationGrid(nom, float(pose_halfwidth), (lo, hi), n_per_axis, poses, payloads,
+                             joints, masses)
+
+
+@lru_cache(maxsize=64)
+def _batch_functions(dyn: linmodel.Dynamics, N: int) -> ca.Function:
+    q = ca.SX.sym("q", dyn.nq)
+    H = dyn.H_fn(q)
+    G = dyn.G_fn(q)
+    f = ca.Function("lin_pieces", [q], [ca.densify(H), ca.densify(ca.jacobian(G, q)), ca.densify(G)])
+    return f.map(N)
+
+
+def _pieces(dyn: linmodel.Dynamics, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """H, dG/dq, G at the rows of q (N x nq), batched."""
+    N, nq = q.shape
+    H, dG, G = _batch_functions(dyn, N)(q.T)
+    H = np.asarray(H.full()).reshape(nq, N, nq).transpose(1, 0, 2)      # [k, i, j]
+    dG = np.asarray(dG.full()).reshape(nq, N, nq).transpose(1, 0, 2)
+    return H, dG, np.asarray(G.full()).T
+
+
+@dataclass(frozen=True, eq=False)
+class GridData:
+    """Model data at every grid point (arrays with a leading axis of N points).
+
+    Attributes
+    ----------
+    grid : the grid.
+    H_rest, dG_rest : (N, nq, nq) at ``q = [0, 0, 0, theta]``.
+    q_eq : (N, nq) equilibrium of the free vehicle with the arm held at ``theta``.
+    H_eq, dG_eq : (N, nq, nq) at ``q_eq``.
+    eq_residual : max |K q_v - [0, M g, 0] + G_v(q_eq)| over the grid [N, N m].
+    K, D : suspension stiffness and damping on the vehicle coordinates (3 x 3).
+    """
+
+    grid: CertificationGrid
+    H_rest: np.ndarray
+    dG_rest: np.ndarray
+    q_eq: np.ndarray
+    H_eq: np.ndarray
+    dG_eq: np.ndarray
+    eq_residual: float
+    K: np.ndarray
+    D: np.ndarray
+
+
+def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid, iterations: int = 4) -> GridData:
+    """Evaluate H and dG/dq at rest and at the free vehicle's equilibrium on every grid point.
+
+    One :func:`linmodel.derive` per payload value of the grid; the poses are evaluated in
+    one batched call (``Function.map``) per payload and iteration.
+    """
+    n, nv = robot.n, N_VEHICLE
+    nq = n + nv
+    N = grid.size
+    H_rest, dG_rest = np.zeros((N, nq, nq)), np.zeros((N, nq, nq))
+    H_eq, dG_eq, q_eq = np.zeros((N, nq, nq)), np.zeros((N, nq, nq)), np.zeros((N, nq))
+    K, D = robot.vehicle.planar_matrices()
+    K, D = np.asarray(K, float), np.asarray(D, float)
+    Kinv = np.linalg.inv(K)
+    g = robot.world.gravity
+    residual = 0.0
+    P = grid.poses.shape[0]
+    for j, m in enumerate(grid.payloads):
+        sl = slice(j * P, (j + 1) * P)
+        dyn = linmodel.derive(robot.with_payload(float(m)))
+        q = np.zeros((P, nq))
+        q[:, nv:] = grid.poses
+        H_rest[sl], dG_rest[sl], G = _pieces(dyn, q)
+        preload = np.array([0.0, dyn.robot.total_mass * g, 0.0])
+        for _ in range(iterations):
+            q[:, :nv] = (preload - G[:, :nv]) @ Kinv.T
+            H, dG, G = _pieces(dyn, q)
+        res = q[:, :nv] @ K.T - preload + G[:, :nv]
+        residual = max(residual, float(np.abs(res).max()))
+        q_eq[sl], H_eq[sl], dG_eq[sl] = q, H, dG
+    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D)

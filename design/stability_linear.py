@@ -1,0 +1,405 @@
+"""The sampled joint loop actually used, linearised and assembled in NumPy over a grid.
+
+Two loops, both sampled at ``robot.controller.sample_rate_hz`` with a zero-order hold
+(``notes/controller_spec.md``):
+
+``prescribed``
+    The arm with the vehicle motion *prescribed* (Table 2's experiment). Continuous
+    plant, deviations about ``q = [0, 0, 0, theta]`` at rest:
+    ``H_M dtheta_dd + dG_arm/dtheta dtheta = dtau``. The vehicle motion and therefore the
+    sensor blocks and the DDC feed-forward are *outside* this loop: they filter an
+    exogenous signal (their poles, the sensor low-passes and delays, are stable by
+    construction and do not depend on the pose), so the loop's states are
+    ``[dtheta, dtheta_dot, z, p]``.
+
+``coupled``
+    The free, compliant vehicle (Eq. 2 with the suspension) about its equilibrium
+    (:func:`design.stability_grid.evaluate_grid`): ``H dq_dd + (dG/dq + K) dq + D dq_d =
+    [0; dtau]``. DDC closes a second loop: the measured vehicle acceleration goes through
+    the model's ``F_v`` into the torque, whose reaction moves the vehicle. States
+    ``[dq, dq_dot, sensor states, z, p, delay registers]``.
+
+Controller (per joint; the ZOH equivalent of :func:`design.controllers.pid_block`):
+``z_{k+1} = z_k - Ts dtheta_k`` (integral of ``e = -dtheta``),
+``p_{k+1} = a p_k + (1 - a) dtheta_k``, ``a = exp(-Ts / tau_f)`` (the derivative filter),
+``dtau_k = -Kp dtheta_k + Ki z_k - Kd (dtheta_k - p_k) / tau_f + dG_arm^model/dtheta dtheta_k
++ dG_arm^model/dtheta_v thv_hat_k + F_v^model [xv_dd, yv_dd, thv_dd]_meas,k``.
+About rest the velocity part of DDC (``f_v d_dot``) linearises to zero (it is quadratic
+in the velocities), so the linear DDC is ``F_v(q_e) dd_meas``; gravity compensation uses
+the measured attitude (or the nominal one: ``gravity="nominal"``).
+
+Sensors (coupled loop; ``robot.sensors``): continuous first-order low-passes (the
+accelerometers at ``accel_bandwidth_hz`` on the vehicle CG's world-frame linear
+acceleration, the gyro at ``gyro_bandwidth_hz``; angular acceleration = the derivative of
+the gyro's low-passed rate; attitude = ``theta_v`` through the gyro's low-pass), sampled,
+then delayed by ``delay_s``. Deviation from the spec (documented): the delay is realised
+*exactly* as whole-sample shift registers on the sampled measurement (the sampled
+simulation's model), with only a remainder below one sample (if any) as a first-order
+Pade approximant in continuous time. ``ideal`` sensors have no filter and no delay; by
+default they are sampled causally at ``t_k-``, so the acceleration they report still
+contains the reaction to the previous sample's torque (``same_sample=True`` instead
+measures after the torque update: an algebraic loop, solved exactly, the unrealisable
+continuous-time limit). Encoders are ideal (quantisation is a time-domain effect).
+
+Why the coupled loop with DDC can diverge: DDC feeds ``F_v dd_meas`` into the torque, and
+the torque's reaction accelerates the vehicle by ``(H^-1)_va tau``. Per sample the loop
+maps the measured acceleration to itself through ``-F_v (H^-1)_va``, whose eigenvalues are
+``lambda / (1 - lambda)`` with ``lambda`` those of ``H_vv^-1 F_v^T H_M^-1 F_v`` (in [0, 1) since
+H > 0). An arm heavy relative to the vehicle (``lambda`` near 1) makes this gain exceed 1
+and any measurement delay then makes the loop diverge (see :func:`ddc_loop_gain`).
+
+All assembly is vectorised over a leading axis of N grid points: ZOH by
+``scipy.linalg.expm`` of stacked block matrices, closed-loop matrices by ``matmul``,
+eigenvalues by ``numpy.linalg.eigvals`` on the stack.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg as sla
+
+import linmodel
+from linmodel.dynamics import N_VEHICLE
+
+from .stability_grid import GridData
+
+__all__ = ["LoopOptions", "SampledLoop", "prescribed_loop", "coupled_loop", "zoh",
+           "closed_loop_matrix", "broken_loop", "ddc_loop_gain"]
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """What the linear loop contains.
+
+    Attributes
+    ----------
+    ddc : DDC feed-forward in the coupled loop.
+    model_payload : payload mass [kg] of the controller's internal model (DDC and gravity
+        compensation); None = the true payload at each grid point (exact model).
+    gravity : ``"measured"`` (Eq. 16's G at the measured attitude) or ``"nominal"``.
+    ideal_sensors : None = ``robot.sensors.ideal``.
+    kp, kd, ki : gain overrides (per joint); None = ``robot.controller``.
+    """
+
+    ddc: bool = True
+    model_payload: float | None = None
+    gravity: Literal["measured", "nominal"] = "measured"
+    ideal_sensors: bool | None = None
+    kp: tuple[float, ...] | None = None
+    kd: tuple[float, ...] | None = None
+    ki: tuple[float, ...] | None = None
+    same_sample: bool = False
+    subtract_reaction: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class SampledLoop:
+    """A sampled loop in the form used for closing and for breaking it (stacked over N).
+
+    Plant (ZOH): ``x+ = Ad x + Bd u_p``; controller/register states ``c+ = Fx x + Fc c + Fu u_p``;
+    controller output ``u = Mx x + Mc c + Mu u_p`` (``Mu`` nonzero only with ideal
+    sensors); closed loop ``u_p = u``. ``states`` names the columns of ``[x, c]``.
+    ``Mx_inner`` is the part of ``Mx`` (gravity compensation) that stays closed on every
+    joint when one loop is broken for its margins (:func:`broken_loop`).
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Fx: np.ndarray
+    Fc: np.ndarray
+    Fu: np.ndarray
+    Mx: np.ndarray
+    Mc: np.ndarray
+    Mu: np.ndarray
+    Ts: float
+    states: tuple[str, ...]
+    kind: str
+    continuous_A: np.ndarray
+    Mx_inner: np.ndarray | None = None
+
+    @property
+    def A(self) -> np.ndarray:
+        """Closed-loop transition matrices (N, nx + nc, nx + nc)."""
+        return closed_loop_matrix(self)
+
+
+def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation of stacked ``(A, B)`` (N, n, n), (N, n, m): exact
+    (``expm([[A, B], [0, 0]] Ts)``)."""
+    N, n, _ = A.shape
+    m = B.shape[2]
+    M = np.zeros((N, n + m, n + m))
+    M[:, :n, :n], M[:, :n, n:] = A * Ts, B * Ts
+    E = sla.expm(M)
+    return E[:, :n, :n], E[:, :n, n:]
+
+
+def closed_loop_matrix(loop: SampledLoop) -> np.ndarray:
+    """``[[Ad, 0], [Fx, Fc]] + [[Bd], [Fu]] (I - Mu)^-1 [Mx, Mc]`` for every grid point."""
+    N, nx, _ = loop.Ad.shape
+    nc = loop.Fc.shape[1]
+    m = loop.Bd.shape[2]
+    W = np.linalg.solve(np.eye(m) - loop.Mu, np.concatenate([loop.Mx, loop.Mc], axis=2))
+    top = np.concatenate([loop.Ad, np.zeros((N, nx, nc))], axis=2)
+    bot = np.concatenate([loop.Fx, loop.Fc], axis=2)
+    return np.concatenate([top, bot], axis=1) + np.concatenate([loop.Bd, loop.Fu], axis=1) @ W
+
+
+def broken_loop(loop: SampledLoop, k: int, joint: int) -> tuple[np.ndarray, ...]:
+    """Loop transfer of ``joint`` broken at the plant's torque input, at grid point ``k``.
+
+    Returns ``(A, B, C, D)`` of ``L = -u_joint / v`` (negative-feedback convention of
+    ``control.stability_margins``): the plant gets ``v`` on that input, the other joints'
+    loops (and DDC) stay closed. The loop is opened at the PID's output: gravity
+    compensation (``loop.Mx_inner``) stays closed on every joint, so the plant seen by the
+    PID is the gravity-compensated arm (opened before it, the loop would be open-loop
+    unstable wherever gravity destabilises the arm, and the margins ambiguous).
+    """
+    Ad, Bd, Fx, Fc, Fu = loop.Ad[k], loop.Bd[k], loop.Fx[k], loop.Fc[k], loop.Fu[k]
+    Mx, Mc, Mu = loop.Mx[k], loop.Mc[k], loop.Mu[k]
+    m = Bd.shape[1]
+    if loop.Mx_inner is not None:          # gravity compensation stays closed: part of the plant
+        Gi = loop.Mx_inner[k]
+        Mx = Mx - Gi
+        Ad = Ad + Bd @ Gi
+        Fx = Fx + Fu @ Gi
+    e = np.zeros((m, 1))
+    e[joint] = 1.0
+    S = np.eye(m) - e @ e.T                  # u_p = S u + e v
+    Minv = np.linalg.inv(np.eye(m) - Mu @ S)
+    Wx, Wc, Wv = Minv @ Mx, Minv @ Mc, Minv @ Mu @ e   # u = Wx x + Wc c + Wv v
+    Bp = np.vstack([Bd, Fu])
+    A = np.block([[Ad, np.zeros((Ad.shape[0], Fc.shape[1]))], [Fx, Fc]]) + Bp @ S @ np.hstack([Wx, Wc])
+    B = Bp @ (S @ Wv + e)
+    C = -np.hstack([Wx, Wc])[joint:joint + 1]
+    D = -Wv[joint:joint + 1]
+    return A, B, C, D
+
+
+def _gains(robot: linmodel.Robot, opts: LoopOptions) -> tuple[np.ndarray, ...]:
+    c = robot.controller
+    kp = np.asarray(opts.kp if opts.kp is not None else c.kp, float)
+    kd = np.asarray(opts.kd if opts.kd is not None else c.kd, float)
+    ki = np.asarray(opts.ki if opts.ki is not None else c.ki, float)
+    return kp, kd, ki, float(c.derivative_filter_s), 1.0 / float(c.sample_rate_hz)
+
+
+def _model_pieces(robot: linmodel.Robot, data: GridData, opts: LoopOptions, where: str
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(H, dG/dq) of the controller's internal model at the grid points."""
+    if opts.model_payload is None:
+        return (data.H_rest, data.dG_rest) if where == "rest" else (data.H_eq, data.dG_eq)
+    from .stability_grid import _pieces
+    dyn = linmodel.derive(robot.with_payload(float(opts.model_payload)))
+    q = np.zeros((data.grid.size, robot.n + N_VEHICLE))
+    q[:, N_VEHICLE:] = data.grid.joints
+    if where != "rest":
+        q = data.q_eq
+    H, dG, _ = _pieces(dyn, q)
+    return H, dG
+
+
+def _controller(n: int, kp, kd, ki, tf, Ts, N: int):
+    """PID pieces acting on dtheta: z, p updates and the torque from (dtheta, z, p)."""
+    a = np.exp(-Ts / tf)
+    Fzp_th = np.vstack([-Ts * np.eye(n), (1 - a) * np.eye(n)])          # (2n, n) from dtheta
+    Fzp_c = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), a * np.eye(n)]])
+    U_th = -np.diag(kp) - np.diag(kd) / tf                                # torque from dtheta
+    U_c = np.hstack([np.diag(ki), np.diag(kd) / tf])                      # torque from z, p
+    return Fzp_th, Fzp_c, np.broadcast_to(U_th, (N, n, n)).copy(), U_c
+
+
+def prescribed_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = LoopOptions()
+                    ) -> SampledLoop:
+    """The sampled PID + gravity compensation loop of the arm with prescribed vehicle motion.
+
+    Continuous plant per grid point: ``x = [dtheta, dtheta_dot]``,
+    ``xdot = [[0, I], [-H_M^-1 dG_arm/dtheta, 0]] x + [0; H_M^-1] dtau``.
+    """
+    n, nv = robot.n, N_VEHICLE
+    N = data.grid.size
+    kp, kd, ki, tf, Ts = _gains(robot, opts)
+    HM = data.H_rest[:, nv:, nv:]
+    Gth = data.dG_rest[:, nv:, nv:]
+    _, dGm = _model_pieces(robot, data, opts, "rest")
+    Gth_m = dGm[:, nv:, nv:]
+    HMinv = np.linalg.inv(HM)
+    A = np.zeros((N, 2 * n, 2 * n))
+    A[:, :n, n:] = np.eye(n)
+    A[:, n:, :n] = -HMinv @ Gth
+    B = np.zeros((N, 2 * n, n))
+    B[:, n:, :] = HMinv
+    Ad, Bd = zoh(A, B, Ts)
+    Fzp_th, Fzp_c, U_th, U_c = _controller(n, kp, kd, ki, tf, Ts, N)
+    Sth = np.hstack([np.eye(n), np.zeros((n, n))])
+    Fx = np.broadcast_to(Fzp_th @ Sth, (N, 2 * n, 2 * n)).copy()
+    Fc = np.broadcast_to(Fzp_c, (N, 2 * n, 2 * n)).copy()
+    Fu = np.zeros((N, 2 * n, n))
+    Mx = (U_th + Gth_m) @ Sth
+    Mc = np.broadcast_to(U_c, (N, n, 2 * n)).copy()
+    Mu = np.zeros((N, n, n))
+    names = ([f"theta{i + 1}" for i in range(n)] + [f"theta{i + 1}_dot" for i in range(n)]
+             + [f"theta{i + 1}_int" for i in range(n)] + [f"theta{i + 1}_filt" for i in range(n)])
+    return SampledLoop(Ad, Bd, Fx, Fc, Fu, Mx, Mc, Mu, Ts, tuple(names), "prescribed", A,
+                       Gth_m @ Sth)
+
+
+def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = LoopOptions()
+                 ) -> SampledLoop:
+    """The sampled loop on the free compliant vehicle, with sensors and (optionally) DDC.
+
+    Continuous plant: ``x = [dq, dq_dot, s]`` with ``M = H(q_eq)``,
+    ``dq_dd = M^-1 ([0; dtau] - (dG/dq + K) dq - D dq_dot)`` and the sensor states ``s``
+    (non-ideal: accelerometer low-passes on ``xv_dd, yv_dd``, the gyro low-pass ``r`` on
+    ``thv_dot``, the attitude low-pass ``h`` on ``theta_v``; then a Pade stage per channel
+    for a delay remainder below one sample). Measured channels before the registers:
+    ``[xv_dd, yv_dd, thv_dd, thv_hat] = [a_x, a_y, w_g (thv_dot - r), h]``.
+    """
+    n, nv = robot.n, N_VEHICLE
+    nq = n + nv
+    N = data.grid.size
+    kp, kd, ki, tf, Ts = _gains(robot, opts)
+    sens = robot.sensors
+    ideal = sens.ideal if opts.ideal_sensors is None else bool(opts.ideal_sensors)
+    M = data.H_eq
+    Minv = np.linalg.inv(M)
+    Kt = data.dG_eq.copy()
+    Kt[:, :nv, :nv] += data.K
+    Dt = np.zeros((nq, nq))
+    Dt[:nv, :nv] = data.D
+    E = np.zeros((nq, n))
+    E[nv:, :] = np.eye(n)
+    acc_x = np.concatenate([-Minv @ Kt, -Minv @ Dt], axis=2)              # (N, nq, 2nq)
+    acc_u = Minv @ E                                                      # (N, nq, n)
+    acc_u_meas = np.zeros_like(acc_u) if opts.subtract_reaction else acc_u
+    nm = 2 * nq
+    # Measured channels (before delay): y = Cy x + Dy u, 4 channels.
+    if ideal:
+        ns = 0
+        nx = nm
+        A = np.zeros((N, nx, nx))
+        A[:, :nq, nq:] = np.eye(nq)
+        A[:, nq:, :] = acc_x
+        B = np.zeros((N, nx, n))
+        B[:, nq:, :] = acc_u
+        Cy = np.zeros((N, 4, nx))
+        Dy = np.zeros((N, 4, n))
+        Cy[:, :3, :] = acc_x[:, :3, :]
+        Dy[:, :3, :] = acc_u_meas[:, :3, :]
+        Cy[:, 3, 2] = 1.0
+        nd, frac = 0, 0.0
+        extra = []
+    else:
+        wa = 2 * np.pi * sens.accel_bandwidth_hz
+        wg = 2 * np.pi * sens.gyro_bandwidth_hz
+        nd = int(np.floor(sens.delay_s / Ts + 1e-9))
+        frac = max(0.0, sens.delay_s - nd * Ts)
+        if frac < 1e-12:
+            frac = 0.0
+        npade = 4 if frac > 0 else 0
+        ns = 4 + npade
+        nx = nm + ns
+        A = np.zeros((N, nx, nx))
+        B = np.zeros((N, nx, n))
+        A[:, :nq, nq:nm] = np.eye(nq)
+        A[:, nq:nm, :nm] = acc_x
+        B[:, nq:nm, :] = acc_u
+        ia = nm  # a_x, a_y, r, h
+        for j in range(2):
+            A[:, ia + j, :nm] = wa * acc_x[:, j, :]
+            A[:, ia + j, ia + j] = -wa
+            B[:, ia + j, :] = wa * acc_u_meas[:, j, :]
+        A[:, ia + 2, nq + 2] = wg
+        A[:, ia + 2, ia + 2] = -wg
+        A[:, ia + 3, 2] = wg
+        A[:, ia + 3, ia + 3] = -wg
+        pre = np.zeros((N, 4, nx))          # channel signals before the delay
+        pre[:, 0, ia] = 1.0
+        pre[:, 1, ia + 1] = 1.0
+        pre[:, 2, nq + 2] = wg
+        pre[:, 2, ia + 2] = -wg
+        pre[:, 3, ia + 3] = 1.0
+        pre_d = np.zeros((N, 4, n))
+        extra = ["xv_ddot_lp", "yv_ddot_lp", "thv_dot_lp", "theta_v_lp"]
+        if frac > 0:
+            # first-order Pade of the remainder: xi' = (2/T)(s - xi), out = 2 xi - s
+            ip = nm + 4
+            w = 2.0 / frac
+            for j in range(4):
+                A[:, ip + j, :] += w * (pre[:, j, :])
+                A[:, ip + j, ip + j] -= w
+                B[:, ip + j, :] += w * pre_d[:, j, :]
+            Cy = -pre.copy()
+            Dy = -pre_d.copy()
+            for j in range(4):
+                Cy[:, j, ip + j] += 2.0
+            extra += [f"{c}_pade" for c in ("xv_ddot", "yv_ddot", "thv_ddot", "theta_v")]
+        else:
+            Cy, Dy = pre, pre_d
+    Ad, Bd = zoh(A, B, Ts)
+
+    _, dGm = _model_pieces(robot, data, opts, "eq")
+    Hm, _ = _model_pieces(robot, data, opts, "eq")
+    Gth_m = dGm[:, nv:, nv:]
+    Gv_m = dGm[:, nv:, 2] if opts.gravity == "measured" else np.zeros((N, n))
+    Fv_m = Hm[:, nv:, :nv] if opts.ddc else np.zeros((N, n, nv))
+    # torque from the 4 measured channels: [F_v, G_v]
+    Wm = np.concatenate([Fv_m, Gv_m[:, :, None]], axis=2)                 # (N, n, 4)
+
+    Fzp_th, Fzp_c, U_th, U_c = _controller(n, kp, kd, ki, tf, Ts, N)
+    Sth = np.zeros((n, nx))
+    Sth[:, nv:nq] = np.eye(n)
+    nr = 4 * nd
+    hold = ideal and not opts.same_sample
+    nh = n if hold else 0                       # previous torque (causal ideal sampling)
+    nc = 2 * n + nr + nh
+    Fx = np.zeros((N, nc, nx))
+    Fc = np.zeros((N, nc, nc))
+    Fu = np.zeros((N, nc, n))
+    Fx[:, :2 * n, :] = Fzp_th @ Sth
+    Fc[:, :2 * n, :2 * n] = Fzp_c
+    Mx = (U_th + Gth_m) @ Sth
+    Mc = np.zeros((N, n, nc))
+    Mc[:, :, :2 * n] = U_c
+    Mu = np.zeros((N, n, n))
+    if nd == 0:
+        Mx = Mx + Wm @ Cy
+        if hold:
+            h0 = 2 * n + nr
+            Fu[:, h0:h0 + n, :] = np.eye(n)
+            Mc[:, :, h0:h0 + n] = Wm @ Dy
+        else:
+            Mu = Mu + Wm @ Dy
+    else:
+        r0 = 2 * n
+        Fx[:, r0:r0 + 4, :] = Cy
+        Fu[:, r0:r0 + 4, :] = Dy
+        for j in range(1, nd):
+            Fc[:, r0 + 4 * j:r0 + 4 * (j + 1), r0 + 4 * (j - 1):r0 + 4 * j] = np.eye(4)
+        Mc[:, :, r0 + 4 * (nd - 1):r0 + 4 * nd] = Wm
+    coords = ["x_v", "y_v", "theta_v"] + [f"theta{i + 1}" for i in range(n)]
+    names = (coords + [f"{c}_dot" for c in coords] + extra
+             + [f"theta{i + 1}_int" for i in range(n)] + [f"theta{i + 1}_filt" for i in range(n)]
+             + [f"{c}_meas_z{j + 1}" for j in range(nd) for c in ("xv_ddot", "yv_ddot", "thv_ddot", "theta_v")]
+             + [f"tau{i + 1}_prev" for i in range(nh)])
+    return SampledLoop(Ad, Bd, Fx, Fc, Fu, Mx, Mc, Mu, Ts, tuple(names), "coupled", A)
+
+
+def ddc_loop_gain(data: GridData, model_H: np.ndarray | None = None) -> np.ndarray:
+    """Spectral radius of the per-sample DDC self-loop ``-F_v^model (H^-1)_va`` at every grid point.
+
+    ``H`` is the true inertia at the free vehicle's equilibrium (``data.H_eq``) and
+    ``F_v^model = model_H[:, 3:, :3]`` (default the true model). With an exact model the
+    eigenvalues are ``lambda / (1 - lambda)``, ``lambda = eig(H_vv^-1 F_v^T H_M^-1 F_v)``.
+    Above 1, the DDC loop through the vehicle's reaction amplifies itself every sample: a
+    delayed (causal) measurement of the acceleration makes the coupled loop diverge.
+    """
+    nv = N_VEHICLE
+    H = data.H_eq
+    Hm = H if model_H is None else model_H
+    Hinv = np.linalg.inv(H)
+    G = -Hm[:, nv:, :nv] @ Hinv[:, :nv, nv:]
+    return np.abs(np.linalg.eigvals(G)).max(axis=1)

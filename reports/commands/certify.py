@@ -1,0 +1,81 @@
+"""ddc certify: stability certificates (paper Eqs. 17-19, the sampled PID loop, the coupled loop).
+
+Exit 0 when every required check passes, 1 when any fails, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from ..cli import InputError, add_robot_argument, load_robot_arg
+from ..output import write_text
+
+NAME = "certify"
+HELP = "certify closed-loop stability over a pose x payload grid (Lyapunov, eigenvalues, margins, LMI)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_robot_argument(p)
+    p.add_argument("--grid", type=int, default=None, metavar="N",
+                   help="grid points per joint axis and on the payload axis (default 6: 6^3 poses x 6 payloads)")
+    p.add_argument("--payload-range", nargs=2, type=float, metavar=("MIN", "MAX"), default=None,
+                   help="certified payload range [kg] (default 0 to the robot's payload)")
+    p.add_argument("--pose-halfwidth-deg", type=float, default=15.0, metavar="DEG",
+                   help="half-width of the pose box about the nominal pose [deg] (default 15)")
+    p.add_argument("--scope", default="paper,sampled,coupled",
+                   help="comma-separated parts: paper, sampled, coupled (default all)")
+    p.add_argument("--require-robust", action="store_true",
+                   help="the common quadratic Lyapunov function (LMI) must exist too")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random initial errors (default 0)")
+    p.add_argument("--json", action="store_true", help="print the certificate as JSON")
+    p.add_argument("--out", metavar="FILE", default=None, help="write the JSON certificate to FILE (atomically)")
+
+
+def _validate(args: argparse.Namespace) -> None:
+    if args.grid is not None and args.grid < 1:
+        raise InputError(f"--grid must be >= 1 (got {args.grid})")
+    if args.payload_range is not None:
+        lo, hi = args.payload_range
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise InputError(f"--payload-range must be finite (got {lo} {hi})")
+        if lo < 0:
+            raise InputError(f"--payload-range MIN must be >= 0 kg (got {lo})")
+        if lo > hi:
+            raise InputError(f"--payload-range MIN must be <= MAX (got {lo} > {hi})")
+    if not (np.isfinite(args.pose_halfwidth_deg) and args.pose_halfwidth_deg >= 0):
+        raise InputError(f"--pose-halfwidth-deg must be >= 0 (got {args.pose_halfwidth_deg})")
+    from design.stability import SCOPES
+    parts = [s.strip() for s in args.scope.split(",") if s.strip()]
+    bad = [s for s in parts if s not in SCOPES]
+    if bad or not parts:
+        raise InputError(f"--scope must be a comma-separated subset of {','.join(SCOPES)} (got {args.scope!r})")
+    args.scope_parts = tuple(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    _validate(args)
+    robot = load_robot_arg(args.robot)
+    import warnings
+    from design.stability import certify
+    from design.stability_grid import DEFAULT_GRID
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = certify(robot, args.grid or DEFAULT_GRID, args.payload_range,
+                       np.deg2rad(args.pose_halfwidth_deg), scope=args.scope_parts, seed=args.seed,
+                       require_robust=args.require_robust)
+    doc = cert.to_dict()
+    text = json.dumps(doc, indent=2)
+    if args.out:
+        write_text(args.out, text + "\n")
+    if args.json:
+        sys.stdout.write(text + "\n")
+    else:
+        print(f"{robot.name}: {doc['verdict']} ({cert.grid.size} grid points, {cert.seconds:.1f} s)")
+        for c in cert.checks:
+            req = "" if c.required else " (informational)"
+            print(f"  {c.verdict.upper():4s} {c.part}.{c.name}: margin {c.margin:.4g}{req}  [{c.where}]")
+    return 0 if cert.passed else 1
