@@ -14,3 +14,17 @@ __all__ += ["Blocks", "ClosedLoop", "closed_loop", "closed_loops", "default_bloc
             "PIDGains", "pid_block", "ddc_block", "ddc_feedforward", "gravity_compensation",
             "TABLE2_HZ", "BodeData", "bode_data", "bode_json", "joint_margins",
             "SensorModel", "sensor_block"]
+
+from .contact import (ContactError, ContactEstimate, ContactGeometryError, ContactState, InfeasibleWrenchError,
+                      InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry, WrenchReading,
+                      combine_wrenches, estimate_contact, forward_wrench, paper_geometry)
+from .contact_montecarlo import LocationStudy, location_error_study
+from .insertion_planner import (PlannerParams, PlanStep, insertion_study, least_resistance_direction,
+                                planner_step, quasi_static_step, simulate_insertion)
+
+__all__ += ["ContactError", "ContactEstimate", "ContactGeometryError", "ContactState", "InfeasibleWrenchError",
+            "InsertionGeometry", "NoiseModel", "ObjectGeometry", "Pose", "SiteGeometry", "WrenchReading",
+            "combine_wrenches", "estimate_contact", "forward_wrench", "paper_geometry",
+            "LocationStudy", "location_error_study",
+            "PlannerParams", "PlanStep", "insertion_study", "least_resistance_direction", "planner_step",
+            "quasi_static_step", "simulate_insertion"]
