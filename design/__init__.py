@@ -28,3 +28,12 @@ __all__ += ["ContactError", "ContactEstimate", "ContactGeometryError", "ContactS
             "LocationStudy", "location_error_study",
             "PlannerParams", "PlanStep", "insertion_study", "least_resistance_direction", "planner_step",
             "quasi_static_step", "simulate_insertion"]
+
+from .zmp import ZmpFunctions, footprint_world, ground_height, zmp, zmp_affine, zmp_functions
+# (the cached factory design.zmp_filter.zmp_filter is not re-exported: it would shadow the module's name)
+from .zmp_filter import FilterResult, ZmpFilter, ZmpFilterReference, ZmpFilterSettings
+from .zmp_scenario import ZmpRun, ZmpScenario, ZmpScenarioResult, run_zmp_scenario, simulate_zmp
+
+__all__ += ["ZmpFunctions", "footprint_world", "ground_height", "zmp", "zmp_affine", "zmp_functions",
+            "FilterResult", "ZmpFilter", "ZmpFilterReference", "ZmpFilterSettings",
+            "ZmpRun", "ZmpScenario", "ZmpScenarioResult", "run_zmp_scenario", "simulate_zmp"]
