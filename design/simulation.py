@@ -49,6 +49,13 @@ approximation (as in the linear model); no noise and no encoder quantisation.
 
 ``ideal`` sensors bypass everything (true, instantaneous vehicle motion and joint angles).
 
+Free vehicle: the accelerometer reads the vehicle acceleration under the torque held from the
+previous sample (sampled mode) or under zero joint torque (continuous mode: the algebraic loop
+``tau -> vehicle acceleration -> DDC -> tau`` is broken there; use the sampled mode). With the
+vehicle free, DDC measures the vehicle's reaction to the arm's own torques: for the paper's
+robot this loop is unstable when sampled (period-map eigenvalue about 2.8 near 240 Hz with the
+default sensors, 1.007 real with ideal ones); without DDC the free-vehicle loop is stable.
+
 Integration: classical RK4 with ``substeps`` fixed steps per control period, the whole closed-loop
 period (controller update + RK4 sub-steps) one CasADi ``Function``, run over chunks with
 ``mapaccum`` (jit-compiled with the system C compiler where one works, cached per robot and
@@ -61,9 +68,9 @@ time-varying gravity, integrated by the same RK4 stages (``SimulationResult.ener
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import math
-import shutil
 import threading
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -73,6 +80,7 @@ import numpy as np
 
 import linmodel
 from linmodel import N_VEHICLE
+from linmodel.jit import compiler_available, jit_options
 
 from .sensors import attitude_latency_s
 
@@ -183,8 +191,8 @@ class SimulationResult:
 
 
 def jit_available() -> bool:
-    """True where CasADi's ``shell`` compiler (the system ``gcc``/``cc``) can be used."""
-    return shutil.which("gcc") is not None or shutil.which("cc") is not None
+    """True where CasADi's ``shell`` compiler (the system ``gcc``/``cc``) builds a function."""
+    return compiler_available()
 
 
 def _tustin_lp(tau, T):
@@ -515,7 +523,7 @@ class Simulator:
         self.init_fn = ca.Function("ddc_init", [x, xc, t, P], [ca.vertcat(x_fix, xc0)])
         if self.jit:
             try:
-                opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
+                opts = jit_options(("-O1",))
                 self.step_fn_c = ca.Function("ddc_step_c", [X, t, noise, F3, P], [X_next, y_out], opts)
             except Exception:  # noqa: BLE001  no working compiler: the SX virtual machine
                 self.jit = False
@@ -671,6 +679,7 @@ class Simulator:
 
 _CACHE: dict[tuple, Simulator] = {}
 _LOCK = threading.Lock()
+_CLEANUP: list[bool] = []
 
 
 def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True, substeps: int = 2,
@@ -680,6 +689,11 @@ def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool 
     with _LOCK:
         if key not in _CACHE:
             _CACHE[key] = Simulator(robot, vehicle, sampled, substeps, chunk, jit)
+            if not _CLEANUP:
+                # registered after linmodel.jit's temp-dir removal, so it runs first: the compiled
+                # functions release their files before the directory goes
+                atexit.register(_CACHE.clear)
+                _CLEANUP.append(True)
         return _CACHE[key]
 
 
