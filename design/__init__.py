@@ -37,3 +37,11 @@ from .zmp_scenario import ZmpRun, ZmpScenario, ZmpScenarioResult, run_zmp_scenar
 __all__ += ["ZmpFunctions", "footprint_world", "ground_height", "zmp", "zmp_affine", "zmp_functions",
             "FilterResult", "ZmpFilter", "ZmpFilterReference", "ZmpFilterSettings",
             "ZmpRun", "ZmpScenario", "ZmpScenarioResult", "run_zmp_scenario", "simulate_zmp"]
+
+from .simulation import (BaseMotion, SimulationOptions, SimulationResult, Simulator, simulate, simulator,
+                         steady_amplitude, step_halving_error)
+from .table2 import Table2Result, Table2Row, Table2Scenario, load_scenario, run_table2
+
+__all__ += ["BaseMotion", "SimulationOptions", "SimulationResult", "Simulator", "simulate", "simulator",
+            "steady_amplitude", "step_halving_error",
+            "Table2Result", "Table2Row", "Table2Scenario", "load_scenario", "run_table2"]
