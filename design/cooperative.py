@@ -128,10 +128,10 @@ class EstimateConfig:
 class PlanConfig:
     rate_hz: float = spec(50.0, rule="positive", doc="planner rate (ours)", unit="Hz")
     start_height: float = spec(0.12, rule="positive", doc="end face above the mouth at the start, vertical", unit="m")
-    standoff: float = spec(0.03, rule="positive", doc="pre-insertion standoff along the estimated axis", unit="m")
+    standoff: float = spec(0.05, rule="positive", doc="pre-insertion standoff along the estimated axis", unit="m")
     settle_s: float = spec(0.5, rule="positive", unit="s")
     approach_s: float = spec(2.0, rule="positive", unit="s")
-    hold_s: float = spec(1.0, rule="positive", doc="at the pre-insertion pose; loads measured here", unit="s")
+    hold_s: float = spec(3.0, rule="positive", doc="at the pre-insertion pose; loads measured here", unit="s")
     descent_speed: float = spec(0.03, rule="positive", unit="m/s")
     detect_force: float = spec(1.0, rule="positive", doc="contact detection threshold", unit="N")
     push_force: float = spec(4.0, rule="positive", doc="axial push during insertion", unit="N")

@@ -1,0 +1,36 @@
+"""ddc insert: two robots insert a truss segment (paper Figs. 12, 14-16), with and without DDC."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+NAME = "insert"
+HELP = "simulate the cooperative truss insertion with and without DDC (exit 0 if it succeeds with DDC)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
+                   help="scenario TOML file (default: the paper's scene; see design.cooperative)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    from design.cooperative import CooperativeScenario, compare_insertion, load_scenario
+    sc = CooperativeScenario() if args.scenario is None else load_scenario(args.scenario)
+    res = compare_insertion(sc)
+    out = res.summary()
+    if args.json:
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+    else:
+        for key, label in (("with_ddc", "with DDC"), ("without_ddc", "without DDC")):
+            r = out[key]
+            sys.stdout.write(
+                f"{label:12s} {'inserted' if r['success'] else 'FAILED':8s} final y {r['final_y_m']:.4f} m "
+                f"(target {sc.stage.target_height:g}), angle {r['final_angle_deg']:.2f} deg "
+                f"(target {90 - sc.stage.slant_deg:g}), load master {r['load_n']['master']:.2f} N, "
+                f"slave {r['load_n']['slave']:.2f} N, peak contact {r['peak_contact_force_n']:.1f} N "
+                f"(damage {sc.limits.damage_force:g}), base deflection {r['max_base_deflection_m'] * 1e3:.3f} mm\n")
+    return 0 if out["with_ddc"]["success"] else 1

@@ -1,0 +1,103 @@
+"""Cooperative insertion (issue 8): the closed chain, the master/slave control, the planner, the CLI."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import linmodel
+from design import cooperative as co
+from reports import paper
+from reports.cli import main
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return co.compare_insertion(co.CooperativeScenario())
+
+
+def test_scenario_defaults_are_the_papers_values():
+    sc = co.CooperativeScenario()
+    p = paper.INSERTION
+    assert sc.scene.base_distance == p["base_distance_m"]
+    assert sc.segment.mass == p["segment_mass_kg"] and sc.segment.inertia == p["segment_inertia_kgm2"]
+    assert 90 - sc.stage.slant_deg == p["insertion_angle_deg"] and sc.stage.target_height == p["target_height_m"]
+    # a uniform bar of that mass and inertia: I = m L^2 / 12 (hand case)
+    assert sc.segment.mass * sc.length ** 2 / 12 == pytest.approx(sc.segment.inertia)
+
+
+def test_ik_puts_the_tips_on_the_grasps():
+    """arm_ik against the independent forward kinematics of linmodel.derive."""
+    sc = co.CooperativeScenario()
+    robot = linmodel.paper_robot().with_payload(0.0)
+    dyn = linmodel.derive(robot)
+    scene = co.Scene(sc, robot)
+    for c in (scene.home, scene.end_pose_to_centre(scene.mouth + [0.01, 0.12], 0.0)):
+        thA, thB = scene.joints(c)
+        pa, fa, pb, fb = scene.tip_poses(c)
+        qA, qB = np.r_[0, 0, 0, thA], np.r_[0, 0, 0, thB]
+        assert np.allclose(dyn.tip(qA), pa, atol=1e-12) and np.allclose(dyn.tip(qB), pb, atol=1e-12)
+        assert math.isclose(sum(thA), fa, abs_tol=1e-12) and math.isclose(sum(thB), fb, abs_tol=1e-12)
+        assert np.allclose(scene.centre_from_master(qA, dyn), c, atol=1e-12)
+
+
+def test_with_ddc_the_segment_is_inserted_as_in_figs_15_16(runs):
+    r = runs.with_ddc
+    assert r.seated and r.success
+    assert abs(r.final_y_m - 1.0) <= 0.01
+    assert abs(r.final_angle_deg - 84.0) <= 1.0
+    assert abs(r.load_n["master"] - 10.0) <= 1.0 and abs(r.load_n["slave"] - 10.0) <= 1.0
+
+
+def test_closed_chain_force_balance(runs):
+    """Independent check of the segment's statics/dynamics from the logged grasp wrenches: in free space
+    the grasp forces on the segment (minus the forces on the robots) carry its weight plus m a, with a
+    from finite differences of the logged segment velocity."""
+    r = runs.with_ddc
+    y, sc = r.y, co.CooperativeScenario()
+    m, g = sc.segment.mass, 9.81
+    free = (y["fmax"][:, 0] == 0) & (r.phase <= co.PHASES.index("hold"))
+    free[:5] = False
+    a = np.gradient(y["segd"][:, :2], r.t, axis=0)
+    grasp = -(y["wA"][:, :2] + y["wB"][:, :2])
+    resid = grasp[free] - m * (a[free] + [0.0, g])
+    assert np.max(np.abs(resid)) < 0.05 * m * g
+    # at steady state the two robots together carry the weight
+    hold = (r.phase == co.PHASES.index("hold")) & (y["fmax"][:, 0] == 0)
+    assert hold.sum() > 500
+    assert np.mean(grasp[hold, 1]) == pytest.approx(m * g, rel=0.02)
+
+
+def test_grasps_are_stiff_and_bases_move_little(runs):
+    for r in (runs.with_ddc, runs.without_ddc):
+        assert r.max_base_deflection_m < 1e-3
+
+
+def test_interaction_forces_below_damage_threshold(runs):
+    lim = co.CooperativeScenario().limits.damage_force
+    for r in (runs.with_ddc, runs.without_ddc):
+        assert 0 < r.peak_contact_force_n < lim
+
+
+def test_without_ddc_what_happens(runs):
+    """The paper implies that without DDC the base motion spoils the task. In our model the interaction
+    forces move the 200 kN/m vehicles by about 0.1 mm, so the insertion succeeds without DDC too and the
+    master's tracking error during the approach differs by less than 5 mm (measured, not assumed:
+    README and report give the numbers)."""
+    a, b = runs.with_ddc, runs.without_ddc
+    assert b.success and b.seated
+    assert abs(a.approach_rms_error_m - b.approach_rms_error_m) < 5e-3
+    assert abs(a.final_y_m - b.final_y_m) < 0.01
+
+
+def test_bad_scenario_file_is_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "s.toml"
+    bad.write_text("[segment]\nmass = -2.0\n")
+    assert main(["insert", "--scenario", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "segment.mass must be > 0 (got -2.0)" in err
+    bad.write_text("[stage]\nslnt_deg = 6.0\n")
+    assert main(["insert", "--scenario", str(bad)]) == 2
+    assert "did you mean 'stage.slant_deg'" in capsys.readouterr().err
