@@ -1,0 +1,160 @@
+"""Report section: the cooperative insertion (paper Figs. 14-16), with and without DDC."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import paper
+
+ORDER = 80
+TITLE = "Cooperative insertion of a truss segment (paper Figs. 12, 14-16)"
+
+
+def _runs(ctx):
+    if "cooperative" not in ctx.cache:
+        from design.cooperative import compare_insertion
+        ctx.cache["cooperative"] = compare_insertion()
+    return ctx.cache["cooperative"]
+
+
+def _snapshots(res, plt):
+    from design.cooperative import PHASES, CooperativeScenario, Scene
+    import linmodel
+    r = res.with_ddc
+    sc = CooperativeScenario()
+    robot = linmodel.paper_robot().with_payload(sc.scene.robot_payload)
+    dyn = linmodel.derive(robot)
+    scene = Scene(sc, robot)
+    fig, axes = plt.subplots(1, 4, figsize=(13, 3.6), sharey=True)
+    picks = [0, int(np.argmax(r.phase == PHASES.index("hold"))), int(np.argmax(r.phase >= PHASES.index("sense"))),
+             len(r.t) - 1]
+    labels = ["start", "pre-insertion (vision)", "first contact", "inserted"]
+    for ax, k, lab in zip(axes, picks, labels):
+        for q, mirrored, col in ((r.y["qA"][k], False, "C0"), (r.y["qB"][k], True, "C1")):
+            pts = [q[:2]]
+            phi = q[2]
+            p = q[:2].copy()
+            for i, lk in enumerate(robot.links):
+                phi = phi + q[3 + i]
+                p = p + lk.length * np.array([np.cos(phi), np.sin(phi)])
+                pts.append(p.copy())
+            pts = np.array(pts)
+            if mirrored:
+                pts[:, 0] = scene.d - pts[:, 0]
+            ax.plot(pts[:, 0], pts[:, 1], "-o", color=col, ms=3, lw=2)
+            ax.add_patch(plt.Rectangle((pts[0, 0] - 0.5, -0.3), 1.0, 0.3, color=col, alpha=0.3))
+        c = r.y["seg"][k]
+        R = np.array([[np.cos(c[2]), -np.sin(c[2])], [np.sin(c[2]), np.cos(c[2])]])
+        box = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * [scene.w / 2, scene.L / 2]
+        b = box @ R.T + c[:2]
+        ax.fill(b[:, 0], b[:, 1], color="0.4")
+        # the stage with its slot
+        O, xs, ys = scene.mouth, scene.xs, scene.ys
+        W, D = sc.stage.slot_width, sc.stage.slot_depth
+        for s in (-1, 1):
+            poly = np.array([O + s * W / 2 * xs, O + s * 0.35 * xs, O + s * 0.35 * xs - 0.25 * ys,
+                             O + s * W / 2 * xs - 0.25 * ys])
+            ax.fill(poly[:, 0], poly[:, 1], color="tan")
+        fl = np.array([O - W / 2 * xs - D * ys, O + W / 2 * xs - D * ys, O + W / 2 * xs - 0.25 * ys,
+                       O - W / 2 * xs - 0.25 * ys])
+        ax.fill(fl[:, 0], fl[:, 1], color="tan")
+        ax.axhline(-0.3, color="k", lw=0.8)
+        ax.set_title(f"{lab}, t = {r.t[k]:.1f} s", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlim(-0.6, 3.1)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    fig.suptitle("Fig. 14 analogue: master (left, blue) and slave (right, orange), with DDC", fontsize=10)
+    return fig
+
+
+def build(ctx) -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from design.cooperative import PHASES, CooperativeScenario
+    try:
+        res = _runs(ctx)
+    except Exception as e:  # noqa: BLE001  a section must never break the report
+        return f"<p class='fail'>The cooperative simulation failed: {ctx.esc(e)}</p>"
+    sc = CooperativeScenario()
+    a, b = res.with_ddc, res.without_ddc
+    figs = [ctx.figure(_snapshots(res, plt), "scene snapshots")]
+
+    fig, ax = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+    for r, ls, lab in ((a, "-", "with DDC"), (b, "--", "without DDC")):
+        for row, key, who in ((0, "tipA", "master"), (1, "tipB", "slave")):
+            ax[row, 0].plot(r.t, r.y[key][:, 0], ls, label=f"{who} x, {lab}")
+            ax[row, 0].plot(r.t, r.y[key][:, 1], ls, label=f"{who} y, {lab}")
+            w = r.y["wA" if row == 0 else "wB"]
+            ax[row, 1].plot(r.t, -w[:, 0], ls, label=f"F_x, {lab}")
+            ax[row, 1].plot(r.t, -w[:, 1], ls, label=f"F_y, {lab}")
+    for row in (0, 1):
+        ax[row, 1].axhline(paper.INSERTION["load_per_robot_n"], color="k", lw=0.6, ls=":")
+        ax[row, 0].set_ylabel("endpoint (m)")
+        ax[row, 1].set_ylabel("force carried (N)")
+        for c in (0, 1):
+            ax[row, c].legend(fontsize=7)
+    ax[0, 0].set_title("master endpoint (world)")
+    ax[0, 1].set_title("master: force it exerts on the segment (paper: 10 N, dotted)")
+    ax[1, 0].set_title("slave endpoint (world)")
+    ax[1, 1].set_title("slave: force it exerts on the segment")
+    ax[1, 0].set_xlabel("t (s)")
+    ax[1, 1].set_xlabel("t (s)")
+    fig.suptitle("Fig. 15 analogue: endpoint positions and forces of master and slave", fontsize=10)
+    figs.append(ctx.figure(fig, "endpoints and forces"))
+
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
+    for r, ls, lab in ((a, "-", "with DDC"), (b, "--", "without DDC")):
+        ax[0].plot(r.t, r.y["tipA"][:, 1], ls, label=lab)
+        ax[1].plot(r.t, np.degrees(r.y["seg"][:, 2]) + 90, ls, label=lab)
+        ax[2].plot(r.t, r.y["fmax"][:, 0], ls, label=lab)
+    ax[0].axhline(paper.INSERTION["target_height_m"], color="k", lw=0.6, ls=":")
+    ax[1].axhline(paper.INSERTION["insertion_angle_deg"], color="k", lw=0.6, ls=":")
+    ax[0].set_title("master endpoint y (m); paper 1.0 m")
+    ax[1].set_title("segment orientation (deg); paper 84")
+    ax[2].set_title("largest contact force (N)")
+    for x in ax:
+        x.set_xlabel("t (s)")
+        x.legend(fontsize=7)
+    fig.suptitle("Fig. 16 analogue: segment position and orientation during insertion", fontsize=10)
+    figs.append(ctx.figure(fig, "segment"))
+
+    rows = []
+    for key, lab, p in (("final_y_m", "final master endpoint y (m)", paper.INSERTION["target_height_m"]),
+                        ("final_angle_deg", "final segment angle (deg)", paper.INSERTION["insertion_angle_deg"])):
+        rows.append([lab, getattr(a, key), getattr(b, key), p])
+    rows += [["load carried, master (N)", a.load_n["master"], b.load_n["master"], 10.0],
+             ["load carried, slave (N)", a.load_n["slave"], b.load_n["slave"], 10.0],
+             ["peak single contact force (N)", a.peak_contact_force_n, b.peak_contact_force_n,
+              f"not given (damage threshold, ours: {sc.limits.damage_force:g})"],
+             ["max vehicle deflection (mm)", a.max_base_deflection_m * 1e3, b.max_base_deflection_m * 1e3,
+              "'significant' (no number)"],
+             ["master RMS tracking error, approach (mm)", a.approach_rms_error_m * 1e3,
+              b.approach_rms_error_m * 1e3, "not given"],
+             ["inserted", str(a.success), str(b.success), "with DDC: yes; without: implied no"],
+             ["simulated time (s), wall (s)", f"{a.t[-1]:.1f}, {a.wall_s:.1f}", f"{b.t[-1]:.1f}, {b.wall_s:.1f}", ""]]
+    table = ctx.table(["quantity", "ours, with DDC", "ours, without DDC", "paper"], rows,
+                      "Cooperative insertion: this run beside the paper's Figs. 15-16")
+    events = "".join(f"<li>{t:.2f} s: {ctx.esc(m)}</li>" for t, m in a.events)
+    return (
+        "<p>Two robots of Table 1, vehicle CGs 2.5 m apart, the slave mirrored; a 2 kg, 0.21 kg m^2 segment "
+        f"(a uniform bar: {sc.length:.3f} m long, {sc.segment.width * 1e3:.0f} mm wide) held through stiff, "
+        "damped grasps; slot slanted 6 deg (axis at 84 deg), 2 mm clearance, 100 mm deep; both vehicles free on "
+        "their suspensions. Master: joint PID + gravity compensation + DDC + the model-based feed-forward of "
+        "the load it expects; slave: force control (Kfp, Kfi of Table 1) carrying half the weight, damping "
+        "referenced to the master's planned motion. The planner approaches a vision estimate 10 mm and 0.5 deg "
+        "off, then feels its way in with the contact-state estimator (Eqs. 21-25) fed by both wrist wrenches.</p>"
+        + "".join(figs) + table +
+        f"<p>Planner events (with DDC):</p><ol>{events}</ol>"
+        "<p><b>Where we differ from the paper.</b> The paper reports that base motion from the interaction "
+        "forces is 'significant' and that DDC negates it. In our model the 200 kN/m suspensions move by about "
+        f"{a.max_base_deflection_m * 1e3:.2f} mm under the ~10 N loads, so the insertion succeeds without DDC "
+        "too and the master's tracking error changes by "
+        f"{abs(a.approach_rms_error_m - b.approach_rms_error_m) * 1e3:.1f} mm: the tracking error is dominated "
+        "by the soft joint PID of Table 1 (tip stiffness of order 100 N/m), not by the base. Sampled DDC on a "
+        "free 10 kg vehicle also needs the model's prediction of the vehicle's reaction to the arm's own torque "
+        "(the measured-acceleration loop has a gain near 10 and diverges otherwise): see design.cooperative_sim.</p>"
+        "<p class='how'>Both runs are computed here by design.cooperative.compare_insertion (1 kHz control, "
+        "RK4 with 2 sub-steps, the whole step one compiled CasADi Function run with mapaccum), full length, "
+        "once per report (ctx.cache).</p>")
