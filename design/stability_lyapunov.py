@@ -189,7 +189,7 @@ def _integrator(dyn: linmodel.Dynamics, tgrid: np.ndarray, motion: BaseMotion) -
     thdd = ca.solve(H_M, tau - F_v @ ddd - Cqd[nv:] - G[nv:])
     x = ca.vertcat(th, thd, w)
     ode = ca.vertcat(thd, thdd, ca.dot(thd, kd * thd))
-    opts = {"abstol": 1e-11, "reltol": 1e-10, "max_num_steps": 200000}
+    opts = {"abstol": 1e-11, "reltol": 1e-10, "max_num_steps": 50000}
     return ca.integrator("lyap_sim", "cvodes", {"x": x, "p": p, "t": t, "ode": ode}, 0.0, tgrid, opts)
 
 
@@ -219,7 +219,8 @@ def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence
     HM0 = dyn.H(np.concatenate([np.zeros(nv), theta_d]))[nv:, nv:]
     sigma = _decay_rate(HM0, kp, kd)
     if duration is None:
-        duration = max_duration if sigma <= 0 else min(max_duration, np.log(1 / target_ratio) / sigma)
+        # an unstable linearisation diverges quickly: 10 s show it without a long stiff run
+        duration = min(max_duration, 10.0) if sigma <= 0 else min(max_duration, np.log(1 / target_ratio) / sigma)
     tgrid = np.linspace(0.0, duration, samples)
     F = _integrator(dyn, tgrid, motion)
     x0 = np.concatenate([theta_d + e0, ed0, [0.0]])

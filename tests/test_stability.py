@@ -1,0 +1,172 @@
+"""Stability certification (issue 5): must pass for the paper's robot's prescribed-motion loops,
+must fail for destabilising gains, payloads outside the certified range, and the coupled loop
+with delayed DDC; each failing case confirmed on an independently built system."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import replace
+
+import control as ct
+import numpy as np
+import pytest
+
+import linmodel
+from design.closed_loop import default_blocks, closed_loop
+from design.controllers import PIDGains, ddc_block, pid_block
+from design.sensors import SensorModel, sensor_block
+from design.stability import certify
+from design.stability_grid import certification_grid, evaluate_grid
+from design.stability_linear import LoopOptions, prescribed_loop, coupled_loop
+from design.stability_lyapunov import lyapunov_simulation
+from linmodel.linearise import VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, linearise
+from reports.cli import main
+
+warnings.filterwarnings("ignore", category=UserWarning)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return linmodel.paper_robot()
+
+
+def _with_gains(robot, **gains):
+    return replace(robot, controller=replace(robot.controller, **gains))
+
+
+def _by_name(cert):
+    return {c.name: c for c in cert.checks}
+
+
+def _continuous_eigs(robot, **kw):
+    """Independent: issue 3's continuous closed loop (control.interconnect of named blocks)."""
+    cl = closed_loop(default_blocks(robot, **kw), with_ddc=True)
+    return np.linalg.eigvals(cl.motion.A)
+
+
+def test_paper_robot_prescribed_loops_certified(robot):
+    cert = certify(robot, 3, scope=("paper", "sampled"), simulations=2)
+    failed = [c.name for c in cert.failed()]
+    assert cert.passed, failed
+    c = _by_name(cert)
+    assert c["sampled_eigenvalues"].numbers["max_abs_z"] < 1
+    assert c["joint_margins"].numbers["min_phase_margin_deg"] > 0
+    # the frozen-parameter certificate agrees with issue 3's continuous loop at the nominal pose
+    assert _continuous_eigs(robot).real.max() < 0
+
+
+def test_sampled_loop_matches_python_control_build(robot):
+    """My NumPy assembly vs python-control: ZOH of issue 3's plant and PID blocks, interconnected."""
+    grid = certification_grid(robot, 1)            # the nominal pose, the robot's payload
+    A = prescribed_loop(robot, evaluate_grid(robot, grid)).A[0]
+    dyn = linmodel.derive(robot)
+    lin = linearise(dyn, dyn.rest_state())
+    Ts = 1.0 / robot.controller.sample_rate_hz
+    n = robot.n
+    plant = ct.sample_system(lin.arm[:n, :n], Ts, "zoh")
+    pid = pid_block(PIDGains.from_robot(robot), lin)
+    pid = ct.sample_system(pid[:, :n], Ts, "zoh")
+    plant.update_names(inputs=[f"tau{i+1}" for i in range(n)], outputs=[f"theta{i+1}" for i in range(n)],
+                       name="plant")
+    pid.update_names(inputs=[f"theta{i+1}" for i in range(n)], outputs=[f"tau{i+1}" for i in range(n)],
+                     name="pid")
+    cl = ct.interconnect([plant, pid], inplist=["tau1"], outlist=["theta1"], check_unused=False)
+    ours = np.sort_complex(np.linalg.eigvals(A))
+    theirs = np.sort_complex(np.linalg.eigvals(cl.A))
+    assert np.abs(np.abs(ours).max() - np.abs(theirs).max()) < 1e-9
+    assert np.allclose(np.sort(np.abs(ours)), np.sort(np.abs(theirs)), atol=1e-8)
+
+
+def test_negative_derivative_gain_fails(robot):
+    bad = _with_gains(robot, kd=(-7.0, 6.0, 9.0))
+    cert = certify(bad, 2, scope=("paper", "sampled"), simulations=2)
+    c = _by_name(cert)
+    assert not cert.passed
+    assert not c["kd_positive_definite"].passed
+    assert not c["sampled_eigenvalues"].passed
+    assert _continuous_eigs(bad).real.max() > 0                       # independent
+    run = lyapunov_simulation(bad, 8.0, bad.nominal_joints, [0.05, 0.0, 0.0], [0.0, 0.0, 0.0],
+                              duration=40.0, samples=801)
+    assert run.diverged or run.final_ratio > 10                       # the nonlinear loop diverges
+
+
+def test_large_integral_gain_fails(robot):
+    # Routh, per joint: H s^3 + Kd s^2 + Kp s + Ki is unstable when Ki > Kd Kp / H.
+    bad = _with_gains(robot, ki=(2000.0, 1.0, 1.0))
+    cert = certify(bad, 2, scope=("sampled",))
+    assert not cert.passed and not _by_name(cert)["sampled_eigenvalues"].passed
+    assert _continuous_eigs(bad).real.max() > 0                       # independent
+
+
+def test_payload_outside_certified_range_fails(robot):
+    cert = certify(robot, 2, payload_range=(0.0, 4.0), scope=("sampled",))
+    c = _by_name(cert)
+    assert not c["operating_point_covered"].passed
+    assert c["operating_point_covered"].margin == pytest.approx(-4.0)
+    assert not cert.passed
+
+
+def test_delayed_ddc_destabilises_coupled_loop(robot):
+    """The paper's robot on its free vehicle: DDC's reaction loop (gain 9-35 per sample) diverges
+    with the 200 Hz / 1 ms sensors; without DDC the same loop is stable."""
+    cert = certify(robot, 2, scope=("coupled",))
+    c = _by_name(cert)
+    assert not c["coupled_eigenvalues"].passed and c["ddc_self_loop_gain"].numbers["min_gain"] > 1
+    off = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc=False))
+    assert _by_name(off)["coupled_eigenvalues"].passed
+    # independent: continuous interconnect of issue 3's blocks on linmodel's free-vehicle model
+    dyn = linmodel.derive(robot)
+    lin = linearise(dyn, dyn.rest_state())
+    A, B, nq = lin.full.A, lin.full.B, dyn.nq
+    C = np.vstack([lin.full.C[:nq], A[nq:][:3], np.eye(2 * nq)[nq:nq + 3]])
+    D = np.vstack([lin.full.D[:nq], B[nq:][:3], np.zeros((3, B.shape[1]))])
+    plant = ct.ss(A, B, C, D, inputs=["tau1", "tau2", "tau3", "F_x", "F_y", "M_z"],
+                  outputs=list(VEHICLE) + ["theta1", "theta2", "theta3"] + list(VEHICLE_DDOT)
+                  + list(VEHICLE_DOT), name="plant")
+    summ = ct.ss(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), np.hstack([np.eye(3)] * 2),
+                 inputs=[f"tau_fb{i}" for i in (1, 2, 3)] + [f"tau_ff{i}" for i in (1, 2, 3)],
+                 outputs=["tau1", "tau2", "tau3"], name="sum")
+    cl = ct.interconnect([plant, sensor_block(SensorModel.from_robot(robot)),
+                          pid_block(PIDGains.from_robot(robot), lin), ddc_block(lin), summ],
+                         inplist=["F_x"], outlist=["theta1"], check_unused=False)
+    assert np.linalg.eigvals(cl.A).real.max() > 0
+
+
+def test_ideal_same_sample_ddc_keeps_coupled_loop_stable(robot):
+    """The unrealisable limit (acceleration measured after the torque update) is stable:
+    exact DDC decouples the arm (the argument why the instability is the measurement lag)."""
+    d = evaluate_grid(robot, certification_grid(robot, 2))
+    A = coupled_loop(robot, d, LoopOptions(ideal_sensors=True, same_sample=True)).A
+    assert np.abs(np.linalg.eigvals(A)).max() < 1
+
+
+def test_lyapunov_function_nonincreasing_with_ddc(robot):
+    run = lyapunov_simulation(robot, 8.0, robot.nominal_joints, [0.2, -0.1, 0.1], [0.3, 0.0, -0.2],
+                              duration=20.0, samples=801)
+    assert not run.diverged
+    assert run.max_increase <= 1e-8
+    assert run.balance_error < 1e-6
+    assert run.final_ratio < 0.5
+
+
+def test_cli_bad_input_exit_2(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    for argv in (["--payload-range", "-1", "4"], ["--payload-range", "5", "4"], ["--grid", "0"],
+                 ["--scope", "nope"]):
+        assert main(["certify", *argv, "--out", str(out)]) == 2
+        assert "ddc: error:" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_json_certificate(tmp_path):
+    out = tmp_path / "c.json"
+    rc = main(["certify", "--grid", "2", "--scope", "sampled", "--out", str(out)])
+    doc = json.loads(out.read_text())
+    assert rc == (0 if doc["passed"] else 1)
+    assert doc["version"] == linmodel.__version__ and "toml" in doc["robot"]
+    assert linmodel.robot_from_dict(__import__("tomllib").loads(doc["robot"]["toml"])).n == 3
+    for c in doc["checks"]:
+        assert {"name", "where", "verdict", "margin", "numbers"} <= set(c)
+    rc = main(["certify", "--grid", "2", "--scope", "coupled", "--out", str(out)])
+    assert rc == 1 and json.loads(out.read_text())["passed"] is False
