@@ -531,7 +531,8 @@ class Simulator:
         else:
             self.step_fn_c = self.step_fn
         self._maps: dict[int, ca.Function] = {}
-        self._jac: ca.Function | None = None
+        self._jac: tuple[ca.Function, ca.Function] | None = None
+        self._A: dict[bytes, np.ndarray] = {}
 
     def _gravity_torque(self, theta_m, pitch, roll):
         """Gravity compensation at a measured pose (the held torque before the first sample)."""
@@ -571,15 +572,16 @@ class Simulator:
         X0 = self.initial_state(rest, lin_opts)
         P0 = self.params(rest, lin_opts)
         Pm = self.params(motion, lin_opts)
-        jac = self._period_jacobian()
-        A, _ = jac(X0, 0.0, P0)
-        A = A.full()
+        jac_x, jac_p = self._period_jacobian()
+        key = P0.tobytes()
+        if key not in self._A:
+            self._A[key] = jac_x(X0, 0.0, P0).full()
+        A = self._A[key]
         dP = Pm - P0
         w = 2 * np.pi * motion.frequency_hz
 
         def b(tk):
-            _, BP = jac(X0, tk, P0)
-            return BP.full() @ dP
+            return jac_p(X0, tk, P0, dP).full().ravel()
 
         if w == 0:
             return X0
@@ -587,13 +589,16 @@ class Simulator:
         Xhat = np.linalg.solve(np.exp(1j * w * self.dt) * np.eye(self.nX) - A, B)
         return self._reset_energy(X0 + Xhat.real, Pm)
 
-    def _period_jacobian(self) -> ca.Function:
+    def _period_jacobian(self) -> tuple[ca.Function, ca.Function]:
+        """dX_next/dX, and the directional derivative dX_next/dP . dP (one forward sweep)."""
         if self._jac is None:
             Xs = ca.SX.sym("X", self.nX)
             ts = ca.SX.sym("t")
-            Ps = ca.SX.sym("P", self.params(BaseMotion(), SimulationOptions()).size)
+            npar = self.params(BaseMotion(), SimulationOptions()).size
+            Ps, dPs = ca.SX.sym("P", npar), ca.SX.sym("dP", npar)
             Xn, _ = self.step_fn(Xs, ts, ca.DM.zeros(3), ca.DM.zeros(3), Ps)
-            self._jac = ca.Function("period_map_jac", [Xs, ts, Ps], [ca.jacobian(Xn, Xs), ca.jacobian(Xn, Ps)])
+            self._jac = (ca.Function("period_map_jac_x", [Xs, ts, Ps], [ca.jacobian(Xn, Xs)]),
+                         ca.Function("period_map_jac_p", [Xs, ts, Ps, dPs], [ca.jtimes(Xn, Ps, dPs)]))
         return self._jac
 
     def _reset_energy(self, X: np.ndarray, P: np.ndarray, t0: float = 0.0) -> np.ndarray:

@@ -15,7 +15,7 @@ TITLE = "Time-domain simulation: Table 2 and Fig. 13 with and without DDC"
 
 #: Sensitivity grid (reduced for the report's time budget; the CLI runs the same functions).
 NOISE_SCALES = (0.0, 1.0, 3.0, 10.0, 30.0)
-MASS_ERRORS = (-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2)
+MASS_ERRORS = (-0.2, -0.1, 0.0, 0.1, 0.2)
 SENS_HZ = 0.5
 
 
@@ -69,7 +69,8 @@ def _fig13(res):
             for a, label, style in ((row.without_ddc, "without DDC", "-"), (row.with_ddc, "with DDC", "-")):
                 sim = a.result
                 err = sim.error if res.scenario.error_frame == "vehicle" else sim.error_world
-                ax.plot(sim.t, 1e3 * err[:, j], style, lw=0.8, label=label)
+                step = max(1, sim.t.size // 3000)     # plotted decimated (the amplitudes use every sample)
+                ax.plot(sim.t[::step], 1e3 * err[::step, j], style, lw=0.8, label=label)
             pw = _paper(f, "without_ddc", f"{axis}_mm")
             if pw not in ("-",) and not pw.startswith("*"):
                 for s in (1, -1):
@@ -172,7 +173,8 @@ def build(ctx) -> str:
         "(low-pass, delay, sample-and-hold) leaves a residual growing with frequency.</p>",
         ctx.figure(_fig13(res), "Fig. 13: end-effector error with and without DDC at 0.5 and 0.06 Hz"),
         "<p>Fig. 13 (ours): the measured windows at 0.5 Hz (top) and 0.06 Hz (bottom), with and without DDC; dotted: the "
-        "paper's Table 2 amplitude without DDC.</p>",
+        "paper's Table 2 amplitude without DDC. With DDC at 0.06 Hz what remains is mostly the arm's lightly damped "
+        "mode near 0.25 Hz, driven by the sensor noise through F_v (mostly the accelerometer's, partly the differentiated gyro's).</p>",
         f"<h3>Sensitivity of the residual with DDC ({SENS_HZ:g} Hz)</h3>",
         ctx.figure(_sens_fig(sens, res), "residual with DDC vs accelerometer noise and payload-mass error"),
         ctx.table(["accelerometer noise scale", "x (mm)", "y (mm)", "fundamental x", "fundamental y"], noise_rows,
