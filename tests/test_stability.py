@@ -170,3 +170,12 @@ def test_cli_json_certificate(tmp_path):
         assert {"name", "where", "verdict", "margin", "numbers"} <= set(c)
     rc = main(["certify", "--grid", "2", "--scope", "coupled", "--out", str(out)])
     assert rc == 1 and json.loads(out.read_text())["passed"] is False
+
+
+def test_report_section_builds(robot):
+    import matplotlib
+    matplotlib.use("Agg")
+    from reports.report import ReportContext
+    from reports.sections import certify as section
+    html = section.build(ReportContext(robot))
+    assert "Verdict" in html and "<img" in html and "coupled_eigenvalues" in html

@@ -1,0 +1,82 @@
+"""Report section: the stability certificate (paper Eqs. 17-19, the sampled PID loop, the coupled loop)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+ORDER = 45
+TITLE = "Stability certificate (Eqs. 17-19 and beyond)"
+
+#: Points per axis in the report (``ddc certify`` defaults to 6: 1,296 points).
+REPORT_GRID = 4
+
+
+def _plot(cert):
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    Ts = 1.0 / cert.robot.controller.sample_rate_hz
+    for ax, key, title in ((axes[0], "sampled_eigs", "prescribed base motion (sampled PID)"),
+                           (axes[1], "coupled_eigs", "free vehicle, sensors + DDC")):
+        ev = cert.extras.get(key)
+        if ev is None:
+            ax.set_visible(False)
+            continue
+        z = ev.ravel()
+        ax.scatter(z.real, z.imag, s=4, alpha=0.4, color="C1" if np.abs(z).max() >= 1 else "C0")
+        t = np.linspace(0, 2 * np.pi, 400)
+        ax.plot(np.cos(t), np.sin(t), "k-", lw=0.8)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+        ax.set_title(f"{title}\nmax |z| = {np.abs(z).max():.6g}", fontsize=9)
+    fig.suptitle(f"Closed-loop poles (z plane, Ts = {Ts * 1e3:g} ms) over {cert.grid.size} grid points",
+                 fontsize=10)
+    return fig
+
+
+def build(ctx) -> str:
+    from design.stability import certify
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = ctx.cache.get("certificate") or certify(ctx.robot, REPORT_GRID, simulations=2)
+    ctx.cache["certificate"] = cert
+    rows = [(c.part, c.name, c.verdict.upper() + ("" if c.required else " (info)"), f"{c.margin:.4g}",
+             c.numbers.get("margin_unit", ""), c.where) for c in cert.checks]
+    byname = {c.name: c for c in cert.checks}
+    words = []
+    if "sampled_eigenvalues" in byname:
+        e = byname["sampled_eigenvalues"].numbers
+        words.append(f"With the base motion prescribed (the paper's setting), the sampled PID loop is stable at every "
+                     f"grid point: max |z| = {e['max_abs_z']:.8f}, i.e. the slowest mode decays at "
+                     f"{e['slowest_decay_rate_1_per_s']:.3g} 1/s (the integral action's zero, Ki/Kp, is that slow).")
+    if "robust_common_lyapunov" in byname:
+        c = byname["robust_common_lyapunov"]
+        words.append(f"A single quadratic Lyapunov function for all box vertices: {c.verdict} "
+                     f"(LMI status {c.numbers['status']}, margin {c.numbers['lmi_margin_1_per_s']:.3g} 1/s). "
+                     + ("" if c.passed else "Without it, stability is certified for each fixed pose and payload, not "
+                        "under arbitrarily fast changes; the nearly marginal integral modes leave no room for one "
+                        "common P."))
+    if "coupled_eigenvalues" in byname:
+        c = byname["coupled_eigenvalues"].numbers
+        g = byname["ddc_self_loop_gain"].numbers
+        words.append(f"On the free compliant vehicle, DDC closes a loop through the vehicle's reaction: its per-sample "
+                     f"gain is {g['min_gain']:.3g} to {g['max_gain']:.3g} (above 1: the arm is heavy relative to the "
+                     f"vehicle), and with the sensors' low-pass and delay the coupled loop has max |z| = "
+                     f"{c['max_abs_z']:.4g} ({c['unstable_points']} of {cert.grid.size} points unstable). "
+                     "Without DDC, or with an (unrealisable) instantaneous measurement, it is stable.")
+    html = (f"<p><b>Verdict: {'certified' if cert.passed else 'not certified'}</b> over joints within "
+            f"{np.rad2deg(cert.grid.pose_halfwidth):g} deg of the nominal pose and payloads "
+            f"{cert.grid.payload_range[0]:g} to {cert.grid.payload_range[1]:g} kg. "
+            f"This page uses a reduced grid of {REPORT_GRID} points per axis ({cert.grid.size} points); "
+            f"<code>ddc certify</code> uses 6 (1,296 points).</p>"
+            + "".join(f"<p>{w}</p>" for w in words)
+            + ctx.table(["part", "check", "verdict", "margin", "unit", "where"], rows, "Checks")
+            + ctx.figure(_plot(cert), "closed-loop poles over the grid")
+            + "<p class='how'>The paper's argument (Eqs. 16-19) is checked by its premises on the grid and by "
+              "V of Eq. 17 along cvodes simulations of the nonlinear arm with exact DDC and an 11 deg, 0.5 Hz base "
+              "roll; the sampled loops are assembled in NumPy from linmodel's CasADi functions (ZOH, exact "
+              "whole-sample delays), see <code>design/stability*.py</code>. The paper states no margins or "
+              "eigenvalues to compare with; it proves stability only for prescribed base motion.</p>")
+    return html

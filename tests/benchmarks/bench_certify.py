@@ -1,0 +1,34 @@
+"""Benchmark: the default `ddc certify` run on the paper's robot (1,296 grid points).
+
+Run: pytest tests/benchmarks/bench_certify.py
+The peer in the same process is the sampled-loop eigenvalue sweep alone (assembly + eigvals).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+import linmodel
+from design.stability import certify
+from design.stability_grid import certification_grid, evaluate_grid
+from design.stability_linear import prescribed_loop
+
+
+def test_certify_default(benchmark):
+    robot = linmodel.paper_robot()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = benchmark.pedantic(certify, args=(robot,), rounds=2, iterations=1)
+    assert cert.grid.size >= 1000
+
+
+def test_sampled_eigen_sweep(benchmark):
+    robot = linmodel.paper_robot()
+
+    def sweep():
+        d = evaluate_grid(robot, certification_grid(robot))
+        return np.abs(np.linalg.eigvals(prescribed_loop(robot, d).A)).max()
+
+    assert benchmark.pedantic(sweep, rounds=3, iterations=1) < 1
