@@ -39,5 +39,9 @@ def compiler_available() -> bool:
 
 def jit_options(flags: tuple[str, ...] = ("-O1",)) -> dict:
     """``casadi.Function`` options that compile with the system C compiler, out of the cwd."""
+    # CasADi's own cleanup would run after the atexit removal of the directory and warn;
+    # the directory is removed whole instead.
     return {"jit": True, "compiler": "shell", "jit_name": "ddc_jit", "jit_temp_suffix": True,
-            "jit_options": {"flags": list(flags), "verbose": False, "directory": _workdir()}}
+            "jit_cleanup": False,
+            "jit_options": {"flags": list(flags), "verbose": False, "directory": _workdir(),
+                            "cleanup": False}}
