@@ -30,7 +30,6 @@ idealised as measured in world axes: the rotation by the measured angles is take
 from __future__ import annotations
 
 import math
-import shutil
 from dataclasses import dataclass
 
 import casadi as ca
@@ -38,6 +37,7 @@ import numpy as np
 
 import linmodel
 from linmodel import N_VEHICLE
+from linmodel.jit import compiler_available, jit_options
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
 
@@ -333,10 +333,10 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     args = [X, t, noise, P]
     names = (["X", "t", "noise", "P"], ["X_next", "Y"])
     step = ca.Function("coop_step", args, [X_next, Y], *names)
-    use_jit = (shutil.which("gcc") is not None) if jit is None else jit
+    use_jit = compiler_available() if jit is None else jit
     if use_jit:
         try:
-            opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
+            opts = jit_options(("-O1",))  # compiles in a private temp dir, not the cwd
             step = ca.Function("coop_step_c", args, [X_next, Y], *names, opts)
         except Exception:  # noqa: BLE001  no working compiler: the SX virtual machine
             use_jit = False
