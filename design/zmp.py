@@ -42,6 +42,7 @@ import casadi as ca
 import numpy as np
 
 import linmodel
+from linmodel.dynamics import tip_wrench
 
 __all__ = ["ZmpFunctions", "zmp", "zmp_affine", "zmp_functions", "footprint_world", "ground_height"]
 
@@ -117,17 +118,6 @@ def zmp_functions(dynamics: linmodel.Dynamics) -> ZmpFunctions:
     return fns
 
 
-def tip_force3(tip_force: Sequence[float] | None) -> np.ndarray:
-    """``tip_force`` (None, ``[F_x, F_y]`` or ``[F_x, F_y, M_z]``, on the robot) as a length-3 array."""
-    F = np.zeros(3)
-    if tip_force is not None:
-        f = np.asarray(tip_force, dtype=float).ravel()
-        if f.size not in (2, 3):
-            raise ValueError(f"tip_force must be [F_x, F_y] or [F_x, F_y, M_z] (got {f.size} entries)")
-        F[: f.size] = f
-    return F
-
-
 def zmp(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
         tip_force: Sequence[float] | None = None) -> float:
     """World x of the zero-moment point on the ground line ``y = -vehicle.cg_height`` (Eq. 20).
@@ -145,7 +135,7 @@ def zmp(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float], qd
     (the vehicle would lift off: no zero-moment point exists).
     """
     fns = zmp_functions(dynamics)
-    x, _, den = fns.zmp_fn(q, qd, qdd, tip_force3(tip_force))
+    x, _, den = fns.zmp_fn(q, qd, qdd, tip_wrench(tip_force))
     return float(x) if float(den) > 0 else float("nan")
 
 
@@ -156,5 +146,5 @@ def zmp_affine(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[flo
     Returns ``(a, b, c, d)`` with ``num = a + b @ qdd`` [N m], ``den = c + d @ qdd`` [N]
     (``b``, ``d`` of length nq), so ``x_zmp = num / den``.
     """
-    a, b, c, d = zmp_functions(dynamics).affine_fn(q, qd, tip_force3(tip_force))
+    a, b, c, d = zmp_functions(dynamics).affine_fn(q, qd, tip_wrench(tip_force))
     return float(a), b.full().ravel(), float(c), d.full().ravel()

@@ -79,8 +79,9 @@ import osqp
 import scipy.sparse as sp
 
 import linmodel
+from linmodel.dynamics import tip_wrench
 
-from .zmp import footprint_world, tip_force3, zmp_functions
+from .zmp import footprint_world, zmp_functions
 
 __all__ = ["ZmpFilterSettings", "FilterResult", "ZmpFilter", "ZmpFilterReference", "zmp_filter"]
 
@@ -351,7 +352,7 @@ class ZmpFilter:
     def qp_data(self, q: Sequence[float], qd: Sequence[float], tip_force: Sequence[float] | None = None,
                 vehicle_accel: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The constraint rows ``l <= A a <= u`` at a state (scaled units), as dense arrays (copies)."""
-        out = self._evaluate(q, qd, tip_force3(tip_force), _av(vehicle_accel), np.zeros(self.n))
+        out = self._evaluate(q, qd, tip_wrench(tip_force), _av(vehicle_accel), np.zeros(self.n))
         A = out[self._sl["A"]].reshape(self.n, self.m).T.copy()
         return A, out[self._sl["l"]].copy(), out[self._sl["u"]].copy()
 
@@ -360,7 +361,7 @@ class ZmpFilter:
                  vehicle_accel: Sequence[float] | None = None) -> dict[str, np.ndarray | float]:
         """At a state and joint accelerations ``a``: tau and full qdd (predicted by the dynamics), the
         demanded ZMP and its denominator (vehicle accelerations as given), and the violation (copies)."""
-        out = self._evaluate(q, qd, tip_force3(tip_force), _av(vehicle_accel), a)
+        out = self._evaluate(q, qd, tip_wrench(tip_force), _av(vehicle_accel), a)
         return {"tau": out[self._sl["tau"]].copy(), "qdd": out[self._sl["qdd"]].copy(),
                 "zmp": float(out[self._sl["zmp"]][0]), "den": float(out[self._sl["den"]][0]),
                 "violation": float(out[self._sl["viol"]][0])}
@@ -458,7 +459,7 @@ class ZmpFilter:
             the arm on a vehicle held still by its suspension).
         """
         try:
-            F = self._F0 if tip_force is None else tip_force3(tip_force)
+            F = self._F0 if tip_force is None else tip_wrench(tip_force)
             av = self._F0 if vehicle_accel is None else vehicle_accel
             out = self._evaluate(q, qd, F, av, a_cmd)
             if not np.all(np.isfinite(self._data.inp)):
@@ -528,7 +529,7 @@ class ZmpFilter:
         The tracking cost stays in joint accelerations (weights ``W``).
         """
         try:
-            F = self._F0 if tip_force is None else tip_force3(tip_force)
+            F = self._F0 if tip_force is None else tip_wrench(tip_force)
             out = self._evaluate(q, qd, F, np.zeros(3), np.zeros(self.n))
             T = out[self._sl["T"]].reshape(self.n, self.n).T
             a_cmd = np.linalg.solve(T, np.asarray(tau_cmd, dtype=float) - out[self._sl["t0"]])

@@ -35,7 +35,7 @@ import numpy as np
 
 from .description import Robot
 
-__all__ = ["Body", "Dynamics", "derive", "N_VEHICLE"]
+__all__ = ["Body", "Dynamics", "derive", "tip_wrench", "N_VEHICLE"]
 
 #: Number of vehicle coordinates at the front of q.
 N_VEHICLE = 3
@@ -203,13 +203,7 @@ class Dynamics:
             Q = np.concatenate([np.zeros(N_VEHICLE), Q])
         if Q.size != self.nq:
             raise ValueError(f"Q must have {self.n} (joint) or {self.nq} entries (got {Q.size})")
-        F = np.zeros(3)
-        if tip_force is not None:
-            f = np.asarray(tip_force, dtype=float).ravel()
-            if f.size not in (2, 3):
-                raise ValueError(f"tip_force must be [F_x, F_y] or [F_x, F_y, M_z] (got {f.size} entries)")
-            F[: f.size] = f
-        return self.fd_fn(q, qd, Q, F).full().ravel()
+        return self.fd_fn(q, qd, Q, tip_wrench(tip_force)).full().ravel()
 
     def energy(self, q: Sequence[float], qd: Sequence[float]) -> tuple[float, float]:
         """Kinetic and potential energy (gravity + suspension spring - preload work) [J]."""
@@ -220,6 +214,17 @@ class Dynamics:
         """q with the vehicle at its rest position and the arm at ``joints`` (default: nominal)."""
         joints = self.robot.nominal_joints if joints is None else np.asarray(joints, dtype=float)
         return np.concatenate([np.zeros(N_VEHICLE), joints])
+
+
+def tip_wrench(tip_force: Sequence[float] | None) -> np.ndarray:
+    """``tip_force`` (None, ``[F_x, F_y]`` or ``[F_x, F_y, M_z]``, acting on the robot) as a length-3 array."""
+    F = np.zeros(3)
+    if tip_force is not None:
+        f = np.asarray(tip_force, dtype=float).ravel()
+        if f.size not in (2, 3):
+            raise ValueError(f"tip_force must be [F_x, F_y] or [F_x, F_y, M_z] (got {f.size} entries)")
+        F[: f.size] = f
+    return F
 
 
 def derive(robot: Robot) -> Dynamics:
