@@ -26,7 +26,8 @@ class InputError(ValueError):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
-        raise InputError(f"{self.prog}: {message}")
+        command = self.prog.removeprefix("ddc").strip()
+        raise InputError(f"{command}: {message}" if command else message)
 
 
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:

@@ -37,8 +37,35 @@ def test_bad_robot_file_is_one_line_exit_2_and_writes_nothing(capsys, tmp_path):
 def test_bad_flag_is_one_line_exit_2(capsys):
     assert main(["report", "--no-such-flag"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--no-such-flag" in err
+    assert err == "ddc: error: unrecognized arguments: --no-such-flag\n"
     assert main(["no-such-command"]) == 2
+
+
+def _commands_with(flag: str) -> list[str]:
+    from reports.cli import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return sorted(name for name, p in sub.choices.items()
+                  if any(flag in a.option_strings for a in p._actions))
+
+
+@pytest.mark.parametrize("command", _commands_with("--robot"))
+def test_every_command_rejects_a_bad_robot_in_one_line(command, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicle]\nmass = -1.0\n")
+    assert main([command, "--robot", str(bad)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == f"ddc: error: {bad}: vehicle.mass must be > 0 (got -1.0)\n"
+    assert captured.out == "" and list(tmp_path.iterdir()) == [bad]
+
+
+@pytest.mark.parametrize("command", _commands_with("--scenario"))
+def test_every_command_rejects_an_unknown_scenario_key_in_one_line(command, capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[no_such_section]\nx = 1.0\n")
+    assert main([command, "--scenario", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no_such_section" in err and "Traceback" not in err
 
 
 def test_report_is_written_and_self_contained(tmp_path):
