@@ -32,13 +32,19 @@ Control (Fig. 12), per robot at 1 kHz (``notes/controller_spec.md``):
   segment's weight upward (9.81 N), zero lateral force and moment; the damping reference
   ``thetadot_plan`` is the master's planned motion mapped to the slave's joints (exchanged);
 - the planner (50 Hz): a rough target estimate (vision, offset ``vision_error_m`` along the stage
-  and ``vision_error_deg`` in angle, then occluded), approach, hold (the loads are measured here),
-  guarded descent; at contact the contact state is estimated from both wrist wrenches combined
-  (``design.contact.combine_wrenches`` and ``estimate_contact``, Eqs. 21-25: surrogate sensing) and
-  the segment moves in the direction of least resistance (away from the located contact, then an
-  admittance along the slot: lateral and rotational compliance to the contact wrench, axial push
-  limited to ``push_force``). The planner is in-house (``design.insertion_planner`` was not
-  available when this was written); the estimator is ``design.contact``'s.
+  and ``vision_error_deg`` in angle, then occluded), approach (tilted by ``tilt_deg`` so that one
+  corner or edge touches first), hold (the loads are measured here), guarded descent; then surrogate
+  sensing with :mod:`design.insertion_planner`, the same planner as the quasi-static study: each
+  contact is pressed to ``sense_force``, both wrist wrenches are combined
+  (``design.contact.combine_wrenches``), the segment's inertia over the dwell added back
+  (:func:`_inertia_wrench`), the contact state estimated (``estimate_contact``, Eqs. 21-25), and
+  ``planner_step`` updates the belief (``update_correction``, with ``corner_search`` and
+  ``update_gain``) and moves in the direction of least resistance (``least_resistance_direction``);
+  between readings ``planner_step(learn=False)`` steers by the last estimate's contact rows,
+  acceleration-limited. Once believed inside the slot: an admittance along the slot (lateral and
+  rotational compliance to the contact wrench, axial push limited to ``push_force``, turning onto
+  the believed axis). :func:`_move_end` adapts the planner's end-face poses to the scene's
+  segment-centre poses.
 
 With and without DDC (``ddc=False``: the same run without the feed-forward of the vehicle motion).
 """
@@ -58,6 +64,7 @@ from linmodel import N_VEHICLE, RobotConfigError
 from linmodel.config import build, read_toml, spec
 
 from . import contact as _contact
+from .insertion_planner import PlannerParams, planner_step
 from .cooperative_sim import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
 
 __all__ = ["SceneConfig", "SegmentConfig", "GraspConfig", "StageConfig", "EstimateConfig", "PlanConfig",
@@ -122,6 +129,10 @@ class EstimateConfig:
     vision_error_deg: float = spec(0.5, rule=_deg_range(-10, 10), doc="vision's error of the slot angle (ours)",
                                    unit="deg")
     force_sigma: float = spec(0.05, rule="nonnegative", doc="F/T noise assumed by the estimator", unit="N")
+    pose_sigma_m: float = spec(0.01, rule="positive",
+                               doc="estimator's 1-sigma error of the believed pose relative to the site (vision's "
+                                   "accuracy, ours)", unit="m")
+    pose_sigma_deg: float = spec(1.0, rule="positive", doc="the same for the angle (ours)", unit="deg")
 
 
 @dataclass(frozen=True)
@@ -134,10 +145,37 @@ class PlanConfig:
     hold_s: float = spec(3.0, rule="positive", doc="at the pre-insertion pose; loads measured here", unit="s")
     descent_speed: float = spec(0.03, rule="positive", unit="m/s")
     detect_force: float = spec(1.0, rule="positive", doc="contact detection threshold", unit="N")
+    sense_force: float = spec(3.0, rule="positive", doc="a contact is pressed to this force before it is read",
+                              unit="N")
+    press_s: float = spec(0.4, rule="positive", doc="longest press before reading anyway (the press lasts at least "
+                                                    "sense_s, past the landing's bounce)", unit="s")
+    sense_s: float = spec(0.1, rule="positive", doc="the wrench averaged over this dwell is one contact reading",
+                          unit="s")
+    tilt_deg: float = spec(2.0, rule=_deg_range(-10, 10),
+                           doc="approach tilt from the estimated axis (CCW: the left end corner leads), so that one "
+                               "corner or edge touches first, not the whole end face (ours)", unit="deg")
+    resense_s: float = spec(0.3, rule="positive", doc="a contact still (or again) felt this long after a reading "
+                                                        "is read again", unit="s")
+    max_senses: int = spec(8, rule="positive", doc="contact readings before inserting from where it is")
+    relief: float = spec(5e-4, rule="positive",
+                         doc="least resistance: separation asked of each estimated contact per planner step", unit="m")
+    rot_speed_deg: float = spec(10.0, rule="positive", doc="largest alignment rate of the planner", unit="deg/s")
+    accel: float = spec(0.2, rule="positive", doc="acceleration limit of the planner's motion (segment inertia "
+                                                  "0.4 N, below detect_force)", unit="m/s^2")
+    rot_accel_deg: float = spec(10.0, rule="positive", doc="the same for rotation", unit="deg/s^2")
+    corner_search: float = spec(0.004, rule="nonnegative",
+                                doc="a corner felt on the stage's top surface: belief moved this far past the mouth "
+                                    "edge (insertion_planner.update_correction)", unit="m")
+    update_gain: float = spec(0.5, rule="positive",
+                              doc="fraction of a reading's correction applied (PlannerParams.update_gain): readings "
+                                  "of 1-3 N contacts in the moving chain locate the contact to about a centimetre",
+                              )
+    insert_depth: float = spec(0.005, rule="positive", doc="believed depth below the mouth that starts the insertion",
+                               unit="m")
     push_force: float = spec(4.0, rule="positive", doc="axial push during insertion", unit="N")
     final_hold_s: float = spec(0.5, rule="positive", unit="s")
     pose_integral_s: float = spec(0.5, rule="positive", doc="time constant of the planner's pose correction", unit="s")
-    max_s: float = spec(14.0, rule="positive", doc="give up after", unit="s")
+    max_s: float = spec(16.0, rule="positive", doc="give up after", unit="s")
 
 
 @dataclass(frozen=True)
@@ -403,7 +441,8 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
 
     def pre_pose(site):
         ys, _ = est_axis(site)
-        return scene.end_pose_to_centre(np.array([site.x, site.y]) + pl.standoff * ys, site.slant)
+        return scene.end_pose_to_centre(np.array([site.x, site.y]) + pl.standoff * ys,
+                                        site.slant + math.radians(pl.tilt_deg))
 
     c_cmd = c_start.copy()
     FffA = scene.expected_master_wrench(c_cmd, FdB)
@@ -412,13 +451,34 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
     Ys, phases, events, estimates, cmds = [], [], [], [], []
     phase, t_phase, k = "settle", 0.0, 0
     c_app0, c_pre = c_start.copy(), pre_pose(site_est)
-    sense_count, seat_timer, last_wrench = 0, 0.0, np.zeros(3)
-    last_side, search_step = None, 2 * (scene.site.width - scene.w)
+    seat_timer, last_wrench, block_wrench = 0.0, np.zeros(3), np.zeros(3)
+    seg_vel = v_press = np.zeros(3)                 # segment centre velocity from the master's encoders
     FffA = scene.expected_master_wrench(c_cmd, FdB)
     in_contact, corr = False, np.zeros(3)
-    wr_hist: list[np.ndarray] = []
     fmap = model.mapaccum(Np)
-    lift_target = None
+    # surrogate sensing (design.insertion_planner): the robot's belief of the scene is vision's site;
+    # ``belief`` is the planner's correction of the believed segment pose learnt from contacts
+    site_v = site_est
+    geo_v = scene.geom.with_site(site_v)
+    belief = np.zeros(3)
+    lr = PlannerParams(step=pl.descent_speed * Tp, rot_step=math.radians(pl.rot_speed_deg) * Tp, relief=pl.relief,
+                       update_gain=pl.update_gain)
+    noise_model = _contact.NoiseModel(max(est_cfg.force_sigma, 1e-3))
+    pose_sigma = (est_cfg.pose_sigma_m, est_cfg.pose_sigma_m, math.radians(est_cfg.pose_sigma_deg))
+    dwell, pressed, t_sensed, sense_count, est_last = None, None, -math.inf, 0, None
+    v_plan = np.zeros(3)
+    acc_lim = np.array([pl.accel, pl.accel, math.radians(pl.rot_accel_deg)])
+    wr_hist: list[np.ndarray] = []
+
+    def raw_centre() -> np.ndarray:
+        return scene.centre_from_master(Ys[-1]["qA"][-1], dyn)
+
+    def believed() -> tuple[_contact.Pose, _contact.Pose]:
+        """The segment's end-face pose from the master's encoders (raw) and, with the learnt
+        correction, relative to vision's site (the insertion planner's frame)."""
+        end = scene.centre_to_end(scene.centre_from_master(Ys[-1]["qA"][-1], dyn))
+        raw = _contact.Pose(end[0], end[1], end[2])
+        return raw, _contact.relative_pose(raw.moved(belief), site_v)
 
     def log(msg):
         events.append((k * dt, msg))
@@ -445,66 +505,67 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
                 phase, t_phase = "descend", t0
                 log("guarded descent along the estimated axis")
         elif phase == "descend":
+            # guarded descent along the estimated axis until the first contact
             fc = np.linalg.norm(last_wrench[:2])
-            end = scene.centre_to_end(scene.centre_from_master(Ys[-1]["qA"][-1], dyn))
-            depth = -float(ys_e @ (end[:2] - np.array([site_est.x, site_est.y])))
-            if lift_target is not None:
-                # re-aligning after a sensing step: move to the lifted, shifted pose first
-                step = lift_target - c_cmd
-                dist = np.linalg.norm(step[:2])
-                v = pl.descent_speed * Tp
-                c_next = lift_target.copy() if dist <= v else c_cmd + step * (v / dist)
-                if dist <= v:
-                    lift_target = None
-            elif fc > pl.detect_force:
-                if depth > 0.005:
-                    phase, t_phase = "insert", t0
-                    log(f"contact inside the slot (depth {depth * 1e3:.0f} mm): insert")
-                else:
-                    phase, t_phase = "sense", t0
-                    wr_hist = []
-                    log(f"contact detected ({fc:.1f} N): estimate the contact state")
+            raw, rel = believed()
+            if fc > pl.detect_force:
+                phase, t_phase, dwell, wr_hist = "sense", t0, t0, []
+                log(f"contact detected ({fc:.1f} N): estimate the contact state")
             else:
                 c_next = c_cmd.copy()
                 c_next[:2] -= pl.descent_speed * Tp * ys_e
         elif phase == "sense":
-            wr_hist.append(last_wrench)
-            if tau_ph >= 0.1:
-                wmean = np.mean(wr_hist, axis=0)
-                pose_c = scene.centre_from_master(Ys[-1]["qA"][-1], dyn)
-                end = scene.centre_to_end(pose_c)
-                pose = _contact.Pose(end[0], end[1], end[2])
-                geo_e = scene.geom.with_site(site_est)
-                try:
-                    e = _contact.estimate_contact(wmean, pose, geo_e,
-                                                  noise=_contact.NoiseModel(max(est_cfg.force_sigma, 1e-3)))
-                    state, point, label = e.state, e.point, f"{e.state.name} {e.variant}"
-                except _contact.ContactError as ex:  # an infeasible wrench: fall back to the force direction
-                    state, point, label = None, None, f"estimator: {ex}"
-                estimates.append((t0, label))
-                # direction of least resistance: away from the located contact point on the end face
-                # a mouth edge located inside the end face gives the slot's position exactly; a contact at
-                # an end corner (tilted landing) gives only the side: bisection steps, halved on reversal
-                xo = float(point[0]) if point is not None else -float(wmean[0])
-                side = math.copysign(1.0, xo)
-                if last_side is not None and side != last_side:
-                    search_step = max(search_step / 2, 1e-3)
-                last_side = side
-                if point is not None and abs(xo) < scene.w / 2 - 1e-3:
-                    shift = -side * (scene.w / 2 - abs(xo) + (scene.site.width - scene.w) / 2)
+            # surrogate sensing with design.insertion_planner: a dwell averages both wrists' combined
+            # wrench into a quasi-static reading, the estimator (Eqs. 21-25) gives the contact state,
+            # planner_step updates the belief (update_correction) and moves in the direction of least
+            # resistance; between readings planner_step steers by the last estimate's contact rows
+            fc = np.linalg.norm(block_wrench[:2])
+            raw, rel = believed()
+            if dwell is not None and pressed is None:
+                # press until the contact carries sense_force: the sensor sits 1.1 m from the end face, so the
+                # contact is located from M / F and a reading of a light touch would place it centimetres off
+                v_plan[:] = 0.0
+                if (fc >= pl.sense_force and t0 - dwell >= pl.sense_s) or t0 - dwell >= pl.press_s:
+                    pressed, wr_hist, v_press = t0, [], seg_vel
                 else:
-                    shift = -side * search_step
-                # shift along the object's x axis, expressed in the world; update the site estimate
-                ax = np.array([math.cos(c_cmd[2]), math.sin(c_cmd[2])])
-                site_est = site_est.shifted(dx=shift * ax[0], dy=shift * ax[1])
-                sense_count += 1
-                log(f"contact state {label}: move {shift * 1e3:+.1f} mm across (least resistance)")
-                lift = pre_pose(site_est)
-                ys_e, _ = est_axis(site_est)
-                # lift to 3 mm above the (re-estimated) mouth, shifted
-                lift[:2] -= (pl.standoff - 0.003) * ys_e
-                lift_target = lift
-                phase, t_phase = ("descend" if sense_count < 8 else "insert"), t0
+                    c_next = c_cmd.copy()
+                    c_next[:2] -= 0.5 * pl.descent_speed * Tp * ys_e
+            elif dwell is not None:
+                wr_hist.append(block_wrench)
+                if t0 - pressed >= pl.sense_s:
+                    # the wrists also carry the segment's inertia: add back its mean over the dwell,
+                    # from the encoder-measured velocity change (design.cooperative._inertia_wrench)
+                    acc = (seg_vel - v_press) / (len(wr_hist) * Tp)
+                    wmean = np.mean(wr_hist, axis=0) + _inertia_wrench(scene, raw_centre(), acc)
+                    try:
+                        est_last = _contact.estimate_contact(wmean, raw.moved(belief), geo_v, noise=noise_model,
+                                                             pose_sigma=pose_sigma)
+                        label = f"{est_last.state.name} {est_last.variant} (confidence {est_last.confidence:.2f})"
+                    except _contact.ContactError as ex:  # no state explains the wrench: learn nothing from it
+                        est_last, label = None, f"estimator: {ex}"
+                    estimates.append((t0, label))
+                    old = belief.copy()
+                    stp = planner_step(est_last, raw, belief, geo_v, lr, corner_search=pl.corner_search)
+                    belief = stp.correction
+                    dwell, pressed, t_sensed, sense_count = None, None, t0, sense_count + 1
+                    moved = _R(-site_v.slant) @ (belief[:2] - old[:2])
+                    log(f"contact state {label}: belief moved {moved[0] * 1e3:+.1f} mm across, "
+                        f"{moved[1] * 1e3:+.1f} mm along the slot (least resistance)")
+            elif -rel.y > pl.insert_depth:
+                phase, t_phase = "insert", t0
+                log(f"inside the slot (believed depth {-rel.y * 1e3:.0f} mm): insert")
+            elif fc > pl.detect_force and t0 - t_sensed >= pl.resense_s and sense_count < pl.max_senses:
+                dwell, wr_hist = t0, []
+            elif fc > pl.detect_force and t0 - t_sensed >= pl.resense_s:
+                phase, t_phase = "insert", t0
+                log(f"{sense_count} contact readings: insert from here")
+            else:
+                stp = planner_step(est_last if fc > pl.detect_force else None, raw, belief, geo_v, lr, learn=False)
+                # the planner's increments as a velocity, acceleration-limited so that the segment's own
+                # inertia stays well below the contact-detection threshold in the wrist readings
+                v_plan += np.clip(stp.delta / Tp - v_plan, -acc_lim * Tp, acc_lim * Tp)
+                c_next = _move_end(scene, c_cmd, v_plan * Tp)
+            site_est = site_v.shifted(dx=-belief[0], dy=-belief[1])
         elif phase == "insert":
             # admittance in the estimated slot frame: comply laterally and in rotation, push axially
             pose_c = scene.centre_from_master(Ys[-1]["qA"][-1], dyn)
@@ -521,6 +582,9 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
             c_next = c_cmd.copy()
             c_next[:2] += Tp * (-v_ax * ys_e + 0.002 * f_lat * xs_e)
             c_next[2] += Tp * 0.05 * M_end
+            # and turn onto the believed slot axis (the approach tilt, plan.tilt_deg, is taken out here)
+            rs = math.radians(pl.rot_speed_deg) * Tp
+            c_next[2] += float(np.clip(site_est.slant - c_cmd[2], -rs, rs))
             depth = -float(ys_e @ (end[:2] - np.array([site_est.x, site_est.y])))
             # seated: at the (re-estimated) slot depth, pushing, not moving along the axis
             v_axis = float(np.mean(Ys[-1]["segd"][:, :2], axis=0) @ ys_e)
@@ -555,6 +619,9 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
         phases.extend([PHASES.index(phase)] * Np)
         cmds.append(np.repeat(c_cmd[None, :], Np, axis=0))
         last_wrench = _contact_wrench(scene, dyn, Yd)
+        block_wrench = _contact_wrench(scene, dyn, Yd, Np)   # the whole interval: the grasps' ringing averages out
+        nv = min(5, Np - 1)
+        seg_vel = (scene.centre_from_master(Yd["qA"][-1], dyn) - scene.centre_from_master(Yd["qA"][-1 - nv], dyn)) / (nv * dt)
         c_cmd = c_next
         k += Np
 
@@ -565,6 +632,25 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
                       time.perf_counter() - t_wall)
 
 
+def _move_end(scene: Scene, c: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Adapter from the insertion planner's pose (end-face centre, :mod:`design.contact`) to the
+    scene's (segment centre): the centre pose ``c`` moved by the end-face increment ``delta``
+    (world ``(dx, dy, dtheta)``, rotation about the end-face centre)."""
+    end = scene.centre_to_end(c) + np.asarray(delta, dtype=float)
+    return scene.end_pose_to_centre(end[:2], end[2])
+
+
+def _inertia_wrench(scene: Scene, c: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """The part of the combined wrist reading (:func:`_contact_wrench`: contact wrench on the segment minus
+    its inertia) due to the segment's acceleration ``acc`` (centre: world ``(a_x, a_y, alpha)``) at pose
+    ``c``: ``(m a, I alpha + (centre - sensor) x m a)`` in object axes about the master's grasp (Newton-Euler
+    of the segment). Adding it to a reading gives the contact wrench."""
+    R = _R(c[2])
+    f = scene.m * np.asarray(acc[:2], dtype=float)
+    r = -(R @ scene.rA)                                           # centre relative to the sensor point
+    return np.array([*(R.T @ f), scene.I * float(acc[2]) + float(r[0] * f[1] - r[1] * f[0])])
+
+
 def _split_y(Y: np.ndarray) -> dict:
     out, i = {}, 0
     for name, size in Y_LAYOUT:
@@ -573,10 +659,10 @@ def _split_y(Y: np.ndarray) -> dict:
     return out
 
 
-def _contact_wrench(scene: Scene, dyn: linmodel.Dynamics, Yd: dict) -> np.ndarray:
+def _contact_wrench(scene: Scene, dyn: linmodel.Dynamics, Yd: dict, window: int = 5) -> np.ndarray:
     """Surrogate sensing: the contact wrench on the segment from both wrist readings combined
     (``design.contact.combine_wrenches``), object axes, moment about the master's grasp; averaged
-    over the last 5 samples of the interval. The tips are placed by each robot's measured joints."""
+    over the last ``window`` samples of the interval. The tips are placed by each robot's measured joints."""
     qA = Yd["qA"][-1]
     qB = Yd["qB"][-1]
     pose_c = scene.centre_from_master(qA, dyn)
@@ -585,8 +671,8 @@ def _contact_wrench(scene: Scene, dyn: linmodel.Dynamics, Yd: dict) -> np.ndarra
     tipA = dyn.tip(np.concatenate([np.zeros(3), qA[N_VEHICLE:]]))
     tb = dyn.tip(np.concatenate([np.zeros(3), qB[N_VEHICLE:]]))
     tipB = np.array([scene.d - tb[0], tb[1]])
-    wa = Yd["wmA"][-5:].mean(axis=0)
-    wb = Yd["wmB"][-5:].mean(axis=0)
+    wa = Yd["wmA"][-window:].mean(axis=0)
+    wb = Yd["wmB"][-window:].mean(axis=0)
     readings = [_contact.WrenchReading((wa[0], wa[1]), wa[2], tuple(tipA)),
                 _contact.WrenchReading((wb[0], wb[1]), wb[2], tuple(tipB))]
     return _contact.combine_wrenches(readings, pose, scene.geom.obj, weight=scene.m * scene.g)

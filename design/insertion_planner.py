@@ -23,6 +23,15 @@ simulation loop) does three things with a :class:`design.contact.ContactEstimate
    motion that does no work against the contact normals, relieves them by
    ``relief`` and otherwise goes where the goal says.
 
+The same planner runs inside the cooperative insertion's dynamic loop
+(:mod:`design.cooperative`): there the estimate comes from a wrench averaged over
+a short dwell, so :func:`planner_step` takes ``est=None`` (no contact measured)
+and ``learn=False`` (steer by an earlier estimate's contact rows without
+re-learning the correction from it at a pose it was not taken at), and
+:func:`update_correction` takes ``corner_search`` (a corner on the top surface
+bounds the site laterally on one side only). All three default to the
+quasi-static study's behaviour.
+
 The quasi-static world (:func:`quasi_static_step`) holds the object through a
 compliance ``K = diag(k, k, k_theta)`` about its end-face centre (a remote-centre
 compliance); the new pose minimises the spring energy subject to rigid,
@@ -158,12 +167,24 @@ def goal_increment(rel: Pose, geom: InsertionGeometry, params: PlannerParams) ->
 
 
 def update_correction(est: ContactEstimate, pose_est: Pose, correction: np.ndarray,
-                      geom: InsertionGeometry, params: PlannerParams) -> np.ndarray:
+                      geom: InsertionGeometry, params: PlannerParams, *,
+                      corner_search: float = 0.0) -> np.ndarray:
     """Surrogate sensing: the correction (world ``(dx, dy, dtheta)`` added to the raw
     pose estimate) after a located contact.  A mouth edge located on an object face
     (states 1, 2) pins the site's position relative to the object; a corner on a
     site face (state 3, and the corner of state 5) pins the distance along that
-    face's normal."""
+    face's normal.
+
+    ``corner_search`` (m, >= 0; default 0, the normal distance only): a corner on
+    a *top surface* beside the mouth (state 3 on ``top_left``/``top_right``) also
+    says that the whole mouth lies on the other side of that corner. With
+    ``corner_search > 0`` a belief that contradicts this (the corner believed less
+    than ``corner_search`` outside the mouth edge) is moved across until the
+    corner sits ``corner_search`` outside the edge: the smallest consistent
+    correction plus a search step, so that repeated landings on the top surface
+    walk the object towards the mouth instead of pressing on the same spot."""
+    if not (math.isfinite(corner_search) and corner_search >= 0):
+        raise ContactError(f"corner_search must be >= 0 (got {corner_search!r})")
     if est.confidence < params.min_confidence or est.state == ContactState.NONE:
         return correction
     site = geom.site
@@ -181,20 +202,31 @@ def update_correction(est: ContactEstimate, pose_est: Pose, correction: np.ndarr
             a, _, n, _ = site.face(fn)
             c = R @ geom.obj.corner(cn) + p
             shift = -float(n @ (c - a)) * n
+            if corner_search > 0 and fn in ("top_left", "top_right"):
+                side = 1.0 if fn == "top_right" else -1.0  # the mouth lies on the other side of the corner
+                lack = 0.5 * site.width + corner_search - side * float(c[0])
+                if lack > 0:
+                    shift = shift + np.array([side * lack, 0.0])
     shift_w = _rot(site.slant) @ shift * params.update_gain
     return np.asarray(correction, dtype=float) + np.array([shift_w[0], shift_w[1], 0.0])
 
 
-def planner_step(est: ContactEstimate, pose_raw: Pose, correction: np.ndarray, geom: InsertionGeometry,
-                 params: PlannerParams | None = None) -> PlanStep:
+def planner_step(est: ContactEstimate | None, pose_raw: Pose, correction: np.ndarray, geom: InsertionGeometry,
+                 params: PlannerParams | None = None, *, learn: bool = True,
+                 corner_search: float = 0.0) -> PlanStep:
     """One step of the insertion planner (for a simulation or control loop).
 
     Parameters
     ----------
     est : the contact estimate at this step (:func:`design.contact.estimate_contact`
-        on the robot's corrected pose ``pose_raw + correction``).
+        on the robot's corrected pose ``pose_raw + correction``); ``None``: no
+        contact measured (the same as an estimate in state ``NONE``).
     pose_raw : the robot's raw belief of the object's world pose.
     correction : world ``(dx, dy, dtheta)`` learnt so far from contacts (start with zeros).
+    learn : update the correction from ``est`` (:func:`update_correction`); ``False``
+        uses ``est`` only for its contact rows (least resistance), e.g. an estimate
+        taken a few steps earlier while the loop moves off that contact.
+    corner_search : passed to :func:`update_correction` (default 0).
 
     Returns
     -------
@@ -204,14 +236,15 @@ def planner_step(est: ContactEstimate, pose_raw: Pose, correction: np.ndarray, g
     """
     params = params or PlannerParams()
     corr = np.asarray(correction, dtype=float)
-    believed = pose_raw.moved(corr)
-    corr = update_correction(est, believed, corr, geom, params)
+    contact = est is not None and est.state != ContactState.NONE
+    if contact and learn:
+        corr = update_correction(est, pose_raw.moved(corr), corr, geom, params, corner_search=corner_search)
     believed = pose_raw.moved(corr)
     rel = relative_pose(believed, geom.site)
     g_site = goal_increment(rel, geom, params)
     gw = _rot(geom.site.slant) @ g_site[:2]
     goal = np.array([gw[0], gw[1], g_site[2]])
-    rows = _rows_world(est, believed.theta) if est.state != ContactState.NONE else np.zeros((0, 3))
+    rows = _rows_world(est, believed.theta) if contact else np.zeros((0, 3))
     delta = least_resistance_direction(goal, rows, params.relief, params.length)
     done = rel.y <= -geom.site.depth + params.depth_tol
     return PlanStep(delta, corr, goal, rows, bool(done))

@@ -102,3 +102,28 @@ def test_report_section_builds(monkeypatch):
     monkeypatch.setattr(sec, "REPORT_RUNS", 1)
     html = sec.build(ReportContext(linmodel.paper_robot()))
     assert "Fig. 11" in html and "<img" in html and "success rate" in html
+
+
+def test_loop_options_by_hand():
+    """planner_step(None) is the no-contact step; learn=False keeps the correction; corner_search moves a
+    belief that has a top-surface corner inside the mouth to corner_search outside the edge (hand case)."""
+    from design.contact import ContactEstimate, relative_pose, world_pose
+    from design.insertion_planner import planner_step, update_correction
+    g = paper_geometry()
+    raw = world_pose(Pose(0.0, 0.003, 0.0), g.site)
+    corr = np.array([1e-3, 0.0, 0.0])
+    none = ContactEstimate(ContactState.NONE, 1.0, {}, "", None, None, (), (), 0.0)
+    a, b = planner_step(None, raw, corr, g), planner_step(none, raw, corr, g)
+    np.testing.assert_allclose(a.delta, b.delta, atol=0)
+    np.testing.assert_allclose(a.correction, corr, atol=0)
+    # BR believed at x_s = +25 mm, y_s = 0 but felt on top_right (mouth edge at +28 mm): search 4 mm
+    est = ContactEstimate(ContactState.CORNER_ON_SITE, 0.9, {}, "BR@top_right", np.array([0.025, 0.0]), None,
+                          ((np.array([0.025, 0.0]), np.array([0.0, 1.0])),), (), 0.0)
+    base = world_pose(Pose(0.0, 0.0, 0.0), g.site)
+    c = update_correction(est, base, np.zeros(3), g, PlannerParams(), corner_search=4e-3)
+    rel = relative_pose(base.moved(c), g.site)
+    assert rel.x + 0.025 == pytest.approx(0.028 + 0.004, abs=1e-12) and rel.y == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(update_correction(est, base, np.zeros(3), g, PlannerParams()), 0.0, atol=1e-15)
+    kept = planner_step(est, base, np.zeros(3), g, learn=False)
+    np.testing.assert_allclose(kept.correction, 0.0, atol=0)
+    assert kept.rows.shape == (1, 3)

@@ -17,53 +17,71 @@ def _runs(ctx):
     return ctx.cache["cooperative"]
 
 
+def _draw_scene(ax, plt, r, k, robot, scene, sc, zoom: bool = False) -> None:
+    """One snapshot of the scene at sample ``k``: both robots (vehicle, links), the segment, the stage."""
+    for q, mirrored, col in ((r.y["qA"][k], False, "C0"), (r.y["qB"][k], True, "C1")):
+        pts = [q[:2]]
+        phi = q[2]
+        p = q[:2].copy()
+        for i, lk in enumerate(robot.links):
+            phi = phi + q[3 + i]
+            p = p + lk.length * np.array([np.cos(phi), np.sin(phi)])
+            pts.append(p.copy())
+        pts = np.array(pts)
+        if mirrored:
+            pts[:, 0] = scene.d - pts[:, 0]
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color=col, ms=2 if zoom else 3, lw=1.2 if zoom else 2)
+        ax.add_patch(plt.Rectangle((pts[0, 0] - 0.5, -0.3), 1.0, 0.3, color=col, alpha=0.3))
+    c = r.y["seg"][k]
+    R = np.array([[np.cos(c[2]), -np.sin(c[2])], [np.sin(c[2]), np.cos(c[2])]])
+    box = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * [scene.w / 2, scene.L / 2]
+    b = box @ R.T + c[:2]
+    ax.fill(b[:, 0], b[:, 1], color="0.4")
+    # the stage with its slot
+    O, xs, ys = scene.mouth, scene.xs, scene.ys
+    W, D = sc.stage.slot_width, sc.stage.slot_depth
+    for s in (-1, 1):
+        poly = np.array([O + s * W / 2 * xs, O + s * 0.35 * xs, O + s * 0.35 * xs - 0.25 * ys,
+                         O + s * W / 2 * xs - 0.25 * ys])
+        ax.fill(poly[:, 0], poly[:, 1], color="tan")
+    fl = np.array([O - W / 2 * xs - D * ys, O + W / 2 * xs - D * ys, O + W / 2 * xs - 0.25 * ys,
+                   O - W / 2 * xs - 0.25 * ys])
+    ax.fill(fl[:, 0], fl[:, 1], color="tan")
+    ax.set_aspect("equal")
+    if zoom:
+        ax.set_xlim(O[0] - 0.09, O[0] + 0.09)
+        ax.set_ylim(O[1] - 0.12, O[1] + 0.06)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.text(0.03, 0.03, "slot, 18 cm x 18 cm", transform=ax.transAxes, fontsize=7)
+    else:
+        ax.axhline(-0.3, color="k", lw=0.8)
+        ax.set_xlim(-0.6, 3.1)
+        ax.set_ylim(-0.35, 1.35)
+
+
 def _snapshots(res, plt):
     from design.cooperative import PHASES, CooperativeScenario, Scene
     import linmodel
     r = res.with_ddc
     sc = CooperativeScenario()
     robot = linmodel.paper_robot().with_payload(sc.scene.robot_payload)
-    dyn = linmodel.derive(robot)
     scene = Scene(sc, robot)
-    fig, axes = plt.subplots(1, 4, figsize=(13, 3.6), sharey=True)
+    # 2 x 2 panels sized to the scene's aspect (3.7 m x 1.7 m each), so that the panels fill the figure
+    fig, axes = plt.subplots(2, 2, figsize=(11, 5.6), sharex=True, sharey=True, layout="constrained")
     picks = [0, int(np.argmax(r.phase == PHASES.index("hold"))), int(np.argmax(r.phase >= PHASES.index("sense"))),
              len(r.t) - 1]
-    labels = ["start", "pre-insertion (vision)", "first contact", "inserted"]
-    for ax, k, lab in zip(axes, picks, labels):
-        for q, mirrored, col in ((r.y["qA"][k], False, "C0"), (r.y["qB"][k], True, "C1")):
-            pts = [q[:2]]
-            phi = q[2]
-            p = q[:2].copy()
-            for i, lk in enumerate(robot.links):
-                phi = phi + q[3 + i]
-                p = p + lk.length * np.array([np.cos(phi), np.sin(phi)])
-                pts.append(p.copy())
-            pts = np.array(pts)
-            if mirrored:
-                pts[:, 0] = scene.d - pts[:, 0]
-            ax.plot(pts[:, 0], pts[:, 1], "-o", color=col, ms=3, lw=2)
-            ax.add_patch(plt.Rectangle((pts[0, 0] - 0.5, -0.3), 1.0, 0.3, color=col, alpha=0.3))
-        c = r.y["seg"][k]
-        R = np.array([[np.cos(c[2]), -np.sin(c[2])], [np.sin(c[2]), np.cos(c[2])]])
-        box = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * [scene.w / 2, scene.L / 2]
-        b = box @ R.T + c[:2]
-        ax.fill(b[:, 0], b[:, 1], color="0.4")
-        # the stage with its slot
-        O, xs, ys = scene.mouth, scene.xs, scene.ys
-        W, D = sc.stage.slot_width, sc.stage.slot_depth
-        for s in (-1, 1):
-            poly = np.array([O + s * W / 2 * xs, O + s * 0.35 * xs, O + s * 0.35 * xs - 0.25 * ys,
-                             O + s * W / 2 * xs - 0.25 * ys])
-            ax.fill(poly[:, 0], poly[:, 1], color="tan")
-        fl = np.array([O - W / 2 * xs - D * ys, O + W / 2 * xs - D * ys, O + W / 2 * xs - 0.25 * ys,
-                       O - W / 2 * xs - 0.25 * ys])
-        ax.fill(fl[:, 0], fl[:, 1], color="tan")
-        ax.axhline(-0.3, color="k", lw=0.8)
+    labels = ["start", "pre-insertion (vision estimate)", "first contact", "inserted"]
+    for ax, k, lab in zip(axes.flat, picks, labels):
+        _draw_scene(ax, plt, r, k, robot, scene, sc)
+        ins = ax.inset_axes([0.69, 0.42, 0.30, 0.55])
+        _draw_scene(ins, plt, r, k, robot, scene, sc, zoom=True)
+        ax.indicate_inset_zoom(ins, edgecolor="0.5")
         ax.set_title(f"{lab}, t = {r.t[k]:.1f} s", fontsize=9)
-        ax.set_aspect("equal")
-        ax.set_xlim(-0.6, 3.1)
+    for ax in axes[1]:
         ax.set_xlabel("x (m)")
-    axes[0].set_ylabel("y (m)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("y (m)")
     fig.suptitle("Fig. 14 analogue: master (left, blue) and slave (right, orange), with DDC", fontsize=10)
     return fig
 
@@ -81,7 +99,7 @@ def build(ctx) -> str:
     a, b = res.with_ddc, res.without_ddc
     figs = [ctx.figure(_snapshots(res, plt), "scene snapshots")]
 
-    fig, ax = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+    fig, ax = plt.subplots(2, 2, figsize=(12, 6.4), sharex=True, layout="constrained")
     for r, ls, lab in ((a, "-", "with DDC"), (b, "--", "without DDC")):
         for row, key, who in ((0, "tipA", "master"), (1, "tipB", "slave")):
             ax[row, 0].plot(r.t, r.y[key][:, 0], ls, label=f"{who} x, {lab}")
@@ -104,7 +122,7 @@ def build(ctx) -> str:
     fig.suptitle("Fig. 15 analogue: endpoint positions and forces of master and slave", fontsize=10)
     figs.append(ctx.figure(fig, "endpoints and forces"))
 
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.8), layout="constrained")
     for r, ls, lab in ((a, "-", "with DDC"), (b, "--", "without DDC")):
         ax[0].plot(r.t, r.y["tipA"][:, 1], ls, label=lab)
         ax[1].plot(r.t, np.degrees(r.y["seg"][:, 2]) + 90, ls, label=lab)
@@ -144,7 +162,12 @@ def build(ctx) -> str:
         "their suspensions. Master: joint PID + gravity compensation + DDC + the model-based feed-forward of "
         "the load it expects; slave: force control (Kfp, Kfi of Table 1) carrying half the weight, damping "
         "referenced to the master's planned motion. The planner approaches a vision estimate 10 mm and 0.5 deg "
-        "off, then feels its way in with the contact-state estimator (Eqs. 21-25) fed by both wrist wrenches.</p>"
+        "off, tilted 2 deg, then feels its way in: each contact is pressed to 3 N and read by the contact-state "
+        "estimator (Eqs. 21-25) fed by both wrist wrenches (the segment's inertia added back), and "
+        "design.insertion_planner (the same least-resistance planner as the contact section's quasi-static "
+        "study) corrects the believed pose and moves in the direction of least resistance. In this moving chain "
+        "a 1-3 N contact read 1.1 m from the wrist locates to about a centimetre, so several readings (half "
+        "of each correction applied) are needed: the events below.</p>"
         + "".join(figs) + table +
         f"<p>Planner events (with DDC):</p><ol>{events}</ol>"
         "<p><b>Where we differ from the paper.</b> The paper reports that base motion from the interaction "
