@@ -21,6 +21,66 @@ Linear blocks (deviations about the operating point of a
 
 Nonlinear evaluations of the same laws (CasADi functions of ``linmodel.derive``) for
 time-domain work: :func:`gravity_compensation`, :func:`ddc_feedforward`.
+
+DDC on a free vehicle: the reaction-aware law
+---------------------------------------------
+With the vehicle *prescribed* (Table 2: the base is driven, its motion does not depend on
+the arm) Eq. 16's feed-forward ``tau_ff = F_v dd_meas + f_v d_meas`` is all there is. On a
+*free* compliant vehicle (the cooperative task; the coupled certificate) the vehicle's
+acceleration contains the reaction to the arm's own torque. Eq. 2 gives, with
+``M = H(q)`` and ``B = (M^-1)[vehicle rows, arm columns]`` (3 x n),
+
+    dd = a_ext + B tau,
+
+``a_ext`` the vehicle acceleration zero joint torque would leave (suspension, gravity,
+velocity terms, tip force). :func:`ddc_torque` implements two laws:
+
+``"naive"`` (Eq. 16 as printed, with a measured acceleration)
+    ``tau_k = tau_rest,k + F_v dd_meas,k``. A sampled measurement can only see the torque
+    already applied, ``dd_meas,k = a_ext + B tau_{k-1}`` (delayed and low-passed further
+    by the sensor chain), so the loop ``tau -> reaction -> measurement -> tau`` has the
+    per-sample gain ``F_v B``. With the Schur complement ``S = H_M - F_v H_vv^-1 F_v^T``,
+    ``B = -H_vv^-1 F_v^T S^-1`` and the eigenvalues of ``F_v B`` are ``-lambda / (1 - lambda)``,
+    ``lambda`` those of ``H_M^-1 F_v H_vv^-1 F_v^T`` (in [0, 1) since H > 0): the share of
+    the arm's inertia that the vehicle's inertia cannot hold. For the paper's 10 kg vehicle
+    carrying the arm and an 8 kg payload ``lambda`` reaches 0.90-0.97, the gain 9-35
+    (:func:`design.stability_linear.ddc_loop_gain`), so the torque is multiplied by about
+    -10 to -35 every sample: the loop diverges at the highest frequencies the sampling can
+    carry (period-map eigenvalue about 2.8 near 240 Hz in the nonlinear simulation, 3.81 on
+    the linear grid). Only the unrealisable measurement *after* the torque update (an
+    algebraic loop) is stable: there ``tau = tau_rest + F_v (a_ext + B tau)`` exactly.
+``"reaction"`` (the package's DDC on a free vehicle)
+    Three steps, each answering one failure:
+
+    1. *Remove the own reaction.* The model predicts the own-torque part of the
+       measurement, ``B tau_{k-1}``, passes it through the *same* low-pass and delay as
+       the accelerometer and gyro (:func:`predicted_reaction`) and subtracts it:
+       ``a_m = dd_meas - filtered(B tau_prev)`` is the measured *external* acceleration
+       (exactly so in the linearisation when the model is exact).
+    2. *Add the current reaction back algebraically.* ``tau = tau_rest + F_v (a + B tau) +
+       f_v d_meas``, i.e. ``tau = (I - F_v B)^-1 (tau_rest + F_v a + f_v d_meas)``.
+       ``I - F_v B = H_M S^-1``, so ``(I - F_v B)^-1 = S H_M^-1`` (eigenvalues ``1 - lambda``,
+       well conditioned), and the arm rows of Eq. 2, ``S thdd = tau - F_v a_ext - ...``,
+       become ``H_M thdd = tau_rest + F_v (a - a_ext) - ...``: with ``a = a_ext`` the arm is
+       decoupled exactly and behaves as on a prescribed base (whose loop is certified).
+       Step 1 without step 2 (``tau = tau_rest + F_v a_m``) is not enough: the suspension
+       force in ``a_ext`` then comes back through ``F_v`` and ``B`` with the same gain
+       ``F_v B``, an effective negative stiffness (max |z| = 3.70 on the default grid).
+    3. *Predict the external acceleration over the sensor latency.* ``a_m`` lags ``a_ext``
+       by ``L = delay + 1/(2 pi f)`` (+ T/2 for the differenced gyro):
+       :func:`reaction_latency_s`. At low frequency the vehicle hardly moves, so
+       ``a_ext ~ -B tau`` and the residual ``F_v (a_m - a_ext) ~ F_v B (tau - tau(t - L))``
+       acts as a first-order lag of time constant ``(F_v B) L`` (about 35 x 2.3 ms = 80 ms)
+       on the whole joint torque; Table 1's gains leave the arm modes near 0.25 Hz damped
+       at only ``zeta ~ 0.06``, and that lag makes them grow (+0.05 1/s at the nominal pose,
+       565 of 1,296 grid points unstable: mode ``"reaction_lagged"``). The first-order
+       predictor ``a = a_m + (L / T)(a_m - a_m,prev)`` (:func:`external_acceleration`, the
+       attitude predictor's idea) leaves a residual of second order in ``L``, and the coupled
+       loop is stable on the whole default grid (max |z| set by the integral modes, as
+       without DDC). With ideal sensors ``L = 0``.
+
+    For a prescribed vehicle ``B = 0`` (the base's motion does not respond to the arm) and
+    the law *is* the naive one: Table 2's results do not depend on the choice.
 """
 
 from __future__ import annotations
@@ -38,9 +98,16 @@ from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT, Linearisation, joint_n
 from .sensors import measured
 
 __all__ = ["PIDGains", "pid_block", "ddc_block", "gravity_compensation", "ddc_feedforward",
-           "GravityMode"]
+           "GravityMode", "DDCMode", "ddc_mode", "reaction_matrix", "reaction_aware_gains", "ddc_torque",
+           "predicted_reaction", "external_acceleration", "reaction_latency_s"]
 
 GravityMode = Literal["measured", "nominal", "none"]
+#: The DDC law: ``"reaction"`` (reaction-aware, the package's DDC), ``"naive"`` (Eq. 16 with the
+#: measured acceleration as it is; diverges on a free vehicle), ``"reaction_lagged"`` (reaction-aware
+#: without the latency predictor: for the record, it destabilises the paper's lightly damped arm
+#: modes) or ``"off"``.
+DDCMode = Literal["reaction", "naive", "reaction_lagged", "off"]
+_DDC_MODES = ("reaction", "naive", "reaction_lagged", "off")
 
 
 @dataclass(frozen=True)
@@ -137,3 +204,116 @@ def ddc_feedforward(dyn: linmodel.Dynamics, theta_meas: Sequence[float], dd_meas
         thd = np.zeros(n) if theta_dot_meas is None else np.asarray(theta_dot_meas, float).ravel()
         tau = tau + dyn.C(qhat, np.concatenate([dv, thd]))[N_VEHICLE:, :N_VEHICLE] @ dv
     return tau
+
+
+# --- DDC on a free vehicle: the reaction-aware law (module docstring) ---------------------------
+
+def ddc_mode(ddc: "bool | str | None") -> str:
+    """Normalise a DDC option: ``True`` -> ``"reaction"`` (the package's DDC), ``False``/``None`` ->
+    ``"off"``, or one of :data:`DDCMode`'s strings as given."""
+    if ddc is True:
+        return "reaction"
+    if ddc is False or ddc is None:
+        return "off"
+    if isinstance(ddc, str) and ddc in _DDC_MODES:
+        return ddc
+    raise ValueError(f"ddc must be True, False or one of {_DDC_MODES} (got {ddc!r})")
+
+
+def reaction_matrix(H: np.ndarray) -> np.ndarray:
+    """``B = (H^-1)[vehicle rows, arm columns]``: the vehicle's acceleration per unit joint torque
+    (Eq. 2 with ``Q = [0; tau]``) [m/s^2 / N m, rad/s^2 / N m]; ``H`` (..., nq, nq) -> (..., 3, n)."""
+    H = np.asarray(H, float)
+    nq = H.shape[-1]
+    E = np.zeros(H.shape[:-2] + (nq, nq - N_VEHICLE))
+    E[..., N_VEHICLE:, :] = np.eye(nq - N_VEHICLE)
+    return np.linalg.solve(H, E)[..., :N_VEHICLE, :]
+
+
+def reaction_aware_gains(H_model: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear form of the reaction-aware DDC (module docstring), batched over leading axes.
+
+    Returns ``(F_v, B, W)`` of the DDC's internal model ``H_model`` (..., nq, nq):
+    ``F_v = H[3:, :3]``, ``B`` of :func:`reaction_matrix` and ``W = (I - F_v B)^-1 = S H_M^-1``,
+    so that about rest (``f_v d = 0``) the law is
+    ``dtau = W (dtau_rest + F_v (dd_meas - filtered(B dtau_prev)))``.
+    """
+    H = np.asarray(H_model, float)
+    n = H.shape[-1] - N_VEHICLE
+    Fv = H[..., N_VEHICLE:, :N_VEHICLE]
+    B = reaction_matrix(H)
+    W = np.linalg.inv(np.eye(n) - Fv @ B)
+    return Fv, B, W
+
+
+def reaction_latency_s(sensors: "linmodel.Sensors", sample_period_s: float) -> np.ndarray:
+    """Latency of the measured external acceleration per channel ``[x, y, theta]`` [s], which the
+    reaction-aware DDC's predictor removes: ``delay + 1 / (2 pi f)`` (the whole-sample delay and the
+    first-order low-pass's low-frequency lag; ``f`` the accelerometer's or the gyro's bandwidth),
+    plus ``T / 2`` on theta (the angular acceleration is the backward difference of the rate).
+    Zeros for ideal sensors."""
+    if sensors.ideal:
+        return np.zeros(N_VEHICLE)
+    d = sensors.delay_s
+    la = d + 1.0 / (2 * np.pi * sensors.accel_bandwidth_hz)
+    lg = d + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
+    return np.array([la, la, lg])
+
+
+def external_acceleration(dd_meas, reaction_seen, a_prev, lead):
+    """The measured external vehicle acceleration and its latency-compensated prediction.
+
+    ``a_m = dd_meas - reaction_seen`` (the measurement without the model's filtered own-torque
+    reaction), ``a_hat = a_m + lead (a_m - a_prev)`` with ``lead = latency / T`` per channel
+    (:func:`reaction_latency_s`): the first-order predictor of the attitude (controller_spec.md),
+    applied to the external acceleration. Returns ``(a_m, a_hat)``; store ``a_m`` as the next
+    ``a_prev``. Works on NumPy arrays and CasADi expressions alike.
+    """
+    a_m = dd_meas - reaction_seen
+    return a_m, a_m + lead * (a_m - a_prev)
+
+
+def ddc_torque(tau_rest, F_v, accel, fv_d=0.0, *, B=None, on=1.0, aware=1.0):
+    """The DDC torque as a CasADi expression (module docstring; Eqs. 15-16) [N m] (n,).
+
+    Parameters
+    ----------
+    tau_rest : the torque without DDC (PID + gravity compensation + any task terms) (n,).
+    F_v : the model's ``H[3:, :3]`` at the measured pose (n x 3).
+    accel : the vehicle acceleration fed forward (3,): ``dd_meas`` for the naive law, the
+        predicted external acceleration ``a_hat`` of :func:`external_acceleration` for the
+        reaction-aware one.
+    fv_d : the velocity term ``f_v(qhat, qdhat) d_meas`` (n,).
+    B : the model's :func:`reaction_matrix` at the measured pose (3 x n); None = naive law.
+    on : 1 with DDC, 0 without (may be a symbolic run-time parameter).
+    aware : 1 reaction-aware, 0 naive (may be symbolic: one compiled graph for both).
+
+    With ``B``: ``(I - on aware F_v B)^-1 (tau_rest + on (F_v accel + fv_d))``, the algebraic loop
+    of the current torque's reaction solved exactly; without: ``tau_rest + on (F_v accel + fv_d)``.
+    """
+    import casadi as ca
+    if B is None:
+        return tau_rest + on * (F_v @ accel + fv_d)
+    n = F_v.shape[0]
+    return ca.solve(ca.DM.eye(n) - (on * aware) * (F_v @ B), tau_rest + on * (F_v @ accel + fv_d))
+
+
+def predicted_reaction(B, tau_prev, lp_y, lp_u, buffer, a_lp, b_lp):
+    """The model's prediction of the measured own-torque reaction (CasADi, one sample).
+
+    ``u = B tau_prev`` (the reaction of the torque held over the last period, which is what the
+    sampled accelerometer and the differenced gyro see) goes through the sensor chain: the
+    Tustin low-pass ``y_k = a y_{k-1} + b (u_k + u_{k-1})`` of each channel (x, y: the
+    accelerometer's; theta: the gyro's) and a whole-sample delay ``buffer`` (3 * delay entries,
+    oldest first; empty for no delay).
+
+    Returns ``(u, y, seen, buffer_next)``: store ``y`` and ``u`` as the next ``lp_y``, ``lp_u``;
+    ``seen`` is the delayed filtered prediction to subtract from the measurement (use ``u``
+    instead with ideal sensors).
+    """
+    import casadi as ca
+    u = B @ tau_prev
+    y = a_lp * lp_y + b_lp * (u + lp_u)
+    if buffer.numel() > 0:
+        return u, y, buffer[:N_VEHICLE], ca.vertcat(buffer[N_VEHICLE:], y)
+    return u, y, y, ca.SX(0, 1)

@@ -29,6 +29,7 @@ idealised as measured in world axes: the rotation by the measured angles is take
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -38,6 +39,8 @@ import numpy as np
 import linmodel
 from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
+
+from .controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
 
@@ -221,7 +224,7 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     # ---- controller state per robot -------------------------------------------------------
     sizes = [("z", 3), ("w", 3), ("thp", 3), ("lpy", _NCH), ("lpu", _NCH), ("buf", _NCH * Dn),
              ("gyp", 1), ("vel", 2), ("taup", 3), ("fty", 3), ("ftu", 3), ("ftbuf", 3 * Dn), ("zf", 3),
-             ("tly", 3), ("tlu", 3), ("tbuf", 3 * Dn)]
+             ("tly", 6), ("tlu", 3), ("tbuf", 3 * Dn)]
     nc = sum(s for _, s in sizes)
     nplant = 4 * nq + 6
     X = ca.SX.sym("X", nplant + 2 * nc)
@@ -245,6 +248,7 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     tau_ch = ca.DM([tau_acc, tau_acc, tau_gyr, tau_gyr])
     a_lp, b_lp = _tustin(tau_ch, T)
     a_ft, b_ft = _tustin(1 / (2 * math.pi * geo["ft_bandwidth_hz"]), T)
+    lead = ca.DM(reaction_latency_s(dataclasses.replace(robot.sensors, ideal=False), T) / T)
 
     def controller(cs, q, qd, qdd, wr_own, nz, role):
         """One robot's sampled controller; returns (tau, next controller state, measured wrench)."""
@@ -277,23 +281,18 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
         qdhat = ca.vertcat(d_m, wv)
         Gc = dyn.G_fn(qhat)[arm]
         fv = dyn.C_fn(qhat, qdhat)[arm, :N_VEHICLE]
-        # The vehicle acceleration the sensors see includes the reaction to this robot's own torques,
-        # ``B tau`` with ``B = (H^-1)[vehicle, arm]``: on a free 10 kg vehicle the sampled DDC loop
-        # through it has a gain of about 10 and diverges. The model predicts it: the own-torque part
-        # ``B tau_prev`` is passed through the same low-pass and delay as the measurement and removed
-        # (the external part of the vehicle motion remains), and the current torque's reaction
-        # ``B tau`` is added back by solving ``(I - F_v B) tau = tau_rest + F_v a_ext`` (the algebraic
-        # loop of the continuous-time DDC, which there decouples the arm rows exactly).
+        # The package's reaction-aware DDC on a free vehicle (design.controllers, "DDC on a free
+        # vehicle"): the own-torque reaction B tau_prev predicted through the sensor chain and removed,
+        # the external acceleration predicted over the sensor latency, the current torque's reaction
+        # added back algebraically.
         Hq = dyn.H_fn(qhat)
         Fv = Hq[arm, :N_VEHICLE]
         Bm = ca.solve(Hq, ca.DM.eye(nq)[:, arm])[:N_VEHICLE, :]
-        ut = Bm @ cs["taup"]
-        yt = a_lp[:3] * cs["tly"] + b_lp[:3] * (ut + cs["tlu"])
-        if Dn > 0:
-            tout, tbuf_next = cs["tbuf"][:3], ca.vertcat(cs["tbuf"][3:], yt)
-        else:
-            tout, tbuf_next = yt, ca.SX(0, 1)
-        a_ext = dd_m - sel(ut, tout)
+        # ``tly`` holds the prediction's low-pass output and the previous external acceleration with
+        # its sign reversed: at rest (dd = 0) both equal ``B tau_prev``, which is how the initial state is set
+        ut, yt, tout, tbuf_next = predicted_reaction(Bm, cs["taup"], cs["tly"][:3], cs["tlu"], cs["tbuf"],
+                                                     a_lp[:3], b_lp[:3])
+        a_m, a_hat = external_acceleration(dd_m, sel(ut, tout), -cs["tly"][3:], (1 - ideal) * lead)
         Jt = dyn.J_fn(qhat)[:, arm].T
         if role == "master":
             thd = p["thdA"] + p["thd_rateA"] * (t - p["t0"])
@@ -307,12 +306,10 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
             zf = cs["zf"] + T * ef
             z = cs["z"]
             tau = -Jt @ Fd - kfp * ef - kfi * zf - kd * (wv - p["thd_rateB"]) + Gc
-        ddc = p["ddc"]
-        rhs_ff = tau + ddc * (Fv @ a_ext + fv @ d_m)
-        tau = ca.solve(ca.DM.eye(3) - ddc * (Fv @ Bm), rhs_ff)
+        tau = ddc_torque(tau, Fv, a_hat, fv @ d_m, B=Bm, on=p["ddc"])
         tau = ca.fmin(ca.fmax(tau, -lim), lim)
         nxt = ca.vertcat(z, wv, theta_m, y, u, buf_next, out[2], vel_m, tau, fy, wr_own, fbuf_next, zf,
-                         yt, ut, tbuf_next)
+                         yt, -a_m, ut, tbuf_next)
         return tau, nxt, wm
 
     qA, qdA = x[:nq], x[nq:2 * nq]

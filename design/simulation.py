@@ -51,10 +51,24 @@ approximation (as in the linear model); no noise and no encoder quantisation.
 
 Free vehicle: the accelerometer reads the vehicle acceleration under the torque held from the
 previous sample (sampled mode) or under zero joint torque (continuous mode: the algebraic loop
-``tau -> vehicle acceleration -> DDC -> tau`` is broken there; use the sampled mode). With the
-vehicle free, DDC measures the vehicle's reaction to the arm's own torques: for the paper's
-robot this loop is unstable when sampled (period-map eigenvalue about 2.8 near 240 Hz with the
-default sensors, 1.007 real with ideal ones); without DDC the free-vehicle loop is stable.
+``tau -> vehicle acceleration -> DDC -> tau`` is broken there). With the vehicle free, the
+measured acceleration contains the vehicle's reaction to the arm's own torques, and the DDC law
+matters (:mod:`design.controllers`, "DDC on a free vehicle"):
+
+- ``ddc=True`` / ``"reaction"`` (default): the reaction-aware DDC,
+  ``tau = (I - F_v B)^-1 (tau_rest + F_v (dd_meas - filtered(B tau_prev)) + f_v d_meas)`` with
+  ``B = (H^-1)[vehicle, arm]`` of the DDC's model at the measured pose, the prediction
+  ``B tau_prev`` through the same Tustin low-passes and whole-sample delay as the sensors
+  (:func:`design.controllers.predicted_reaction`; with ideal sensors unfiltered). In the
+  continuous mode the accelerometer already excludes the reaction, so only the algebraic term
+  is applied. Stable on the paper's robot (``tests/test_coupled_ddc.py``).
+- ``"naive"``: Eq. 16 as printed, ``tau_rest + F_v dd_meas + f_v d_meas``. For the paper's robot
+  this sampled loop diverges (period-map eigenvalue about 2.8 near 240 Hz with the default
+  sensors); kept to show it. Not available in the continuous free mode (no causal measurement
+  of the torque's own reaction exists there).
+
+With a prescribed vehicle the base's motion does not respond to the arm (``B = 0``) and both laws
+are Eq. 16's; without DDC the free-vehicle loop is stable.
 
 Integration: classical RK4 with ``substeps`` fixed steps per control period, the whole closed-loop
 period (controller update + RK4 sub-steps) one CasADi ``Function``, run over chunks with
@@ -82,6 +96,7 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
+from .controllers import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 from .sensors import attitude_latency_s
 
 __all__ = ["BaseMotion", "SimulationOptions", "SimulationResult", "Simulator", "simulator", "simulate",
@@ -131,12 +146,14 @@ class SimulationOptions:
     the DDC's model (None = the robot's, an exact model). ``gravity_attitude``: ``"measured"``
     (qhat uses thv_hat and roll_hat) or ``"nominal"`` (thv_hat = 0, roll_hat = 0).
     ``attitude_prediction``: None = the robot file's ``sensors.attitude_prediction``.
+    ``ddc``: True or ``"reaction"`` (the package's DDC: reaction-aware on a free vehicle), ``"naive"``
+    (Eq. 16 with the measured acceleration as it is), False or ``"off"``.
     ``noise``, ``accel_noise``, ``gyro_noise``: scales of the robot file's noise densities (all, the
     accelerometer's, the gyro's; 0 = none). ``torque_limits``: apply
     ``robot.actuators.torque_limit``. ``quantise``: encoder quantisation.
     """
 
-    ddc: bool = True
+    ddc: bool | str = True
     ideal: bool | None = None
     model_payload_kg: float | None = None
     gravity_attitude: str = "measured"
@@ -150,6 +167,7 @@ class SimulationOptions:
     setpoint: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        ddc_mode(self.ddc)   # validates: True/"reaction", "naive", False/"off"
         if self.gravity_attitude not in ("measured", "nominal"):
             raise ValueError(f"gravity_attitude must be 'measured' or 'nominal' (got {self.gravity_attitude!r})")
         for name in ("noise", "accel_noise", "gyro_noise"):
@@ -229,7 +247,7 @@ class Simulator:
     # -- parameters ------------------------------------------------------------------------------
     def _param_layout(self) -> list[tuple[str, int]]:
         n = self.n
-        return [("motion", _N_MOTION), ("ddc", 1), ("ideal", 1), ("gatt", 1), ("m_model", 1), ("enc", 1),
+        return [("motion", _N_MOTION), ("ddc", 1), ("aware", 1), ("lead", N_VEHICLE), ("ideal", 1), ("gatt", 1), ("m_model", 1), ("enc", 1),
                 ("abias", 1), ("gbias", 1), ("tlim", n), ("thd", n), ("kp", n), ("kd", n), ("ki", n),
                 ("tauf", 1), ("abw", 1), ("gbw", 1), ("tlat", 1)]
 
@@ -245,7 +263,15 @@ class Simulator:
         bias = 1.0 if options.bias else 0.0
         predict = r.sensors.attitude_prediction if options.attitude_prediction is None else options.attitude_prediction
         tlat = attitude_latency_s(dataclasses.replace(r.sensors, ideal=bool(ideal), attitude_prediction=predict))
-        vals = {"motion": motion.vector(), "ddc": float(options.ddc), "ideal": float(ideal),
+        mode = ddc_mode(options.ddc)
+        if mode == "naive" and self.vehicle == "free" and not self.sampled:
+            raise ValueError("ddc='naive' needs the sampled mode on a free vehicle (the continuous mode has no "
+                             "causal measurement of the torque's own reaction)")
+        aware = mode in ("reaction", "reaction_lagged")
+        lead = (reaction_latency_s(dataclasses.replace(r.sensors, ideal=bool(ideal)), self.dt) / self.dt
+                if (mode == "reaction" and self.sampled) else np.zeros(N_VEHICLE))
+        vals = {"motion": motion.vector(), "ddc": float(mode != "off"), "aware": float(aware), "lead": lead,
+                "ideal": float(ideal),
                 "gatt": 1.0 if options.gravity_attitude == "measured" else 0.0, "m_model": m_model,
                 "enc": enc, "abias": bias * r.sensors.accel_bias, "gbias": bias * r.sensors.gyro_bias,
                 "tlim": tlim, "thd": thd, "kp": r.controller.kp, "kd": r.controller.kd, "ki": r.controller.ki,
@@ -327,25 +353,52 @@ class Simulator:
                 return T_kin + s * Vg
             return T_kin + s * Vg + spring - s * Mg * q[1]
 
+        free = self.vehicle == "free"
+        E_arm = ca.DM.eye(nq)[:, arm]
+
         def model_terms(qhat, qdhat, m):
+            """F_v, f_v and (free vehicle) the reaction matrix B of the DDC's model at qhat."""
             H0, H1 = self._dyn0.H_fn(qhat), self._dyn1.H_fn(qhat)
             C0, C1 = self._dyn0.C_fn(qhat, qdhat), self._dyn1.C_fn(qhat, qdhat)
             Hm, Cm = H0 + m * (H1 - H0), C0 + m * (C1 - C0)
-            return Hm[arm, :N_VEHICLE], Cm[arm, :N_VEHICLE]
+            B = ca.solve(Hm, E_arm)[:N_VEHICLE, :] if free else None
+            return Hm[arm, :N_VEHICLE], Cm[arm, :N_VEHICLE], B
 
-        def law(theta_m, e, z, w, pitch_m, roll_m, dd_m, d_m, gyro_m):
-            """Eq. 16 with integral action, gravity compensation and DDC; then the torque limits."""
+        def measured_qhat(theta_m, pitch_m):
+            return ca.vertcat(0.0, 0.0, p["gatt"] * pitch_m, theta_m)
+
+        def law(theta_m, e, z, w, pitch_m, roll_m, dd_m, d_m, gyro_m, pred=None):
+            """Eq. 16 with integral action, gravity compensation and DDC; then the torque limits.
+
+            ``pred``: None (prescribed vehicle: ``B = 0``, naive = reaction-aware), ``"measured"``
+            (continuous free vehicle: the measurement already excludes the reaction, only the
+            algebraic term), or ``(cs, sel, a, b)`` (sampled free vehicle: the prediction
+            ``B tau_prev`` through the sensor chain, :func:`design.controllers.predicted_reaction`).
+            Returns ``(tau, sat, (u, y, buffer_next, a_m))`` of the prediction chain.
+            """
             gatt = p["gatt"]
-            qhat = ca.vertcat(0.0, 0.0, gatt * pitch_m, theta_m)
+            qhat = measured_qhat(theta_m, pitch_m)
             s_hat = gatt * ca.cos(roll_m) + (1 - gatt)
             Gc = s_hat * dyn.G_fn(qhat)[arm]
             qdhat = ca.vertcat(d_m[:2], gyro_m, w)
-            Fv, fv = model_terms(qhat, qdhat, p["m_model"])
-            tau = p["kp"] * e + p["ki"] * z - p["kd"] * w + Gc + p["ddc"] * (Fv @ dd_m + fv @ d_m)
+            Fv, fv, B = model_terms(qhat, qdhat, p["m_model"])
+            tau_rest = p["kp"] * e + p["ki"] * z - p["kd"] * w + Gc
+            chain = (ca.SX.zeros(N_VEHICLE), ca.SX.zeros(N_VEHICLE), ca.SX.zeros(N_VEHICLE * D),
+                     ca.SX.zeros(N_VEHICLE))
+            accel = dd_m
+            if pred is None:
+                B = None
+            elif not isinstance(pred, str):
+                c_, sel_, a_, b_ = pred
+                ut, yt, tout, tbuf_next = predicted_reaction(B, c_["taup"], c_["tly"], c_["tlu"], c_["tbuf"], a_, b_)
+                a_m, a_hat = external_acceleration(dd_m, sel_(ut, tout), c_["aep"], p["lead"])
+                accel = p["aware"] * a_hat + (1 - p["aware"]) * dd_m
+                chain = (ut, yt, tbuf_next, a_m)
+            tau = ddc_torque(tau_rest, Fv, accel, fv @ d_m, B=B, on=p["ddc"], aware=p["aware"])
             lim = p["tlim"]
             tau_c = ca.fmin(ca.fmax(tau, -lim), lim)
             sat = ca.mmax(ca.fabs(tau) >= lim)
-            return tau_c, sat
+            return tau_c, sat, chain
 
         def true_signals(t, x, tau_prev, F3):
             q, qd = x[:nq], x[nq:]
@@ -378,7 +431,9 @@ class Simulator:
         if self.sampled:
             # controller state: z, w, theta_prev, lp_y, lp_u, delay buffer, gyro_prev, vel, tau_prev, W, |P| int, E0
             sizes = [("z", n), ("w", n), ("thp", n), ("lpy", _NCH), ("lpu", _NCH), ("buf", _NCH * D),
-                     ("gyp", 1), ("rlp", 1), ("vel", 2), ("taup", n)]
+                     ("gyp", 1), ("rlp", 1), ("vel", 2), ("taup", n),
+                     # the reaction-aware DDC's prediction B tau_prev through the sensor chain
+                     ("tly", N_VEHICLE), ("tlu", N_VEHICLE), ("tbuf", N_VEHICLE * D), ("aep", N_VEHICLE)]
         else:
             # z, xi (derivative filter), lp (5), pade (5)
             sizes = [("z", n), ("xi", n), ("lpy", _NCH), ("pade", _NCH if robot.sensors.delay_s > 0 else 0),
@@ -430,7 +485,8 @@ class Simulator:
             w = a_f * cs["w"] + 2.0 / (2 * p["tauf"] + T) * (theta_m - cs["thp"])
             dd_m = ca.vertcat(acc_s, thdd_s)
             d_m = ca.vertcat(vel_s, gyro_s)
-            tau, sat = law(theta_m, e, z, w, pitch_s, roll_s, dd_m, d_m, gyro_s)
+            pred = (cs, sel, a_lp[:N_VEHICLE], b_lp[:N_VEHICLE]) if free else None
+            tau, sat, (ut, yt, tbuf_next, a_m) = law(theta_m, e, z, w, pitch_s, roll_s, dd_m, d_m, gyro_s, pred)
             # plant over one period, torque held
             xs, W, absP = x, cs["W"], cs["absP"]
             Ek = energy(t, x)
@@ -446,14 +502,23 @@ class Simulator:
             if self.vehicle == "prescribed":
                 qv, qdv, _, _, _ = mot(t + T, p["motion"])
                 xs = ca.vertcat(qv, xs[N_VEHICLE:nq], qdv, xs[nq + N_VEHICLE:])
-            xc_next = ca.vertcat(z, w, theta_m, y, u, buf_next, out[2], out[4], vel_m, tau, W, absP, cs["E0"])
+            xc_next = ca.vertcat(z, w, theta_m, y, u, buf_next, out[2], out[4], vel_m, tau, yt, ut, tbuf_next,
+                                 a_m, W, absP, cs["E0"])
             y_out = outputs(t, x, tau, sat, Ek - cs["E0"], cs["W"])
             # initial controller state consistent with a plant at (t, x): filters at their steady state
+            # (the held torque before the first sample is the gravity compensation: the accelerometer
+            # and the reaction prediction start consistent with it)
             acc0, gyro0, pitch0, roll0, _, vel0 = acc, gyro, pitch, roll, thdd_true, vel_true
-            u0 = ca.vertcat(acc0 + p["abias"], gyro0 + p["gbias"], pitch0, roll0)
             tau0 = self._gravity_torque(quant, pitch0, roll0)
+            acc0 = ca.substitute(acc0, cs["taup"], tau0)
+            u0 = ca.vertcat(acc0 + p["abias"], gyro0 + p["gbias"], pitch0, roll0)
+            if free:
+                ut0 = model_terms(measured_qhat(quant, pitch0), ca.SX.zeros(nq), p["m_model"])[2] @ tau0
+            else:
+                ut0 = ca.SX.zeros(N_VEHICLE)
             xc0 = ca.vertcat(cs["z"], ca.SX.zeros(n), quant, u0, u0, ca.repmat(u0, D, 1), u0[2], u0[4],
-                             vel0, tau0, 0.0, 0.0, Ek)
+                             vel0, tau0, ut0, ut0, ca.repmat(ut0, D, 1), ca.vertcat(u0[:2], 0.0) - ut0,
+                             0.0, 0.0, Ek)
         else:
             # continuous closed loop: one RHS with the controller inside, RK4 over the whole state
             nx = 2 * nq
@@ -480,7 +545,9 @@ class Simulator:
                 d_m = ca.vertcat(sel(vel_true, c["vel"]), gyro_s)
                 pitch_s = sel(pitch, yv[3] + p["tlat"] * yv[2])
                 roll_s = sel(roll, yv[4] + p["tlat"] * lp_dot[4])
-                tau, sat = law(theta, e, c["z"], wv, pitch_s, roll_s, dd_m, d_m, gyro_s)
+                # free: the accelerometer here reads the zero-torque acceleration (only the algebraic term)
+                tau, sat, _ = law(theta, e, c["z"], wv, pitch_s, roll_s, dd_m, d_m, gyro_s,
+                                  "measured" if free else None)
                 xdot, pw, _ = plant(ti, xx, tau, F3)
                 vel_dot = yv[:2] - c["vel"] / _VEL_LEAK_S
                 cdot = ca.vertcat(e, wv, lp_dot, pade_dot, vel_dot, pw, ca.fabs(pw), 0.0)

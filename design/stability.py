@@ -19,8 +19,14 @@ numbers, a verdict and a signed margin: > 0 passed by that much, < 0 failed by t
     requires by default; the common Lyapunov function (stability under arbitrarily fast
     pose and payload changes) is reported, and required with ``require_robust=True``.
 ``coupled``
-    The free compliant vehicle with the sensors and DDC in the loop: eigenvalues and
-    ``dlyap`` at every grid point, and the DDC self-loop gain (:func:`ddc_loop_gain`).
+    The free compliant vehicle with the sensors and the package's DDC in the loop (the
+    reaction-aware law of :mod:`design.controllers`, ``options.ddc``; the linearisation of
+    :mod:`design.simulation`'s sampled controller): eigenvalues and ``dlyap`` at every grid
+    point (required). For information, not counted in the verdict: the per-sample gain of the
+    *naive* DDC's reaction loop (:func:`ddc_loop_gain`) and the eigenvalues of the coupled loop
+    with the naive law (Eq. 16 with the measured acceleration as it is) and with the
+    reaction-aware law without its latency predictor, which show why the package does not
+    use them on a free vehicle.
 
 ``Certificate.to_dict()`` is self-contained (robot, grid, options, package version).
 """
@@ -28,7 +34,7 @@ numbers, a verdict and a signed margin: > 0 passed by that much, < 0 failed by t
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Sequence
 
 import control as ct
@@ -36,6 +42,7 @@ import numpy as np
 
 import linmodel
 
+from .controllers import ddc_mode
 from .stability_grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .stability_linear import (LoopOptions, SampledLoop, broken_loop, coupled_loop, ddc_loop_gain,
@@ -340,16 +347,38 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
                              note="" if ok else (lmi.reason or "the common P fails at some grid point")))
 
     if "coupled" in scope:
+        mode = ddc_mode(options.ddc)
         cl = coupled_loop(robot, data, options)
         Ac = cl.A
-        checks.append(_eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs"))
+        c = _eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs")
+        c.numbers["ddc"] = mode
+        c.note = f"free vehicle, sensors and the {mode} DDC in the loop"
+        checks.append(c)
         checks.append(_lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid))
-        g = ddc_loop_gain(data) if options.ddc else np.zeros(grid.size)
-        checks.append(_check("ddc_self_loop_gain", "coupled", f"all {grid.size} grid points", g.max() < 1,
-                             1 - float(g.max()), {"max_gain": float(g.max()), "min_gain": float(g.min()),
-                                                  "margin_unit": "1 - gain"}, required=False,
-                             note="per-sample gain of DDC through the vehicle's reaction; above 1 a "
-                                  "delayed acceleration measurement makes DDC diverge"))
+        if mode != "off":
+            model_H = None
+            if options.model_payload is not None:
+                from .stability_linear import _model_pieces
+                model_H = _model_pieces(robot, data, options, "eq")[0]
+            g = ddc_loop_gain(data, model_H)
+            checks.append(_check("naive_ddc_self_loop_gain", "coupled", f"all {grid.size} grid points",
+                                 g.max() < 1, 1 - float(g.max()),
+                                 {"max_gain": float(g.max()), "min_gain": float(g.min()),
+                                  "margin_unit": "1 - gain"}, required=False,
+                                 note="information: per-sample gain of the naive DDC (Eq. 16 with the measured "
+                                      "acceleration) through the vehicle's reaction to the arm's own torque; above 1 "
+                                      "a delayed measurement makes it diverge. The reaction-aware DDC removes this loop."))
+            for variant, key in (("naive", "coupled_naive_eigs"), ("reaction_lagged", "coupled_lagged_eigs")):
+                if variant == mode:
+                    continue
+                alt = coupled_loop(robot, data, replace(options, ddc=variant))
+                ci = _eig_check(f"coupled_eigenvalues_{variant}_ddc", "coupled", alt.A, grid, alt.Ts, extras, key)
+                ci.required = False
+                ci.numbers["ddc"] = variant
+                ci.note = ("information, not the package's DDC: " +
+                           ("Eq. 16 with the measured acceleration as it is" if variant == "naive" else
+                            "the reaction-aware DDC without its latency predictor"))
+                checks.append(ci)
     opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
     opts.update({"seed": seed, "simulations": simulations, "require_robust": require_robust,
                  "sample_rate_hz": robot.controller.sample_rate_hz})

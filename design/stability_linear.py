@@ -55,6 +55,7 @@ eigenvalues by ``numpy.linalg.eigvals`` on the stack.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
@@ -64,6 +65,10 @@ import scipy.linalg as sla
 import linmodel
 from linmodel.dynamics import N_VEHICLE
 
+from linmodel.linearise import VEHICLE_DDOT
+
+from .controllers import ddc_mode, external_acceleration, reaction_aware_gains, reaction_latency_s
+from .sensors import attitude_latency_s
 from .stability_grid import GridData
 
 __all__ = ["LoopOptions", "SampledLoop", "prescribed_loop", "coupled_loop", "zoh",
@@ -76,7 +81,9 @@ class LoopOptions:
 
     Attributes
     ----------
-    ddc : DDC feed-forward in the coupled loop.
+    ddc : DDC in the coupled loop: True or ``"reaction"`` (the package's reaction-aware DDC,
+        :mod:`design.controllers`), ``"naive"`` (Eq. 16 with the measured acceleration as it is),
+        False or ``"off"``.
     model_payload : payload mass [kg] of the controller's internal model (DDC and gravity
         compensation); None = the true payload at each grid point (exact model).
     gravity : ``"measured"`` (Eq. 16's G at the measured attitude) or ``"nominal"``.
@@ -84,7 +91,7 @@ class LoopOptions:
     kp, kd, ki : gain overrides (per joint); None = ``robot.controller``.
     """
 
-    ddc: bool = True
+    ddc: bool | str = True
     model_payload: float | None = None
     gravity: Literal["measured", "nominal"] = "measured"
     ideal_sensors: bool | None = None
@@ -92,7 +99,6 @@ class LoopOptions:
     kd: tuple[float, ...] | None = None
     ki: tuple[float, ...] | None = None
     same_sample: bool = False
-    subtract_reaction: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,16 +253,50 @@ def prescribed_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = L
                        Gth_m @ Sth)
 
 
+def _reaction_jacobian(robot: linmodel.Robot, data: GridData, opts: LoopOptions) -> np.ndarray:
+    """``d(B(q) tau_eq)/dq`` at the free equilibrium (N, 3, nq): the model's reaction matrix moves
+    with the measured pose while it multiplies the (large) equilibrium torque ``tau_eq = G_arm(q_eq)``."""
+    import casadi as ca
+    n, nv = robot.n, N_VEHICLE
+    nq = n + nv
+    N = data.grid.size
+    out = np.zeros((N, nv, nq))
+    P = data.grid.poses.shape[0]
+    E = ca.DM.eye(nq)[:, nv:]
+    for j, m in enumerate(data.grid.payloads):
+        sl = slice(j * P, (j + 1) * P)
+        dyn_true = linmodel.derive(robot.with_payload(float(m)))
+        mm = float(m) if opts.model_payload is None else float(opts.model_payload)
+        dyn_m = linmodel.derive(robot.with_payload(mm))
+        q, tq = ca.SX.sym("q", nq), ca.SX.sym("tau", n)
+        Bt = ca.solve(dyn_m.H_fn(q), E)[:nv, :] @ tq
+        f = ca.Function("dBtau", [q, tq], [ca.densify(ca.jacobian(Bt, q))]).map(P)
+        gq = ca.Function("Garm", [q], [dyn_true.G_fn(q)[nv:]]).map(P)
+        qe = data.q_eq[sl].T
+        tau_eq = gq(qe)
+        J = np.asarray(f(qe, tau_eq).full()).reshape(nv, P, nq).transpose(1, 0, 2)
+        out[sl] = J
+    return out
+
+
 def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = LoopOptions()
                  ) -> SampledLoop:
-    """The sampled loop on the free compliant vehicle, with sensors and (optionally) DDC.
+    """The sampled loop on the free compliant vehicle, with sensors and DDC: the linearisation of
+    :mod:`design.simulation`'s sampled controller (``vehicle="free"``), sample by sample.
 
-    Continuous plant: ``x = [dq, dq_dot, s]`` with ``M = H(q_eq)``,
-    ``dq_dd = M^-1 ([0; dtau] - (dG/dq + K) dq - D dq_dot)`` and the sensor states ``s``
-    (non-ideal: accelerometer low-passes on ``xv_dd, yv_dd``, the gyro low-pass ``r`` on
-    ``thv_dot``, the attitude low-pass ``h`` on ``theta_v``; then a Pade stage per channel
-    for a delay remainder below one sample). Measured channels before the registers:
-    ``[xv_dd, yv_dd, thv_dd, thv_hat] = [a_x, a_y, w_g (thv_dot - r), h]``.
+    Plant (ZOH): ``x = [dq, dq_dot]``, ``M = H(q_eq)``,
+    ``dq_dd = M^-1 ([0; dtau] - (dG/dq + K) dq - D dq_dot)``. Controller states, as the simulator
+    keeps them: the integral ``z`` (backward Euler, ``z_k = z_{k-1} + T e_k``), the Tustin
+    derivative filter ``w`` and the previous angle, the Tustin low-passes of the four channels
+    (accelerometer x, y on the acceleration under the torque held from the last sample; gyro rate;
+    attitude) and their inputs, ``round(delay_s / T)`` whole-sample registers, the previous
+    delayed rate (angular acceleration = its backward difference), the previous torque, and for the
+    reaction-aware DDC the prediction chain ``B tau_prev`` (the same low-passes and registers).
+    The attitude is advanced by ``design.sensors.attitude_latency_s``. DDC per ``opts.ddc``
+    (:func:`design.controllers.ddc_torque`): ``"reaction"`` adds the algebraic term
+    ``F_v B dtau`` (``Mu``) and the pose-dependence of ``B`` times the equilibrium torque;
+    ``"naive"`` feeds ``F_v dd_meas``; ``"off"`` none. Ideal sensors: the true acceleration under the
+    held torque (``same_sample=True``: under the new one, an algebraic loop), no filter, no delay.
     """
     n, nv = robot.n, N_VEHICLE
     nq = n + nv
@@ -264,6 +304,8 @@ def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = Loop
     kp, kd, ki, tf, Ts = _gains(robot, opts)
     sens = robot.sensors
     ideal = sens.ideal if opts.ideal_sensors is None else bool(opts.ideal_sensors)
+    mode = ddc_mode(opts.ddc)
+    on, aware = float(mode != "off"), float(mode in ("reaction", "reaction_lagged"))
     M = data.H_eq
     Minv = np.linalg.inv(M)
     Kt = data.dG_eq.copy()
@@ -274,118 +316,139 @@ def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = Loop
     E[nv:, :] = np.eye(n)
     acc_x = np.concatenate([-Minv @ Kt, -Minv @ Dt], axis=2)              # (N, nq, 2nq)
     acc_u = Minv @ E                                                      # (N, nq, n)
-    acc_u_meas = np.zeros_like(acc_u) if opts.subtract_reaction else acc_u
-    nm = 2 * nq
-    # Measured channels (before delay): y = Cy x + Dy u, 4 channels.
+    nx = 2 * nq
+    A = np.zeros((N, nx, nx))
+    A[:, :nq, nq:] = np.eye(nq)
+    A[:, nq:, :] = acc_x
+    Bc = np.zeros((N, nx, n))
+    Bc[:, nq:, :] = acc_u
+    Ad, Bd = zoh(A, Bc, Ts)
+
+    Hm, dGm = _model_pieces(robot, data, opts, "eq")
+    Fv_m, B_m, _ = reaction_aware_gains(Hm)
+    Gth = data.dG_eq[:, nv:, nv:]                 # gravity compensation: the true model (spec)
+    Gv = data.dG_eq[:, nv:, 2] if opts.gravity == "measured" else np.zeros((N, n))
     if ideal:
-        ns = 0
-        nx = nm
-        A = np.zeros((N, nx, nx))
-        A[:, :nq, nq:] = np.eye(nq)
-        A[:, nq:, :] = acc_x
-        B = np.zeros((N, nx, n))
-        B[:, nq:, :] = acc_u
-        Cy = np.zeros((N, 4, nx))
-        Dy = np.zeros((N, 4, n))
-        Cy[:, :3, :] = acc_x[:, :3, :]
-        Dy[:, :3, :] = acc_u_meas[:, :3, :]
-        Cy[:, 3, 2] = 1.0
-        nd, frac = 0, 0.0
-        extra = []
+        D, tlat, a_lp, b_lp = 0, 0.0, None, None
     else:
-        wa = 2 * np.pi * sens.accel_bandwidth_hz
-        wg = 2 * np.pi * sens.gyro_bandwidth_hz
-        nd = int(np.floor(sens.delay_s / Ts + 1e-9))
-        frac = max(0.0, sens.delay_s - nd * Ts)
-        if frac < 1e-12:
-            frac = 0.0
-        npade = 4 if frac > 0 else 0
-        ns = 4 + npade
-        nx = nm + ns
-        A = np.zeros((N, nx, nx))
-        B = np.zeros((N, nx, n))
-        A[:, :nq, nq:nm] = np.eye(nq)
-        A[:, nq:nm, :nm] = acc_x
-        B[:, nq:nm, :] = acc_u
-        ia = nm  # a_x, a_y, r, h
-        for j in range(2):
-            A[:, ia + j, :nm] = wa * acc_x[:, j, :]
-            A[:, ia + j, ia + j] = -wa
-            B[:, ia + j, :] = wa * acc_u_meas[:, j, :]
-        A[:, ia + 2, nq + 2] = wg
-        A[:, ia + 2, ia + 2] = -wg
-        A[:, ia + 3, 2] = wg
-        A[:, ia + 3, ia + 3] = -wg
-        pre = np.zeros((N, 4, nx))          # channel signals before the delay
-        pre[:, 0, ia] = 1.0
-        pre[:, 1, ia + 1] = 1.0
-        pre[:, 2, nq + 2] = wg
-        pre[:, 2, ia + 2] = -wg
-        pre[:, 3, ia + 3] = 1.0
-        pre_d = np.zeros((N, 4, n))
-        extra = ["xv_ddot_lp", "yv_ddot_lp", "thv_dot_lp", "theta_v_lp"]
-        if frac > 0:
-            # first-order Pade of the remainder: xi' = (2/T)(s - xi), out = 2 xi - s
-            ip = nm + 4
-            w = 2.0 / frac
-            for j in range(4):
-                A[:, ip + j, :] += w * (pre[:, j, :])
-                A[:, ip + j, ip + j] -= w
-                B[:, ip + j, :] += w * pre_d[:, j, :]
-            Cy = -pre.copy()
-            Dy = -pre_d.copy()
-            for j in range(4):
-                Cy[:, j, ip + j] += 2.0
-            extra += [f"{c}_pade" for c in ("xv_ddot", "yv_ddot", "thv_ddot", "theta_v")]
-        else:
-            Cy, Dy = pre, pre_d
-    Ad, Bd = zoh(A, B, Ts)
+        D = int(round(sens.delay_s / Ts))
+        tlat = attitude_latency_s(dataclasses.replace(sens, ideal=False))
+        tau_ch = np.array([1 / (2 * np.pi * sens.accel_bandwidth_hz)] * 2 + [1 / (2 * np.pi * sens.gyro_bandwidth_hz)] * 2)
+        a_lp, b_lp = (2 * tau_ch - Ts) / (2 * tau_ch + Ts), Ts / (2 * tau_ch + Ts)
+    hold = not (ideal and opts.same_sample)
+    pred = aware > 0 and not ideal
 
-    _, dGm = _model_pieces(robot, data, opts, "eq")
-    Hm, _ = _model_pieces(robot, data, opts, "eq")
-    Gth_m = dGm[:, nv:, nv:]
-    Gv_m = dGm[:, nv:, 2] if opts.gravity == "measured" else np.zeros((N, n))
-    Fv_m = Hm[:, nv:, :nv] if opts.ddc else np.zeros((N, n, nv))
-    # torque from the 4 measured channels: [F_v, G_v]
-    Wm = np.concatenate([Fv_m, Gv_m[:, :, None]], axis=2)                 # (N, n, 4)
+    # controller state layout
+    layout = [("z", n), ("w", n), ("thp", n)]
+    if not ideal:
+        layout += [("lpy", 4), ("lpu", 4), ("buf", 4 * D), ("gyp", 1)]
+    if hold:
+        layout += [("taup", n)]
+    if pred:
+        layout += [("tly", nv), ("tlu", nv), ("tbuf", nv * D), ("aep", nv)]
+    off, k = {}, nx
+    for name, size in layout:
+        off[name] = slice(k, k + size)
+        k += size
+    nc = k - nx
+    ntot = nx + nc + n
+    U = slice(nx + nc, ntot)
+    X = slice(0, nx)
 
-    Fzp_th, Fzp_c, U_th, U_c = _controller(n, kp, kd, ki, tf, Ts, N)
-    Sth = np.zeros((n, nx))
-    Sth[:, nv:nq] = np.eye(n)
-    nr = 4 * nd
-    hold = ideal and not opts.same_sample
-    nh = n if hold else 0                       # previous torque (causal ideal sampling)
-    nc = 2 * n + nr + nh
-    Fx = np.zeros((N, nc, nx))
-    Fc = np.zeros((N, nc, nc))
-    Fu = np.zeros((N, nc, n))
-    Fx[:, :2 * n, :] = Fzp_th @ Sth
-    Fc[:, :2 * n, :2 * n] = Fzp_c
-    Mx = (U_th + Gth_m) @ Sth
-    Mc = np.zeros((N, n, nc))
-    Mc[:, :, :2 * n] = U_c
-    Mu = np.zeros((N, n, n))
-    if nd == 0:
-        Mx = Mx + Wm @ Cy
-        if hold:
-            h0 = 2 * n + nr
-            Fu[:, h0:h0 + n, :] = np.eye(n)
-            Mc[:, :, h0:h0 + n] = Wm @ Dy
-        else:
-            Mu = Mu + Wm @ Dy
+    def sig(rows):
+        return np.zeros((N, rows, ntot))
+
+    def unit(sl, rows=None):
+        s = sig(sl.stop - sl.start)
+        s[:, :, sl] = np.eye(sl.stop - sl.start)
+        return s
+
+    th = sig(n)
+    th[:, :, nv:nq] = np.eye(n)
+    taup = unit(off["taup"]) if hold else unit(U)            # the torque the accelerometer sees
+    # raw channels: accel x, y (under the held torque), gyro rate, attitude
+    acc = sig(nq)
+    acc[:, :, X] = acc_x
+    acc = acc + np.einsum("kij,kjl->kil", acc_u, taup)
+    raw = sig(4)
+    raw[:, :2] = acc[:, :2]
+    raw[:, 2, nq + 2] = 1.0
+    raw[:, 3, 2] = 1.0
+    nxt = {}
+    if ideal:
+        dd_m = acc[:, :nv]
+        pitch = raw[:, 3:4]
     else:
-        r0 = 2 * n
-        Fx[:, r0:r0 + 4, :] = Cy
-        Fu[:, r0:r0 + 4, :] = Dy
-        for j in range(1, nd):
-            Fc[:, r0 + 4 * j:r0 + 4 * (j + 1), r0 + 4 * (j - 1):r0 + 4 * j] = np.eye(4)
-        Mc[:, :, r0 + 4 * (nd - 1):r0 + 4 * nd] = Wm
+        y = a_lp[None, :, None] * unit(off["lpy"]) + b_lp[None, :, None] * (raw + unit(off["lpu"]))
+        nxt["lpy"], nxt["lpu"] = y, raw
+        if D > 0:
+            bf = off["buf"]
+            out = unit(slice(bf.start, bf.start + 4))
+            nxt["buf"] = np.concatenate([unit(slice(bf.start + 4, bf.stop)), y], axis=1)
+        else:
+            out = y
+        nxt["gyp"] = out[:, 2:3]
+        thdd = (out[:, 2:3] - unit(off["gyp"])) / Ts
+        dd_m = np.concatenate([out[:, :2], thdd], axis=1)
+        pitch = out[:, 3:4] + tlat * out[:, 2:3]
+    # PID (the simulator's discretisation) + gravity compensation
+    z = unit(off["z"]) - Ts * th
+    a_f = (2 * tf - Ts) / (2 * tf + Ts)
+    w = a_f * unit(off["w"]) + 2.0 / (2 * tf + Ts) * (th - unit(off["thp"]))
+    nxt["z"], nxt["w"], nxt["thp"] = z, w, th
+    tau_rest = (-kp[None, :, None] * th + ki[None, :, None] * z - kd[None, :, None] * w
+                + np.einsum("kij,kjl->kil", Gth, th) + Gv[:, :, None] * pitch)
+    if hold:
+        nxt["taup"] = unit(U)
+    # DDC
+    tau = tau_rest
+    if on:
+        a_ext = dd_m
+        if aware:
+            # the model's B moves with the measured pose, multiplying the equilibrium torque
+            Jb = _reaction_jacobian(robot, data, opts)                         # (N, 3, nq)
+            dqhat = sig(nq)
+            dqhat[:, 2:3] = pitch if opts.gravity == "measured" else 0.0
+            dqhat[:, nv:] = th
+            dB_tau = np.einsum("kij,kjl->kil", Jb, dqhat)                     # d(B(qhat)) tau_eq
+            ut = np.einsum("kij,kjl->kil", B_m, taup) + dB_tau
+            if ideal:
+                seen = ut
+            else:
+                yt = a_lp[None, :3, None] * unit(off["tly"]) + b_lp[None, :3, None] * (ut + unit(off["tlu"]))
+                nxt["tly"], nxt["tlu"] = yt, ut
+                if D > 0:
+                    tb = off["tbuf"]
+                    seen = unit(slice(tb.start, tb.start + nv))
+                    nxt["tbuf"] = np.concatenate([unit(slice(tb.start + nv, tb.stop)), yt], axis=1)
+                else:
+                    seen = yt
+            if pred:
+                lead = (reaction_latency_s(dataclasses.replace(sens, ideal=False), Ts) / Ts if mode == "reaction"
+                        else np.zeros(nv))
+                a_m, a_hat = external_acceleration(dd_m, seen, unit(off["aep"]), lead[None, :, None])
+                nxt["aep"] = a_m
+            else:
+                a_hat = dd_m - seen
+            # algebraic current-torque term: F_v (B dtau + dB tau_eq)
+            cur = np.einsum("kij,kjl->kil", B_m, unit(U)) + dB_tau
+            a_ext = a_hat + cur
+        tau = tau + np.einsum("kij,kjl->kil", Fv_m, a_ext)
+    Fall = np.concatenate([nxt[name] for name, _ in layout], axis=1)        # (N, nc, ntot)
+    Fx, Fc, Fu = Fall[:, :, X], Fall[:, :, nx:nx + nc], Fall[:, :, U]
+    Mx, Mc, Mu = tau[:, :, X], tau[:, :, nx:nx + nc], tau[:, :, U]
     coords = ["x_v", "y_v", "theta_v"] + [f"theta{i + 1}" for i in range(n)]
-    names = (coords + [f"{c}_dot" for c in coords] + extra
-             + [f"theta{i + 1}_int" for i in range(n)] + [f"theta{i + 1}_filt" for i in range(n)]
-             + [f"{c}_meas_z{j + 1}" for j in range(nd) for c in ("xv_ddot", "yv_ddot", "thv_ddot", "theta_v")]
-             + [f"tau{i + 1}_prev" for i in range(nh)])
-    return SampledLoop(Ad, Bd, Fx, Fc, Fu, Mx, Mc, Mu, Ts, tuple(names), "coupled", A)
+    chan = ("xv_ddot", "yv_ddot", "thv_dot", "theta_v")
+    labels = {"z": [f"theta{i + 1}_int" for i in range(n)], "w": [f"theta{i + 1}_filt" for i in range(n)],
+              "thp": [f"theta{i + 1}_prev" for i in range(n)], "lpy": [f"{c}_lp" for c in chan],
+              "lpu": [f"{c}_raw_prev" for c in chan],
+              "buf": [f"{c}_meas_z{j + 1}" for j in range(D) for c in chan], "gyp": ["thv_dot_meas_prev"],
+              "taup": [f"tau{i + 1}_prev" for i in range(n)],
+              "tly": [f"reaction_{c}_lp" for c in VEHICLE_DDOT], "tlu": [f"reaction_{c}_prev" for c in VEHICLE_DDOT],
+              "tbuf": [f"reaction_{c}_z{j + 1}" for j in range(D) for c in VEHICLE_DDOT],
+              "aep": [f"{c}_ext_prev" for c in VEHICLE_DDOT]}
+    names = coords + [f"{c}_dot" for c in coords] + [s for name, _ in layout for s in labels[name]]
+    return SampledLoop(Ad, Bd, Fx, Fc, Fu, Mx, Mc, Mu, Ts, tuple(names), f"coupled ({mode} DDC)", A)
 
 
 def ddc_loop_gain(data: GridData, model_H: np.ndarray | None = None) -> np.ndarray:

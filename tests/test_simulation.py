@@ -140,3 +140,27 @@ def test_free_vehicle_settles_to_static_tilt_and_keeps_energy_balance():
     b = simulate(ROBOT, 1.0, BaseMotion(), SimulationOptions(ddc=False), vehicle="free", substeps=4, tip_force=F, jit=False)
     assert b.relative_energy_residual < 1e-5
     assert 8 < a.relative_energy_residual / b.relative_energy_residual < 32
+
+
+def test_free_vehicle_with_ddc_stays_bounded_and_keeps_energy_balance():
+    """Free vehicle from rest with the package's (reaction-aware) DDC and default sensors: bounded, no
+    saturation, the energy balance holds (tests/test_coupled_ddc.py: stability, naive divergence)."""
+    res = simulate(ROBOT, 2.0, BaseMotion(), SimulationOptions(), vehicle="free", substeps=4, jit=False)
+    assert np.all(np.isfinite(res.q)) and not res.saturated.any()
+    assert np.abs(res.q[-500:, 3:] - ROBOT.nominal_joints).max() < 2e-3
+    coarse = simulate(ROBOT, 2.0, BaseMotion(), SimulationOptions(), vehicle="free", substeps=2, jit=False)
+    assert res.relative_energy_residual < 2e-5          # the start from rest tips the vehicle: a stiff transient
+    assert 8 < coarse.relative_energy_residual / res.relative_energy_residual < 32      # RK4: h^4
+    with pytest.raises(ValueError, match="ddc must be"):
+        SimulationOptions(ddc="reactive")
+    with pytest.raises(ValueError, match="sampled mode"):
+        simulate(ROBOT, 0.01, BaseMotion(), SimulationOptions(ddc="naive"), vehicle="free", sampled=False, jit=False)
+
+
+def test_prescribed_vehicle_naive_and_reaction_aware_ddc_coincide():
+    """A prescribed base does not respond to the arm (B = 0): both DDC laws are Eq. 16's, bit for bit."""
+    m = BaseMotion(0.5, math.radians(2.0), math.radians(11.0))
+    sim = simulator(ROBOT, jit=False)
+    a = sim.run(0.5, m, SimulationOptions(ddc="reaction"), rng=np.random.default_rng(3))
+    b = sim.run(0.5, m, SimulationOptions(ddc="naive"), rng=np.random.default_rng(3))
+    assert np.array_equal(a.tau, b.tau) and np.array_equal(a.q, b.q)

@@ -1,6 +1,7 @@
-"""Stability certification (issue 5): must pass for the paper's robot's prescribed-motion loops,
-must fail for destabilising gains, payloads outside the certified range, and the coupled loop
-with delayed DDC; each failing case confirmed on an independently built system."""
+"""Stability certification (issue 5): must pass for the paper's robot (prescribed-motion loops and the
+coupled loop with the package's reaction-aware DDC), must fail for destabilising gains, payloads
+outside the certified range, and the coupled loop with the naive (delayed) DDC; each failing case
+confirmed on an independently built system (more on the coupled loop: tests/test_coupled_ddc.py)."""
 
 from __future__ import annotations
 
@@ -107,15 +108,19 @@ def test_payload_outside_certified_range_fails(robot):
     assert not cert.passed
 
 
-def test_delayed_ddc_destabilises_coupled_loop(robot):
-    """The paper's robot on its free vehicle: DDC's reaction loop (gain 9-35 per sample) diverges
-    with the 200 Hz / 1 ms sensors; without DDC the same loop is stable."""
-    cert = certify(robot, 2, scope=("coupled",))
+def test_naive_ddc_destabilises_coupled_loop_reaction_aware_does_not(robot):
+    """The paper's robot on its free vehicle: the naive DDC's reaction loop (gain 9-35 per sample)
+    diverges with the 200 Hz / 1 ms sensors; the package's reaction-aware DDC and no DDC are stable."""
+    cert = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc="naive"))
     c = _by_name(cert)
-    assert not c["coupled_eigenvalues"].passed and c["ddc_self_loop_gain"].numbers["min_gain"] > 1
+    assert not cert.passed
+    assert not c["coupled_eigenvalues"].passed and c["naive_ddc_self_loop_gain"].numbers["min_gain"] > 1
+    default = certify(robot, 2, scope=("coupled",))
+    assert default.passed and _by_name(default)["coupled_eigenvalues"].numbers["max_abs_z"] < 1
+    assert not _by_name(default)["coupled_eigenvalues_naive_ddc"].required
     off = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc=False))
     assert _by_name(off)["coupled_eigenvalues"].passed
-    # independent: continuous interconnect of issue 3's blocks on linmodel's free-vehicle model
+    # independent (naive DDC): continuous interconnect of issue 3's blocks on linmodel's free-vehicle model
     dyn = linmodel.derive(robot)
     lin = linearise(dyn, dyn.rest_state())
     A, B, nq = lin.full.A, lin.full.B, dyn.nq
@@ -134,11 +139,14 @@ def test_delayed_ddc_destabilises_coupled_loop(robot):
 
 
 def test_ideal_same_sample_ddc_keeps_coupled_loop_stable(robot):
-    """The unrealisable limit (acceleration measured after the torque update) is stable:
-    exact DDC decouples the arm (the argument why the instability is the measurement lag)."""
+    """The unrealisable limit (acceleration measured after the torque update) is stable even for the
+    naive law: exact DDC decouples the arm (the argument why the instability is the measurement lag),
+    and with it the naive and the reaction-aware laws coincide."""
     d = evaluate_grid(robot, certification_grid(robot, 2))
-    A = coupled_loop(robot, d, LoopOptions(ideal_sensors=True, same_sample=True)).A
+    A = coupled_loop(robot, d, LoopOptions(ddc="naive", ideal_sensors=True, same_sample=True)).A
     assert np.abs(np.linalg.eigvals(A)).max() < 1
+    R = coupled_loop(robot, d, LoopOptions(ddc="reaction", ideal_sensors=True, same_sample=True)).A
+    assert np.allclose(np.sort(np.abs(np.linalg.eigvals(A))), np.sort(np.abs(np.linalg.eigvals(R))), atol=1e-9)
 
 
 def test_lyapunov_function_nonincreasing_with_ddc(robot):
@@ -169,7 +177,12 @@ def test_cli_json_certificate(tmp_path):
     for c in doc["checks"]:
         assert {"name", "where", "verdict", "margin", "numbers"} <= set(c)
     rc = main(["certify", "--grid", "2", "--scope", "coupled", "--out", str(out)])
-    assert rc == 1 and json.loads(out.read_text())["passed"] is False
+    doc = json.loads(out.read_text())
+    assert rc == 0 and doc["passed"] is True                       # the reaction-aware DDC
+    info = {c["name"]: c for c in doc["checks"]}["coupled_eigenvalues_naive_ddc"]
+    assert info["verdict"] == "fail" and info["required"] is False  # the naive one: information
+    rc = main(["certify", "--grid", "2", "--scope", "coupled", "--payload-range", "0", "4", "--out", str(out)])
+    assert rc == 1 and json.loads(out.read_text())["failed_checks"] == ["operating_point_covered"]
 
 
 def test_report_section_builds(robot):

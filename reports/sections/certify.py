@@ -15,10 +15,11 @@ REPORT_GRID = 4
 
 def _plot(cert):
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.4))
     Ts = 1.0 / cert.robot.controller.sample_rate_hz
     for ax, key, title in ((axes[0], "sampled_eigs", "prescribed base motion (sampled PID)"),
-                           (axes[1], "coupled_eigs", "free vehicle, sensors + DDC")):
+                           (axes[1], "coupled_eigs", "free vehicle, sensors + reaction-aware DDC"),
+                           (axes[2], "coupled_naive_eigs", "free vehicle, naive DDC (information)")):
         ev = cert.extras.get(key)
         if ev is None:
             ax.set_visible(False)
@@ -59,13 +60,27 @@ def build(ctx) -> str:
                         "under arbitrarily fast changes; the nearly marginal integral modes leave no room for one "
                         "common P."))
     if "coupled_eigenvalues" in byname:
-        c = byname["coupled_eigenvalues"].numbers
-        g = byname["ddc_self_loop_gain"].numbers
-        words.append(f"On the free compliant vehicle, DDC closes a loop through the vehicle's reaction: its per-sample "
-                     f"gain is {g['min_gain']:.3g} to {g['max_gain']:.3g} (above 1: the arm is heavy relative to the "
-                     f"vehicle), and with the sensors' low-pass and delay the coupled loop has max |z| = "
-                     f"{c['max_abs_z']:.4g} ({c['unstable_points']} of {cert.grid.size} points unstable). "
-                     "Without DDC, or with an (unrealisable) instantaneous measurement, it is stable.")
+        cc = byname["coupled_eigenvalues"]
+        c = cc.numbers
+        words.append(f"On the free compliant vehicle, with the sensors' low-pass and delay and the package's DDC "
+                     f"({c.get('ddc', 'reaction')}: the reaction-aware law of <code>design/controllers.py</code>, the "
+                     f"linearisation of the sampled simulation's controller) the coupled loop is "
+                     f"{'stable' if cc.passed else 'unstable'} over the grid: max |z| = {c['max_abs_z']:.10f} "
+                     f"({c['unstable_points']} of {cert.grid.size} points unstable).")
+        g = byname.get("naive_ddc_self_loop_gain")
+        nv = byname.get("coupled_eigenvalues_naive_ddc")
+        lg = byname.get("coupled_eigenvalues_reaction_lagged_ddc")
+        if g is not None and nv is not None:
+            words.append(f"For information (not counted in the verdict): the naive DDC, Eq. 16 fed with the measured "
+                         f"acceleration as it is, closes a loop through the vehicle's reaction to the arm's own torque "
+                         f"with a per-sample gain of {g.numbers['min_gain']:.3g} to {g.numbers['max_gain']:.3g} "
+                         f"(the arm and payload are heavy relative to the 10 kg vehicle); one sample of measurement lag "
+                         f"and it diverges: max |z| = {nv.numbers['max_abs_z']:.4g} "
+                         f"({nv.numbers['unstable_points']} of {cert.grid.size} points unstable). The reaction-aware "
+                         f"law removes the model's filtered prediction of that reaction, adds the current torque's "
+                         f"reaction back algebraically and predicts the external acceleration over the sensor latency"
+                         + (f"; without that predictor the lightly damped 0.25 Hz arm modes grow: max |z| = "
+                            f"{lg.numbers['max_abs_z']:.8f} ({lg.numbers['unstable_points']} points)." if lg else "."))
     html = (f"<p><b>Verdict: {'certified' if cert.passed else 'not certified'}</b> over joints within "
             f"{np.rad2deg(cert.grid.pose_halfwidth):g} deg of the nominal pose and payloads "
             f"{cert.grid.payload_range[0]:g} to {cert.grid.payload_range[1]:g} kg. "
