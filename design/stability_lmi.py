@@ -81,7 +81,8 @@ class LMIResult:
     coords : ``W`` (x = W z); ``P_scaled`` : P in z coordinates.
     candidate : the best P found in the original coordinates, even if not certifying.
     solves : number of SDPs solved; seconds : wall time [s].
-    log : per solve ``(kind, alpha, status, verified number)``.
+    log : per solve ``(kind, alpha, status, verified number)``: ``primal`` (its P's rate),
+        ``dual`` (its upper bound), ``margin`` (the starting solve's P's rate).
     """
 
     status: str
@@ -286,6 +287,22 @@ def _primal(Tz: np.ndarray, alpha: float, cap: float):
     return status, solver, Pv
 
 
+def _margin_lmi(Tz: np.ndarray, cap: float):
+    """max t s.t. I <= P <= cap I, T_k^T P + P T_k <= -t I (one solve; a starting P)."""
+    import cvxpy as cp
+    N, n, _ = Tz.shape
+    P = cp.Variable((n, n), symmetric=True)
+    t = cp.Variable()
+    I = np.eye(n)
+    cons = [P >> I, P << cap * I]
+    for k in range(N):
+        M = Tz[k].T @ P + P @ Tz[k]
+        cons.append(0.5 * (M + M.T) << -t * I)
+    prob = cp.Problem(cp.Maximize(t), cons)
+    status, solver = _solve(prob, cp)
+    return status, solver, None if P.value is None else _sym(np.asarray(P.value))
+
+
 def _dual(Tz: np.ndarray, alpha: float):
     """max s s.t. Z_k >= 0, sum tr Z_k = 1, sum_k sym((T_k + alpha I) Z_k) >= s I."""
     import cvxpy as cp
@@ -379,13 +396,19 @@ def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
             return False
         return None
 
-    # first bracket: half the slowest pole's rate, a twentieth, then growth rates (negative)
-    ladder = [0.5 * alpha_max, 0.05 * alpha_max] + [-alpha_max * 8.0 ** j for j in range(8)]
-    for j, a in enumerate(ladder):
-        if a >= hi:
-            continue
-        if probe(a, with_dual=j < 2):
-            break
+    # first bracket: half the slowest pole's rate; failing that, one margin-maximising solve
+    # (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound
+    if not probe(0.5 * alpha_max):
+        status, solver, Pz = _margin_lmi(Tn, cap)
+        a_P = -np.inf
+        if Pz is not None and np.all(np.isfinite(Pz)):
+            try:
+                a_P = float(decay_rate(Pz, Tn).min() * r)
+            except np.linalg.LinAlgError:
+                pass
+        log.append(("margin", float("nan"), status, a_P))
+        if a_P > lo:
+            lo, best = a_P, (a_P, Pz, status, solver)
     if best is None:              # trivial bound: P = I (z coordinates)
         lam = float(np.linalg.eigvalsh(_sym(Tn)).max())
         lo, best = -lam * r, (-lam * r, np.eye(n), "P = I", "")
