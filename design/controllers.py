@@ -46,8 +46,9 @@ velocity terms, tip force). :func:`ddc_torque` implements two laws:
     carrying the arm and an 8 kg payload ``lambda`` reaches 0.90-0.97, the gain 9-35
     (:func:`design.stability_linear.ddc_loop_gain`), so the torque is multiplied by about
     -10 to -35 every sample: the loop diverges at the highest frequencies the sampling can
-    carry (period-map eigenvalue about 2.8 near 240 Hz in the nonlinear simulation, 3.81 on
-    the linear grid). Only the unrealisable measurement *after* the torque update (an
+    carry (period-map eigenvalue 2.81 near 237 Hz at the nominal pose with 8 kg, in the
+    nonlinear simulation and its linearisation alike; 1.77 to 3.07 over the 1,296 points of
+    the default grid, every one unstable). Only the unrealisable measurement *after* the torque update (an
     algebraic loop) is stable: there ``tau = tau_rest + F_v (a_ext + B tau)`` exactly.
 ``"reaction"`` (the package's DDC on a free vehicle)
     Three steps, each answering one failure:
@@ -63,20 +64,23 @@ velocity terms, tip force). :func:`ddc_torque` implements two laws:
        well conditioned), and the arm rows of Eq. 2, ``S thdd = tau - F_v a_ext - ...``,
        become ``H_M thdd = tau_rest + F_v (a - a_ext) - ...``: with ``a = a_ext`` the arm is
        decoupled exactly and behaves as on a prescribed base (whose loop is certified).
-       Step 1 without step 2 (``tau = tau_rest + F_v a_m``) is not enough: the suspension
-       force in ``a_ext`` then comes back through ``F_v`` and ``B`` with the same gain
-       ``F_v B``, an effective negative stiffness (max |z| = 3.70 on the default grid).
+       Step 1 without step 2 (``tau = tau_rest + F_v a_m``) is not enough: the arm then
+       sees the free-base inertia ``S`` while the feed-forward of ``a_ext`` (which at low
+       frequency balances ``-B tau``) comes back through ``F_v`` and ``B`` with the same
+       gain ``F_v B``: max |z| = 3.20 on the default grid, every point unstable (3.7 in the
+       earlier continuous-sensor model of the certificate; with step 3 but not step 2, 4.81).
     3. *Predict the external acceleration over the sensor latency.* ``a_m`` lags ``a_ext``
        by ``L = delay + 1/(2 pi f)`` (+ T/2 for the differenced gyro):
        :func:`reaction_latency_s`. At low frequency the vehicle hardly moves, so
        ``a_ext ~ -B tau`` and the residual ``F_v (a_m - a_ext) ~ F_v B (tau - tau(t - L))``
-       acts as a first-order lag of time constant ``(F_v B) L`` (about 35 x 2.3 ms = 80 ms)
-       on the whole joint torque; Table 1's gains leave the arm modes near 0.25 Hz damped
+       acts as a first-order lag of time constant ``|F_v B| L`` (up to 35 x 2.3 ms = 80 ms)
+       on the torque in ``F_v B``'s dominant direction; Table 1's gains leave the arm modes near 0.25 Hz damped
        at only ``zeta ~ 0.06``, and that lag makes them grow (+0.05 1/s at the nominal pose,
-       565 of 1,296 grid points unstable: mode ``"reaction_lagged"``). The first-order
+       565 of 1,296 grid points unstable, max |z| = 1.00019: mode ``"reaction_lagged"``). The first-order
        predictor ``a = a_m + (L / T)(a_m - a_m,prev)`` (:func:`external_acceleration`, the
        attitude predictor's idea) leaves a residual of second order in ``L``, and the coupled
-       loop is stable on the whole default grid (max |z| set by the integral modes, as
+       loop is stable on the whole default grid (max |z| = 0.99999687, set by the integral
+       modes as without DDC; the 0.25 Hz arm modes decay at 0.070 1/s against 0.097 1/s
        without DDC). With ideal sensors ``L = 0``.
 
     For a prescribed vehicle ``B = 0`` (the base's motion does not respond to the arm) and

@@ -15,38 +15,28 @@ Two loops, both sampled at ``robot.controller.sample_rate_hz`` with a zero-order
 ``coupled``
     The free, compliant vehicle (Eq. 2 with the suspension) about its equilibrium
     (:func:`design.stability_grid.evaluate_grid`): ``H dq_dd + (dG/dq + K) dq + D dq_d =
-    [0; dtau]``. DDC closes a second loop: the measured vehicle acceleration goes through
-    the model's ``F_v`` into the torque, whose reaction moves the vehicle. States
-    ``[dq, dq_dot, sensor states, z, p, delay registers]``.
+    [0; dtau]``, with the controller of :mod:`design.simulation` (``vehicle="free"``)
+    linearised sample by sample (:func:`coupled_loop`: the same integral and Tustin derivative
+    filter, Tustin sensor low-passes, whole-sample delay registers, backward-differenced gyro,
+    attitude predictor, and the DDC law of :mod:`design.controllers`). A test checks its
+    eigenvalues against the finite-difference period map of the nonlinear simulator.
 
-Controller (per joint; the ZOH equivalent of :func:`design.controllers.pid_block`):
+Controller of the *prescribed* loop (per joint; the ZOH equivalent of
+:func:`design.controllers.pid_block`, as issue 3's linear work discretised):
 ``z_{k+1} = z_k - Ts dtheta_k`` (integral of ``e = -dtheta``),
 ``p_{k+1} = a p_k + (1 - a) dtheta_k``, ``a = exp(-Ts / tau_f)`` (the derivative filter),
-``dtau_k = -Kp dtheta_k + Ki z_k - Kd (dtheta_k - p_k) / tau_f + dG_arm^model/dtheta dtheta_k
-+ dG_arm^model/dtheta_v thv_hat_k + F_v^model [xv_dd, yv_dd, thv_dd]_meas,k``.
-About rest the velocity part of DDC (``f_v d_dot``) linearises to zero (it is quadratic
-in the velocities), so the linear DDC is ``F_v(q_e) dd_meas``; gravity compensation uses
-the measured attitude (or the nominal one: ``gravity="nominal"``).
+``dtau_k = -Kp dtheta_k + Ki z_k - Kd (dtheta_k - p_k) / tau_f + dG_arm^model/dtheta dtheta_k``.
+The vehicle motion, the sensors and the DDC are outside this loop.
 
-Sensors (coupled loop; ``robot.sensors``): continuous first-order low-passes (the
-accelerometers at ``accel_bandwidth_hz`` on the vehicle CG's world-frame linear
-acceleration, the gyro at ``gyro_bandwidth_hz``; angular acceleration = the derivative of
-the gyro's low-passed rate; attitude = ``theta_v`` through the gyro's low-pass), sampled,
-then delayed by ``delay_s``. Deviation from the spec (documented): the delay is realised
-*exactly* as whole-sample shift registers on the sampled measurement (the sampled
-simulation's model), with only a remainder below one sample (if any) as a first-order
-Pade approximant in continuous time. ``ideal`` sensors have no filter and no delay; by
-default they are sampled causally at ``t_k-``, so the acceleration they report still
-contains the reaction to the previous sample's torque (``same_sample=True`` instead
-measures after the torque update: an algebraic loop, solved exactly, the unrealisable
-continuous-time limit). Encoders are ideal (quantisation is a time-domain effect).
-
-Why the coupled loop with DDC can diverge: DDC feeds ``F_v dd_meas`` into the torque, and
-the torque's reaction accelerates the vehicle by ``(H^-1)_va tau``. Per sample the loop
-maps the measured acceleration to itself through ``-F_v (H^-1)_va``, whose eigenvalues are
-``lambda / (1 - lambda)`` with ``lambda`` those of ``H_vv^-1 F_v^T H_M^-1 F_v`` (in [0, 1) since
-H > 0). An arm heavy relative to the vehicle (``lambda`` near 1) makes this gain exceed 1
-and any measurement delay then makes the loop diverge (see :func:`ddc_loop_gain`).
+Why DDC on a free vehicle needs care (:mod:`design.controllers`, "DDC on a free vehicle"):
+the naive law feeds ``F_v dd_meas`` into the torque, and the torque's reaction accelerates the
+vehicle by ``(H^-1)_va tau``. Per sample the loop maps the measured acceleration to itself
+through ``-F_v (H^-1)_va``, whose eigenvalues are ``lambda / (1 - lambda)`` with ``lambda`` those
+of ``H_vv^-1 F_v^T H_M^-1 F_v`` (in [0, 1) since H > 0). An arm heavy relative to the vehicle
+(``lambda`` near 1) makes this gain exceed 1 and any measurement delay then makes the loop
+diverge (:func:`ddc_loop_gain`). The package's reaction-aware law removes that loop; the
+coupled certificate is computed for it (``LoopOptions.ddc``), the naive law's loop is
+reported for information.
 
 All assembly is vectorised over a leading axis of N grid points: ZOH by
 ``scipy.linalg.expm`` of stacked block matrices, closed-loop matrices by ``matmul``,

@@ -21,7 +21,7 @@ def test_certify_default(benchmark):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cert = benchmark.pedantic(certify, args=(robot,), rounds=2, iterations=1)
-    assert cert.grid.size >= 1000
+    assert cert.grid.size >= 1000 and cert.passed      # ddc certify exits 0
 
 
 def test_sampled_eigen_sweep(benchmark):
