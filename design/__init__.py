@@ -7,11 +7,15 @@ __all__: list[str] = []
 
 from .closed_loop import Blocks, ClosedLoop, closed_loop, closed_loops, default_blocks, joint_loop
 from .controllers import PIDGains, ddc_block, ddc_feedforward, gravity_compensation, pid_block
+from .controllers import (DDCMode, ddc_mode, ddc_torque, external_acceleration, predicted_reaction,
+                          reaction_aware_gains, reaction_latency_s, reaction_matrix)
 from .frequency import TABLE2_HZ, BodeData, bode_data, bode_json, joint_margins
 from .sensors import SensorModel, sensor_block
 
 __all__ += ["Blocks", "ClosedLoop", "closed_loop", "closed_loops", "default_blocks", "joint_loop",
             "PIDGains", "pid_block", "ddc_block", "ddc_feedforward", "gravity_compensation",
+            "DDCMode", "ddc_mode", "ddc_torque", "external_acceleration", "predicted_reaction",
+            "reaction_aware_gains", "reaction_latency_s", "reaction_matrix",
             "TABLE2_HZ", "BodeData", "bode_data", "bode_json", "joint_margins",
             "SensorModel", "sensor_block"]
 
