@@ -571,7 +571,11 @@ class ZmpFilterReference:
         old = sys.stdout
         sys.stdout = _NULL
         try:
-            self.problem.solve(solver=self.solver, warm_start=True)
+            # The reference must be more accurate than the filter it checks: Clarabel's default
+            # gap tolerance (1e-8 relative to an objective of ~1e5) leaves argmin errors of ~1e-2.
+            opts = ({"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
+                    if self.solver == "CLARABEL" else {})
+            self.problem.solve(solver=self.solver, warm_start=True, **opts)
         finally:
             sys.stdout = old
         status = self.problem.status
