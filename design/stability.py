@@ -333,8 +333,8 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
         centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
         lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
         extras["lmi"] = lmi
-        nums = {"status": lmi.status, "solver": lmi.solver, "lmi_margin_1_per_s": lmi.margin,
-                "vertices": lmi.vertices, "reason": lmi.reason, "margin_unit": "1/s (scaled coordinates)"}
+        nums = {**lmi.summary(), "lmi_margin_1_per_s": lmi.margin,
+                "margin_unit": "1/s (checked common decay rate)"}
         ok = lmi.certified
         if lmi.P is not None:
             post = check_common_lyapunov(lmi.P, A, loop.Ts)

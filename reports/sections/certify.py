@@ -57,8 +57,11 @@ def build(ctx) -> str:
         words.append(f"A single quadratic Lyapunov function for all box vertices: {c.verdict} "
                      f"(LMI status {c.numbers['status']}, margin {c.numbers['lmi_margin_1_per_s']:.3g} 1/s). "
                      + ("" if c.passed else "Without it, stability is certified for each fixed pose and payload, not "
-                        "under arbitrarily fast changes; the nearly marginal integral modes leave no room for one "
-                        "common P."))
+                        "under arbitrarily fast changes of them. The slow integral modes share their eigenvectors "
+                        "across the vertices; it is the fast, lightly damped arm modes changing between vertices "
+                        "that rule out one common P over this box (the solver's dual bound on the best common decay "
+                        f"rate is {c.numbers.get('decay_upper_1_per_s', float('nan')):.3g} 1/s); over narrower boxes "
+                        "(e.g. 7-8 kg, 5 deg) one exists."))
     if "coupled_eigenvalues" in byname:
         cc = byname["coupled_eigenvalues"]
         c = cc.numbers
