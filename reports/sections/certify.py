@@ -95,6 +95,8 @@ def build(ctx) -> str:
             + "<p class='how'>The paper's argument (Eqs. 16-19) is checked by its premises on the grid and by "
               "V of Eq. 17 along cvodes simulations of the nonlinear arm with exact DDC and an 11 deg, 0.5 Hz base "
               "roll; the sampled loops are assembled in NumPy from linmodel's CasADi functions (ZOH, exact "
-              "whole-sample delays), see <code>design/stability*.py</code>. The paper states no margins or "
+              "whole-sample delays), see <code>design/stability*.py</code>. Joint margins here are of the sampled "
+              "loop opened at the PID output with gravity compensation closed; the Bode section's margins "
+              "open it at the plant's torque input (continuous time) and so differ. The paper states no margins or "
               "eigenvalues to compare with; it proves stability only for prescribed base motion.</p>")
     return html

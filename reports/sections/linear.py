@@ -77,8 +77,12 @@ def build(ctx) -> str:
     parts.append(ctx.table(["loop", "gain margin (ratio)", "gain margin [dB]", "phase margin [deg]",
                             "phase crossover [Hz]", "gain crossover [Hz]", "min |1 + L|",
                             "open-loop RHP poles"], mrows,
-                           caption="Joint loops, one at a time (others closed), control.stability_margins; "
-                                   "empty = no crossover (infinite margin)"))
+                           caption="Joint loops, one at a time (others closed), continuous time, broken at the "
+                                   "plant's torque input (so the joint's gravity compensation is opened with it: "
+                                   "an open-loop unstable loop, gain margin < 1 = tolerated gain reduction); "
+                                   "control.stability_margins; empty = no crossover (infinite margin). The "
+                                   "certificate's sampled margins open the loop at the PID output instead "
+                                   "(gravity compensation closed) and so read differently."))
     from design.closed_loop import closed_loop
     from design.sensors import sensor_block
     from dataclasses import replace as _replace
