@@ -24,10 +24,10 @@ def _amp(res, period, start, periods=2, which="fund"):
 
 def _linear_gain(ideal: bool, ddc: bool, f: float) -> np.ndarray:
     """|x_err_vehicle|, |y_err_vehicle| per rad of theta_v from issue 3's linear closed loop."""
-    closed_loop = pytest.importorskip("design.closed_loop")
-    frequency = pytest.importorskip("design.frequency")
-    cl = closed_loop.closed_loops(ROBOT, ideal_sensors=ideal)["with_ddc" if ddc else "without_ddc"]
-    G = frequency.frequency_gain(cl.ss, [f])
+    from design.closed_loop import closed_loops
+    from design.frequency import frequency_gain
+    cl = closed_loops(ROBOT, ideal_sensors=ideal)["with_ddc" if ddc else "without_ddc"]
+    G = frequency_gain(cl.ss, [f])
     j = list(cl.ss.input_labels).index("theta_v")
     outs = list(cl.ss.output_labels)
     return np.abs([G[outs.index("x_err_vehicle"), j, 0], G[outs.index("y_err_vehicle"), j, 0]])
