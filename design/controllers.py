@@ -255,12 +255,15 @@ def reaction_latency_s(sensors: "linmodel.Sensors", sample_period_s: float) -> n
     reaction-aware DDC's predictor removes: ``delay + 1 / (2 pi f)`` (the whole-sample delay and the
     first-order low-pass's low-frequency lag; ``f`` the accelerometer's or the gyro's bandwidth),
     plus ``T / 2`` on theta (the angular acceleration is the backward difference of the rate).
-    Zeros for ideal sensors."""
+    Zeros for ideal sensors. With ``thv_ddot_estimator = "tracking"`` theta's entry is 0: the
+    tracking filter of :mod:`design.sensors` predicts over that latency itself."""
     if sensors.ideal:
         return np.zeros(N_VEHICLE)
     d = sensors.delay_s
     la = d + 1.0 / (2 * np.pi * sensors.accel_bandwidth_hz)
     lg = d + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
+    if getattr(sensors, "thv_ddot_estimator", "difference") == "tracking":
+        lg = 0.0
     return np.array([la, la, lg])
 
 

@@ -394,6 +394,11 @@ def _initial_state(scene: Scene, model: ChainModel, dyn: linmodel.Dynamics, c0: 
                 parts.append(np.asarray(vals[name], float))
             elif name in ("lpy", "lpu", "buf"):
                 parts.append(np.zeros(size))
+            elif name == "est":   # the tracking filter at rest on the external acceleration -B tau
+                from .sensors import filter_steady_state
+                Hq = dyn.H(q)
+                B = np.linalg.solve(Hq, np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]
+                parts.append(filter_steady_state(model.est_filter, -(B @ tau)[2]))
             elif name in ("tly", "tlu", "tbuf"):
                 Hq = dyn.H(q)
                 B = np.linalg.solve(Hq, np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]

@@ -40,6 +40,7 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
+from .sensors import thv_ddot_filter
 from .controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
@@ -81,6 +82,7 @@ class ChainModel:
     jit: bool
     cstate: list
     maps: dict
+    est_filter: tuple | None = None   # design.sensors.thv_ddot_filter (NumPy), None: plain difference
 
     def mapaccum(self, N: int) -> ca.Function:
         if N not in self.maps:
@@ -225,6 +227,11 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     sizes = [("z", 3), ("w", 3), ("thp", 3), ("lpy", _NCH), ("lpu", _NCH), ("buf", _NCH * Dn),
              ("gyp", 1), ("vel", 2), ("taup", 3), ("fty", 3), ("ftu", 3), ("ftbuf", 3 * Dn), ("zf", 3),
              ("tly", 6), ("tlu", 3), ("tbuf", 3 * Dn)]
+    # the angular-acceleration tracking filter (design.sensors.thv_ddot_filter; bypassed when ideal)
+    est = est_np = thv_ddot_filter(dataclasses.replace(robot.sensors, ideal=False), T)
+    if est is not None:
+        sizes.append(("est", est[0].shape[0]))
+        est = tuple(ca.DM(m) for m in est)
     nc = sum(s for _, s in sizes)
     nplant = 4 * nq + 6
     X = ca.SX.sym("X", nplant + 2 * nc)
@@ -293,6 +300,12 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
         ut, yt, tout, tbuf_next = predicted_reaction(Bm, cs["taup"], cs["tly"][:3], cs["tlu"], cs["tbuf"],
                                                      a_lp[:3], b_lp[:3])
         a_m, a_hat = external_acceleration(dd_m, sel(ut, tout), -cs["tly"][3:], (1 - ideal) * lead)
+        est_next = ca.SX(0, 1)
+        if est is not None:
+            Ae, Be, Ce, De = est
+            y_est = Ce @ cs["est"] + De * a_hat[2]
+            est_next = Ae @ cs["est"] + Be * a_hat[2]
+            a_hat = ca.vertcat(a_hat[:2], sel(a_hat[2], y_est))
         Jt = dyn.J_fn(qhat)[:, arm].T
         if role == "master":
             thd = p["thdA"] + p["thd_rateA"] * (t - p["t0"])
@@ -309,7 +322,7 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
         tau = ddc_torque(tau, Fv, a_hat, fv @ d_m, B=Bm, on=p["ddc"])
         tau = ca.fmin(ca.fmax(tau, -lim), lim)
         nxt = ca.vertcat(z, wv, theta_m, y, u, buf_next, out[2], vel_m, tau, fy, wr_own, fbuf_next, zf,
-                         yt, -a_m, ut, tbuf_next)
+                         yt, -a_m, ut, tbuf_next, est_next)
         return tau, nxt, wm
 
     qA, qdA = x[:nq], x[nq:2 * nq]
@@ -338,4 +351,4 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
         except Exception:  # noqa: BLE001  no working compiler: the SX virtual machine
             use_jit = False
     return ChainModel(step=step, nX=X.numel(), nplant=nplant, nY=Y.numel(), dt=T, jit=use_jit,
-                      cstate=sizes, maps={})
+                      cstate=sizes, maps={}, est_filter=est_np)

@@ -15,6 +15,17 @@ Channels (input -> output, ``_meas`` suffix):
 - ``thv_dot``: gyro (``gyro_bandwidth_hz``).
 - ``thv_ddot``: the gyro rate differentiated; ``s LP(s) thv_dot = LP(s) thv_ddot``, so the
   channel is the gyro's low-pass on the angular acceleration (exact, and proper).
+- ``thv_ddot`` with ``thv_ddot_estimator = "tracking"`` (an option; default ``"difference"``): that channel followed by
+  the tracking filter :func:`tracking_filter`, ``E(s) = (1 + a s) / (1 + s / w_e)^3`` with
+  ``w_e = 2 pi estimator_bandwidth_hz`` and ``a = 3 / w_e + L``, ``L`` the chain's latency
+  (:func:`estimator_latency_s`). Reason: the differenced gyro carries the gyro's white noise
+  times ``w`` up to the sensor bandwidth (a few rad/s^2 RMS at 1 kHz, tens of N m through
+  ``F_v``, to the torque limits); ``E`` rolls that off as ``1 / w^2`` above ``w_e``, and its
+  numerator predicts over the filter's own lag *and* the sensor latency, so that
+  ``E(s) LP(s) exp(-s L) = 1 + O(s^2)``: no first-order phase lag, a gain error of about
+  ``-3 (f / f_e)^2`` (0.75 % at 1 Hz for 20 Hz). The same ``E`` (Tustin at the sample rate) is
+  applied in the sampled simulation, the cooperative chain and the coupled certificate's
+  linearisation (:func:`tracking_filter_discrete`). ``"difference"`` is the raw path.
 - ``theta_v``: attitude, the true ``theta_v`` through the gyro's low-pass and delay
   (an idealised inclinometer/gyro fusion). With ``attitude_prediction`` (the default) the
   controller advances it by the chain's known latency with the measured rate,
@@ -40,7 +51,8 @@ import linmodel
 from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT
 
 __all__ = ["SensorModel", "sensor_block", "SENSOR_INPUTS", "SENSOR_OUTPUTS", "measured",
-           "attitude_latency_s"]
+           "attitude_latency_s", "estimator_latency_s", "tracking_filter", "tracking_filter_discrete",
+           "thv_ddot_filter"]
 
 #: Inputs of the sensor block (true vehicle motion), in this order.
 SENSOR_INPUTS = ("theta_v",) + VEHICLE_DOT + VEHICLE_DDOT
@@ -65,6 +77,8 @@ class SensorModel:
     delay_s: float = 1e-3
     pade_order: int = 3
     attitude_prediction: bool = True
+    thv_ddot_estimator: str = "difference"
+    estimator_bandwidth_hz: float = 20.0
 
     @classmethod
     def from_robot(cls, robot: linmodel.Robot, *, ideal: bool | None = None,
@@ -74,7 +88,8 @@ class SensorModel:
         return cls(ideal=s.ideal if ideal is None else bool(ideal),
                    accel_bandwidth_hz=s.accel_bandwidth_hz, gyro_bandwidth_hz=s.gyro_bandwidth_hz,
                    delay_s=s.delay_s, pade_order=int(pade_order),
-                   attitude_prediction=s.attitude_prediction)
+                   attitude_prediction=s.attitude_prediction, thv_ddot_estimator=s.thv_ddot_estimator,
+                   estimator_bandwidth_hz=s.estimator_bandwidth_hz)
 
     @property
     def attitude_latency_s(self) -> float:
@@ -92,8 +107,11 @@ class SensorModel:
             return "ideal sensors (perfect, instantaneous)"
         pred = (f"; attitude advanced by {self.attitude_latency_s * 1e3:.2f} ms with the gyro rate"
                 if self.attitude_prediction else "; attitude not latency-compensated")
+        est = (f"; angular acceleration through a {self.estimator_bandwidth_hz:g} Hz latency-compensated "
+               "tracking filter" if self.thv_ddot_estimator == "tracking" else
+               "; angular acceleration = the gyro rate differentiated")
         return (f"accelerometers {self.accel_bandwidth_hz:g} Hz and gyro {self.gyro_bandwidth_hz:g} Hz "
-                f"first-order low-pass, delay {self.delay_s * 1e3:g} ms (Pade order {self.pade_order}){pred}")
+                f"first-order low-pass, delay {self.delay_s * 1e3:g} ms (Pade order {self.pade_order}){pred}{est}")
 
 
 def attitude_latency_s(sensors: "linmodel.Sensors") -> float:
@@ -105,6 +123,70 @@ def attitude_latency_s(sensors: "linmodel.Sensors") -> float:
     if sensors.ideal or not sensors.attitude_prediction:
         return 0.0
     return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz)
+
+
+def estimator_latency_s(sensors, sample_period_s: float = 0.0) -> float:
+    """Latency of the measured angular acceleration that :func:`tracking_filter` predicts over [s].
+
+    ``delay + 1 / (2 pi f_gyro) + T / 2``: the whole-sample delay, the gyro low-pass's
+    low-frequency lag and (sampled, ``sample_period_s = T``) the backward difference's half
+    sample; ``T = 0`` for the continuous linear model. ``sensors``: a ``linmodel.Sensors`` or a
+    :class:`SensorModel`. 0 for ideal sensors.
+    """
+    if sensors.ideal:
+        return 0.0
+    return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
+
+
+def tracking_filter(bandwidth_hz: float, latency_s: float) -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of the angular-acceleration tracking filter ``E(s) = (1 + a s) / (1 + s / w)^3``.
+
+    ``w = 2 pi bandwidth_hz``, ``a = 3 / w + latency_s``: unit DC gain, the numerator's lead
+    cancels the triple pole's first-order lag ``3 / w`` and the measurement chain's latency, so
+    ``E(s) exp(-s latency) = 1 - (3 / w^2 + ...) s^2 + O(s^3)`` (no first-order lag); above ``w``
+    it falls as ``1 / s^2``, so the differenced gyro's noise (density ``~ w n_g``) falls as ``1 / w``.
+    """
+    w = 2 * np.pi * bandwidth_hz
+    a = 3.0 / w + latency_s
+    # controllable canonical form, states scaled by (w^3, w^2, w) so every entry is O(w) or O(1)
+    # (the raw form's w^3 ~ 2e6 makes the closed loops' Lyapunov matrices needlessly ill-conditioned)
+    A = w * np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, -3.0, -3.0]])
+    B = np.array([[0.0], [0.0], [w]])
+    C = np.array([[1.0, a * w, 0.0]])
+    return A, B, C, np.zeros((1, 1))
+
+
+def tracking_filter_discrete(bandwidth_hz: float, latency_s: float, T: float) -> tuple[np.ndarray, ...]:
+    """:func:`tracking_filter` by Tustin at the sample period ``T`` (the sampled controllers' form):
+    ``x_{k+1} = A x_k + B u_k``, ``y_k = C x_k + D u_k``."""
+    from scipy.signal import cont2discrete
+    Ad, Bd, Cd, Dd, _ = cont2discrete(tracking_filter(bandwidth_hz, latency_s), T, method="bilinear")
+    return Ad, Bd, Cd, Dd
+
+
+def thv_ddot_filter(sensors, T: float) -> tuple[np.ndarray, ...] | None:
+    """The sampled angular-acceleration estimator of ``sensors`` (a ``linmodel.Sensors``) at period
+    ``T``: :func:`tracking_filter_discrete` at ``estimator_bandwidth_hz`` over
+    :func:`estimator_latency_s`, or None (the plain backward difference: ``"difference"``, or ideal
+    sensors). The one definition the simulation, the cooperative chain and the certificate use."""
+    if sensors.ideal or sensors.thv_ddot_estimator != "tracking":
+        return None
+    return tracking_filter_discrete(sensors.estimator_bandwidth_hz, estimator_latency_s(sensors, T), T)
+
+
+def filter_steady_state(filt: tuple[np.ndarray, ...], u: float) -> np.ndarray:
+    """The state of a discrete filter ``(A, B, C, D)`` held at a constant input ``u``:
+    ``(I - A)^-1 B u`` (its output is then ``u``: unit DC gain)."""
+    A, B = filt[0], filt[1]
+    return np.linalg.solve(np.eye(A.shape[0]) - A, B[:, 0]) * u
+
+
+def _series(first: tuple[np.ndarray, ...], second: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of ``second(first(u))`` (SISO)."""
+    A1, B1, C1, D1 = first
+    A2, B2, C2, D2 = second
+    A = np.block([[A1, np.zeros((A1.shape[0], A2.shape[0]))], [B2 @ C1, A2]])
+    return A, np.vstack([B1, B2 @ D1]), np.hstack([D2 @ C1, C2]), D2 @ D1
 
 
 def _channel(bandwidth_hz: float, delay_s: float, order: int) -> tuple[np.ndarray, ...]:
@@ -140,6 +222,9 @@ def sensor_block(model: SensorModel, name: str = "sensors",
     ident = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.eye(1))
     parts = [ident if s in ideal_channels else _channel(model.bandwidth_hz(s), model.delay_s, model.pade_order)
              for s in SENSOR_INPUTS]
+    i_dd = SENSOR_INPUTS.index("thv_ddot")
+    if model.thv_ddot_estimator == "tracking" and "thv_ddot" not in ideal_channels:
+        parts[i_dd] = _series(parts[i_dd], tracking_filter(model.estimator_bandwidth_hz, estimator_latency_s(model)))
     A = block_diag(*[p[0] for p in parts])
     B = block_diag(*[p[1] for p in parts])
     C = block_diag(*[p[2] for p in parts])
@@ -149,7 +234,8 @@ def sensor_block(model: SensorModel, name: str = "sensors",
         M = np.eye(m)
         M[SENSOR_INPUTS.index("theta_v"), SENSOR_INPUTS.index("thv_dot")] = model.attitude_latency_s
         C, D = M @ C, M @ D
-    states = [f"{s}_{'lp' if k == 0 else f'pade{k}'}" for s, p in zip(SENSOR_INPUTS, parts)
-              for k in range(p[0].shape[0])]
+    npade = model.pade_order if (model.delay_s > 0 and model.pade_order > 0) else 0
+    states = [f"{s}_{'lp' if k == 0 else (f'pade{k}' if k <= npade else f'est{k - npade}')}"
+              for s, p in zip(SENSOR_INPUTS, parts) for k in range(p[0].shape[0])]
     return ct.ss(A, B, C, D, name=name, inputs=list(SENSOR_INPUTS), outputs=list(SENSOR_OUTPUTS),
                  states=states)

@@ -33,7 +33,13 @@ Sampled mode (default), at ``robot.controller.sample_rate_hz`` with zero-order h
   ``density * sqrt(fs / 2)``, drawn from a ``numpy.random.Generator``) and bias, then a first-order
   low-pass (Tustin) at ``accel_bandwidth_hz`` / ``gyro_bandwidth_hz``, then an exact whole-sample
   delay ``round(delay_s * fs)``;
-- ``thv_ddot``: backward difference of the delayed, filtered gyro rate; vehicle linear velocity: the
+- ``thv_ddot``: backward difference of the delayed, filtered gyro rate, then (``sensors.thv_ddot_estimator =
+  "tracking"``, an option) the latency-compensated tracking filter of :mod:`design.sensors`
+  (:func:`design.sensors.thv_ddot_filter`, Tustin at the sample rate; in the continuous mode its
+  continuous form). On a free vehicle it filters the angular component of the reaction-aware law's
+  external acceleration (the filter is linear, so that equals filtering the measurement and the
+  predicted reaction alike), and its numerator replaces that component's first-order lead
+  (:func:`design.controllers.reaction_latency_s` is 0 there); vehicle linear velocity: the
   delayed accelerometer integrated with a 100 s leak (so a bias does not grow without bound);
 - attitude ``thv_hat`` and ``roll_hat``: the true angles through the gyro's low-pass and delay
   (an inclinometer/gyro fusion idealised), no noise; with ``sensors.attitude_prediction`` (issue 3's
@@ -97,7 +103,7 @@ from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
 from .controllers import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
-from .sensors import attitude_latency_s
+from .sensors import attitude_latency_s, estimator_latency_s, thv_ddot_filter, tracking_filter
 
 __all__ = ["BaseMotion", "SimulationOptions", "SimulationResult", "Simulator", "simulator", "simulate",
            "steady_amplitude", "step_halving_error", "jit_available"]
@@ -367,14 +373,25 @@ class Simulator:
         def measured_qhat(theta_m, pitch_m):
             return ca.vertcat(0.0, 0.0, p["gatt"] * pitch_m, theta_m)
 
-        def law(theta_m, e, z, w, pitch_m, roll_m, dd_m, d_m, gyro_m, pred=None):
+        def estimate(accel, est):
+            """The angular acceleration through the tracking filter (ideal sensors: bypassed).
+            Returns ``(accel, est_next)``: the next state (sampled) or its derivative (continuous)."""
+            if est is None or self._est is None:
+                return accel, ca.SX(0, 1)
+            Ae, Be, Ce, De = self._est
+            u = accel[2]
+            y = Ce @ est + De * u
+            return ca.vertcat(accel[:2], p["ideal"] * u + (1 - p["ideal"]) * y), Ae @ est + Be * u
+
+        def law(theta_m, e, z, w, pitch_m, roll_m, dd_m, d_m, gyro_m, pred=None, est=None):
             """Eq. 16 with integral action, gravity compensation and DDC; then the torque limits.
 
             ``pred``: None (prescribed vehicle: ``B = 0``, naive = reaction-aware), ``"measured"``
             (continuous free vehicle: the measurement already excludes the reaction, only the
             algebraic term), or ``(cs, sel, a, b)`` (sampled free vehicle: the prediction
             ``B tau_prev`` through the sensor chain, :func:`design.controllers.predicted_reaction`).
-            Returns ``(tau, sat, (u, y, buffer_next, a_m))`` of the prediction chain.
+            ``est``: the tracking filter's state (None: no filter).
+            Returns ``(tau, sat, (u, y, buffer_next, a_m), est_next)`` of the prediction chain.
             """
             gatt = p["gatt"]
             qhat = measured_qhat(theta_m, pitch_m)
@@ -394,11 +411,12 @@ class Simulator:
                 a_m, a_hat = external_acceleration(dd_m, sel_(ut, tout), c_["aep"], p["lead"])
                 accel = p["aware"] * a_hat + (1 - p["aware"]) * dd_m
                 chain = (ut, yt, tbuf_next, a_m)
+            accel, est_next = estimate(accel, est)
             tau = ddc_torque(tau_rest, Fv, accel, fv @ d_m, B=B, on=p["ddc"], aware=p["aware"])
             lim = p["tlim"]
             tau_c = ca.fmin(ca.fmax(tau, -lim), lim)
             sat = ca.mmax(ca.fabs(tau) >= lim)
-            return tau_c, sat, chain
+            return tau_c, sat, chain, est_next
 
         def true_signals(t, x, tau_prev, F3):
             q, qd = x[:nq], x[nq:]
@@ -427,17 +445,29 @@ class Simulator:
         h = T / self.substeps
         D = self.delay_samples
         thd = p["thd"]
+        # the angular-acceleration estimator (design.sensors: one definition), built for non-ideal
+        # sensors and bypassed at run time when they are ideal
+        sens_est = dataclasses.replace(robot.sensors, ideal=False)
+        if robot.sensors.thv_ddot_estimator != "tracking":
+            self._est = None
+        elif self.sampled:
+            self._est = tuple(ca.DM(m) for m in thv_ddot_filter(sens_est, T))
+        else:
+            self._est = tuple(ca.DM(m) for m in tracking_filter(sens_est.estimator_bandwidth_hz,
+                                                                estimator_latency_s(sens_est)))
+        ne = 0 if self._est is None else 3
 
         if self.sampled:
             # controller state: z, w, theta_prev, lp_y, lp_u, delay buffer, gyro_prev, vel, tau_prev, W, |P| int, E0
             sizes = [("z", n), ("w", n), ("thp", n), ("lpy", _NCH), ("lpu", _NCH), ("buf", _NCH * D),
                      ("gyp", 1), ("rlp", 1), ("vel", 2), ("taup", n),
                      # the reaction-aware DDC's prediction B tau_prev through the sensor chain
-                     ("tly", N_VEHICLE), ("tlu", N_VEHICLE), ("tbuf", N_VEHICLE * D), ("aep", N_VEHICLE)]
+                     ("tly", N_VEHICLE), ("tlu", N_VEHICLE), ("tbuf", N_VEHICLE * D), ("aep", N_VEHICLE),
+                     ("est", ne)]
         else:
             # z, xi (derivative filter), lp (5), pade (5)
             sizes = [("z", n), ("xi", n), ("lpy", _NCH), ("pade", _NCH if robot.sensors.delay_s > 0 else 0),
-                     ("vel", 2)]
+                     ("vel", 2), ("est", ne)]
         sizes += [("W", 1), ("absP", 1), ("E0", 1)]
         self._cstate = sizes
         nc = sum(s for _, s in sizes)
@@ -486,7 +516,8 @@ class Simulator:
             dd_m = ca.vertcat(acc_s, thdd_s)
             d_m = ca.vertcat(vel_s, gyro_s)
             pred = (cs, sel, a_lp[:N_VEHICLE], b_lp[:N_VEHICLE]) if free else None
-            tau, sat, (ut, yt, tbuf_next, a_m) = law(theta_m, e, z, w, pitch_s, roll_s, dd_m, d_m, gyro_s, pred)
+            tau, sat, (ut, yt, tbuf_next, a_m), est_next = law(theta_m, e, z, w, pitch_s, roll_s, dd_m, d_m, gyro_s,
+                                                               pred, cs["est"])
             # plant over one period, torque held
             xs, W, absP = x, cs["W"], cs["absP"]
             Ek = energy(t, x)
@@ -503,7 +534,7 @@ class Simulator:
                 qv, qdv, _, _, _ = mot(t + T, p["motion"])
                 xs = ca.vertcat(qv, xs[N_VEHICLE:nq], qdv, xs[nq + N_VEHICLE:])
             xc_next = ca.vertcat(z, w, theta_m, y, u, buf_next, out[2], out[4], vel_m, tau, yt, ut, tbuf_next,
-                                 a_m, W, absP, cs["E0"])
+                                 a_m, est_next, W, absP, cs["E0"])
             y_out = outputs(t, x, tau, sat, Ek - cs["E0"], cs["W"])
             # initial controller state consistent with a plant at (t, x): filters at their steady state
             # (the held torque before the first sample is the gravity compensation: the accelerometer
@@ -512,13 +543,18 @@ class Simulator:
             tau0 = self._gravity_torque(quant, pitch0, roll0)
             acc0 = ca.substitute(acc0, cs["taup"], tau0)
             u0 = ca.vertcat(acc0 + p["abias"], gyro0 + p["gbias"], pitch0, roll0)
+            est0 = ca.SX.zeros(ne)
             if free:
                 ut0 = model_terms(measured_qhat(quant, pitch0), ca.SX.zeros(nq), p["m_model"])[2] @ tau0
             else:
                 ut0 = ca.SX.zeros(N_VEHICLE)
+            if free and ne:
+                # the tracking filter at rest on the external acceleration's angular part, -(B tau)[2]
+                Ae, Be = self._est[0], self._est[1]
+                est0 = ca.solve(ca.DM.eye(ne) - Ae, Be) * (-ut0[2])
             xc0 = ca.vertcat(cs["z"], ca.SX.zeros(n), quant, u0, u0, ca.repmat(u0, D, 1), u0[2], u0[4],
                              vel0, tau0, ut0, ut0, ca.repmat(ut0, D, 1), ca.vertcat(u0[:2], 0.0) - ut0,
-                             0.0, 0.0, Ek)
+                             est0, 0.0, 0.0, Ek)
         else:
             # continuous closed loop: one RHS with the controller inside, RK4 over the whole state
             nx = 2 * nq
@@ -546,11 +582,11 @@ class Simulator:
                 pitch_s = sel(pitch, yv[3] + p["tlat"] * yv[2])
                 roll_s = sel(roll, yv[4] + p["tlat"] * lp_dot[4])
                 # free: the accelerometer here reads the zero-torque acceleration (only the algebraic term)
-                tau, sat, _ = law(theta, e, c["z"], wv, pitch_s, roll_s, dd_m, d_m, gyro_s,
-                                  "measured" if free else None)
+                tau, sat, _, est_dot = law(theta, e, c["z"], wv, pitch_s, roll_s, dd_m, d_m, gyro_s,
+                                           "measured" if free else None, c["est"])
                 xdot, pw, _ = plant(ti, xx, tau, F3)
                 vel_dot = yv[:2] - c["vel"] / _VEL_LEAK_S
-                cdot = ca.vertcat(e, wv, lp_dot, pade_dot, vel_dot, pw, ca.fabs(pw), 0.0)
+                cdot = ca.vertcat(e, wv, lp_dot, pade_dot, vel_dot, est_dot, pw, ca.fabs(pw), 0.0)
                 return xdot, cdot, tau, sat
 
             _, _, tau, sat = rhs(t, x, xc)
@@ -573,7 +609,7 @@ class Simulator:
             u0 = ca.vertcat(acc0 + p["abias"], gyro0 + p["gbias"], pitch0, roll0)
             theta0 = x[N_VEHICLE:nq]
             pade0 = u0 if robot.sensors.delay_s > 0 else ca.SX(0, 1)
-            xc0 = ca.vertcat(cs["z"], theta0, u0, pade0, vel0, 0.0, 0.0, Ek)
+            xc0 = ca.vertcat(cs["z"], theta0, u0, pade0, vel0, ca.SX.zeros(ne), 0.0, 0.0, Ek)
 
         X = ca.vertcat(x, xc)
         X_next = ca.vertcat(xs, xc_next)

@@ -58,7 +58,7 @@ from linmodel.dynamics import N_VEHICLE
 from linmodel.linearise import VEHICLE_DDOT
 
 from .controllers import ddc_mode, external_acceleration, reaction_aware_gains, reaction_latency_s
-from .sensors import attitude_latency_s
+from .sensors import attitude_latency_s, thv_ddot_filter
 from .stability_grid import GridData
 
 __all__ = ["LoopOptions", "SampledLoop", "prescribed_loop", "coupled_loop", "zoh",
@@ -336,6 +336,10 @@ def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = Loop
         layout += [("taup", n)]
     if pred:
         layout += [("tly", nv), ("tlu", nv), ("tbuf", nv * D), ("aep", nv)]
+    # the angular-acceleration tracking filter on the fed-forward acceleration (design.sensors)
+    est = thv_ddot_filter(sens, Ts) if (on and not ideal) else None
+    if est is not None:
+        layout += [("est", est[0].shape[0])]
     off, k = {}, nx
     for name, size in layout:
         off[name] = slice(k, k + size)
@@ -390,6 +394,17 @@ def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = Loop
                 + np.einsum("kij,kjl->kil", Gth, th) + Gv[:, :, None] * pitch)
     if hold:
         nxt["taup"] = unit(U)
+    def filtered(acc):
+        """The tracking filter on the angular component (the simulator's ``estimate``)."""
+        if est is None:
+            return acc
+        Ae, Be, Ce, De = est
+        u = acc[:, 2:3]
+        xe = unit(off["est"])
+        nxt["est"] = np.einsum("ij,kjl->kil", Ae, xe) + Be[None] * u
+        y = np.einsum("ij,kjl->kil", Ce, xe) + De[None] * u
+        return np.concatenate([acc[:, :2], y], axis=1)
+
     # DDC
     tau = tau_rest
     if on:
@@ -422,7 +437,9 @@ def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = Loop
                 a_hat = dd_m - seen
             # algebraic current-torque term: F_v (B dtau + dB tau_eq)
             cur = np.einsum("kij,kjl->kil", B_m, unit(U)) + dB_tau
-            a_ext = a_hat + cur
+            a_ext = filtered(a_hat) + cur
+        else:
+            a_ext = filtered(a_ext)
         tau = tau + np.einsum("kij,kjl->kil", Fv_m, a_ext)
     Fall = np.concatenate([nxt[name] for name, _ in layout], axis=1)        # (N, nc, ntot)
     Fx, Fc, Fu = Fall[:, :, X], Fall[:, :, nx:nx + nc], Fall[:, :, U]
@@ -436,7 +453,8 @@ def coupled_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = Loop
               "taup": [f"tau{i + 1}_prev" for i in range(n)],
               "tly": [f"reaction_{c}_lp" for c in VEHICLE_DDOT], "tlu": [f"reaction_{c}_prev" for c in VEHICLE_DDOT],
               "tbuf": [f"reaction_{c}_z{j + 1}" for j in range(D) for c in VEHICLE_DDOT],
-              "aep": [f"{c}_ext_prev" for c in VEHICLE_DDOT]}
+              "aep": [f"{c}_ext_prev" for c in VEHICLE_DDOT],
+              "est": [f"thv_ddot_est{j + 1}" for j in range(0 if est is None else est[0].shape[0])]}
     names = coords + [f"{c}_dot" for c in coords] + [s for name, _ in layout for s in labels[name]]
     return SampledLoop(Ad, Bd, Fx, Fc, Fu, Mx, Mc, Mu, Ts, tuple(names), f"coupled ({mode} DDC)", A)
 

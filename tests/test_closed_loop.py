@@ -42,7 +42,13 @@ def hand_response(robot, lin, lin_model, sensors: SensorModel, with_ddc: bool, s
             Sa = _S(sensors.accel_bandwidth_hz, sensors.delay_s, sensors.pade_order, sk)
             Sg = _S(sensors.gyro_bandwidth_hz, sensors.delay_s, sensors.pade_order, sk)
         M = lin.H_M * sk**2 + kp + ki / sk + kd * sk / (tf * sk + 1)
-        Sdiag = np.array([Sa, Sa, Sg])
+        Sdd = Sg
+        if not sensors.ideal and sensors.thv_ddot_estimator == "tracking":
+            # the tracking filter (1 + a s) / (1 + s / w)^3, a = 3 / w + delay + 1 / (2 pi f_gyro)
+            we = 2 * np.pi * sensors.estimator_bandwidth_hz
+            a = 3 / we + sensors.delay_s + 1 / (2 * np.pi * sensors.gyro_bandwidth_hz)
+            Sdd = Sg * (1 + a * sk) / (1 + sk / we) ** 3
+        Sdiag = np.array([Sa, Sa, Sdd])
         torque = -lin.F_v * sk**2                       # per unit x_v, y_v, theta_v
         # Gravity compensation sees the attitude advanced by T_lat with the measured rate.
         torque[:, 2] -= lin.gravity_vehicle[:, 2] * (1 - Sg * (1 + sensors.attitude_latency_s * sk))
