@@ -101,11 +101,16 @@ table.matrix td{font-family:monospace}figure{margin:1em 0}img{max-width:100%}
 def render_report(robot: linmodel.Robot, robot_source: str = "") -> str:
     """The report's HTML (every section computed now, from ``robot``)."""
     ctx = ReportContext(robot, robot_source)
-    parts, toc = [], []
-    for i, mod in enumerate(section_modules(), start=1):
+    mods = section_modules()
+    bodies: dict[str, tuple[str, float]] = {}
+    # A section with BUILD_LAST (the summary) is built after the others, from their results.
+    for mod in sorted(mods, key=lambda m: (getattr(m, "BUILD_LAST", False), m.ORDER)):
         t0 = time.perf_counter()
         body = mod.build(ctx)
-        dt = time.perf_counter() - t0
+        bodies[mod.__name__] = (body, time.perf_counter() - t0)
+    parts, toc = [], []
+    for i, mod in enumerate(mods, start=1):
+        body, dt = bodies[mod.__name__]
         anchor = f"s{i}"
         toc.append(f'<li><a href="#{anchor}">{html.escape(mod.TITLE)}</a></li>')
         parts.append(f'<section id="{anchor}"><h2>{i}. {html.escape(mod.TITLE)}</h2>{body}'

@@ -76,6 +76,13 @@ def test_report_is_written_and_self_contained(tmp_path):
     assert "http://" not in page and "https://" not in page  # nothing to fetch: it stands alone
     for mod in report.section_modules():
         assert mod.TITLE in page
+    # The summary (built last, shown first) gathers every section's headline: a section that
+    # failed quietly would be missing here.
+    summary = page[page.index("Summary of results"):page.index('<section id="s2">')]
+    for row in ("DDC suppression, linear model", "Table 2 at 0.5 Hz", "Stability certificate",
+                "ZMP range", "Contact location RMS error", "Cooperative insertion, with DDC"):
+        assert row in summary
+    assert "failed" not in page.lower().replace("failed_checks", "")
 
 
 def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch):
