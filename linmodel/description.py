@@ -124,7 +124,7 @@ class Sensors:
     attitude_prediction: bool = spec(True, doc="advance the measured attitude by the chain's latency "
                                                "with the gyro rate (design.sensors.attitude_latency_s)")
     encoder_bits: int = spec(16, rule="positive", doc="joint encoder resolution per revolution")
-    thv_ddot_estimator: str = spec("difference", rule=lambda v: None if v in ("difference", "tracking")
+    thv_ddot_estimator: str = spec("tracking", rule=lambda v: None if v in ("difference", "tracking")
                                    else "must be 'difference' or 'tracking'",
                                    doc="DDC's angular acceleration: 'difference' (the gyro rate differenced "
                                        "every sample) or 'tracking' (that difference through "

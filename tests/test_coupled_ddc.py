@@ -6,6 +6,7 @@ decay rates of small perturbations)."""
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,7 +20,11 @@ from design.stability_linear import LoopOptions, coupled_loop, ddc_loop_gain
 
 warnings.filterwarnings("ignore", category=UserWarning)
 
-ROBOT = linmodel.paper_robot()
+# The naive law's divergence is shown with the raw differenced gyro (thv_ddot_estimator =
+# "difference"): the tracking filter (the package default) damps it at most grid points, which
+# the certificate test below covers with both estimators.
+DEFAULT_ROBOT = linmodel.paper_robot()
+ROBOT = replace(DEFAULT_ROBOT, sensors=replace(DEFAULT_ROBOT.sensors, thv_ddot_estimator="difference"))
 QUIET = dict(noise=0.0, bias=False, quantise=False)
 
 
@@ -72,22 +77,32 @@ def test_reaction_matrix_hand_identity(nominal):
     assert ddc_loop_gain(nominal)[0] == pytest.approx(max(lam / (1 - lam)), rel=1e-9)
 
 
-def test_reaction_aware_coupled_loop_certified_naive_not():
-    """The default grid (1,296 points): the package's DDC certified; the naive one unstable everywhere
-    (informational, not counted); without the latency predictor some points are unstable."""
-    cert = certify(ROBOT, scope=("coupled",))
+def _with_estimator(robot, estimator: str):
+    return replace(robot, sensors=replace(robot.sensors, thv_ddot_estimator=estimator))
+
+
+@pytest.mark.parametrize("estimator", ["tracking", "difference"])
+def test_reaction_aware_coupled_loop_certified_naive_not(estimator):
+    """The default grid (1,296 points): the package's DDC certified with either angular-acceleration
+    estimate; the naive one unstable (informational, not counted) -- everywhere with the raw
+    differenced gyro, where also the reaction-aware law without its latency predictor fails
+    somewhere; the tracking filter's own prediction removes that lag."""
+    robot = _with_estimator(DEFAULT_ROBOT, estimator)
+    cert = certify(robot, scope=("coupled",))
     c = {x.name: x for x in cert.checks}
     assert cert.grid.size >= 1000
     assert cert.passed, [x.name for x in cert.failed()]
     assert c["coupled_eigenvalues"].numbers["max_abs_z"] < 1 and c["coupled_eigenvalues"].numbers["ddc"] == "reaction"
     assert c["coupled_lyapunov_matrix"].passed
     naive = c["coupled_eigenvalues_naive_ddc"]
-    assert not naive.required and not naive.passed and naive.numbers["unstable_points"] == cert.grid.size
+    assert not naive.required and not naive.passed and naive.numbers["unstable_points"] > 0
     assert c["naive_ddc_self_loop_gain"].numbers["min_gain"] > 1 and not c["naive_ddc_self_loop_gain"].required
     lag = c["coupled_eigenvalues_reaction_lagged_ddc"]
-    assert not lag.required and not lag.passed
+    assert not lag.required
+    if estimator == "difference":
+        assert naive.numbers["unstable_points"] == cert.grid.size and not lag.passed
     # the exit status stays truthful: asking for the naive DDC as *the* law fails the certificate
-    bad = certify(ROBOT, 2, scope=("coupled",), options=LoopOptions(ddc="naive"))
+    bad = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc="naive"))
     assert not bad.passed and "coupled_eigenvalues" in [x.name for x in bad.failed()]
 
 

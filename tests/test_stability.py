@@ -110,7 +110,10 @@ def test_payload_outside_certified_range_fails(robot):
 
 def test_naive_ddc_destabilises_coupled_loop_reaction_aware_does_not(robot):
     """The paper's robot on its free vehicle: the naive DDC's reaction loop (gain 9-35 per sample)
-    diverges with the 200 Hz / 1 ms sensors; the package's reaction-aware DDC and no DDC are stable."""
+    diverges with the 200 Hz / 1 ms sensors and the raw differenced gyro; the package's reaction-aware
+    DDC and no DDC are stable."""
+    from dataclasses import replace
+    robot = replace(robot, sensors=replace(robot.sensors, thv_ddot_estimator="difference"))
     cert = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc="naive"))
     c = _by_name(cert)
     assert not cert.passed

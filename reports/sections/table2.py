@@ -168,8 +168,10 @@ def build(ctx) -> str:
         "disturbance torques are tiny (accelerations scale with f^2) and our gravity compensation uses the measured "
         "attitude, so the error without DDC is mm-level; the paper's 5-6 mm floor suggests its gravity compensation "
         "did not follow the roll (set <code>gravity_attitude = \"nominal\"</code> to see that case). With DDC the residual "
-        "at low frequency is the sensors': the gyro's noise, differentiated for the angular acceleration, drives "
-        "torque spikes (hence the peak torques at the limits) and sub-mm position noise, and the sensors' lag "
+        "at low frequency is the sensors': accelerometer noise, fed forward through F_v, excites the arm's lightly "
+        "damped 0.25 Hz mode (sub-mm to mm of position noise; the angular acceleration is the differenced gyro "
+        "through the latency-compensated tracking filter, sensors.thv_ddot_estimator, which keeps its noise "
+        "off the torque limits), and the sensors' lag "
         "(low-pass, delay, sample-and-hold) leaves a residual growing with frequency.</p>",
         ctx.figure(_fig13(res), "Fig. 13: end-effector error with and without DDC at 0.5 and 0.06 Hz"),
         "<p>Fig. 13 (ours): the measured windows at 0.5 Hz (top) and 0.06 Hz (bottom), with and without DDC; dotted: the "
