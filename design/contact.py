@@ -87,14 +87,21 @@ contact state and no friction cone can produce raises
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import enum
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
 from scipy.optimize import nnls
+
+try:  # the routine behind scipy.optimize.nnls (scipy >= 1.15), called without the wrapper
+    from scipy.optimize._slsqplib import nnls as _nnls_core
+except ImportError:  # pragma: no cover
+    _nnls_core = None
 
 __all__ = [
     "ContactError", "ContactGeometryError", "InfeasibleWrenchError",
@@ -290,7 +297,10 @@ class ContactState(enum.IntEnum):
 
     @property
     def points(self) -> int:
-        return {0: 0, 1: 1, 2: 1, 3: 1, 4: 2, 5: 2}[int(self)]
+        return _STATE_POINTS[int(self)]
+
+
+_STATE_POINTS = (0, 1, 1, 1, 2, 2)  # contact points of each state
 
 
 STATE_LABELS = {
@@ -673,11 +683,99 @@ def _edges(n: np.ndarray, half: float) -> list[np.ndarray]:
     return [_rot(half) @ n, _rot(-half) @ n]
 
 
+def _edge_pair(n: np.ndarray, rots: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_edges` with the two rotations ``(_rot(half), _rot(-half))`` made once by the caller."""
+    return rots[0] @ n, rots[1] @ n
+
+
+def _nnls_rnorm(A: np.ndarray, b: np.ndarray) -> float:
+    """``scipy.optimize.nnls(A, b)[1]`` without the wrapper's per-call checks (inputs are
+    finite float64 built here); the same Lawson-Hanson routine, so the same bits."""
+    if _nnls_core is None:  # pragma: no cover - scipy without the private routine
+        return float(nnls(A, b)[1])
+    x, rnorm, info = _nnls_core(A, b, 3 * A.shape[1])
+    if info == 3:  # pragma: no cover
+        raise RuntimeError("Maximum number of iterations reached.")
+    return float(rnorm)
+
+
 def _fit_cone(w: np.ndarray, sig: np.ndarray, cols: list[tuple[np.ndarray, np.ndarray]], s: np.ndarray) -> float:
     """Chi-square misfit of ``w`` by nonnegative combinations of unit forces ``e`` at points ``p``."""
     A = np.array([[e[0], e[1], _cross(p - s, e)] for p, e in cols]).T / sig[:, None]
-    _, r = nnls(A, w / sig)
+    r = _nnls_rnorm(np.ascontiguousarray(A), w / sig)
     return float(r * r)
+
+
+def _fit_cone_arms(wn: np.ndarray, sig_col: np.ndarray, arms: Sequence[np.ndarray],
+                   edges: Sequence[tuple[np.ndarray, np.ndarray]]) -> float:
+    """:func:`_fit_cone` given ``wn = w / sig``, ``sig_col = sig[:, None]``, the moment arms
+    ``p - s`` of the contacts and each contact's cone edges (the same arithmetic)."""
+    k = 2 * len(arms)
+    A = np.empty((3, k))
+    j = 0
+    for r, (e1, e2) in zip(arms, edges):
+        for e in (e1, e2):
+            A[0, j] = e[0]
+            A[1, j] = e[1]
+            A[2, j] = float(r[0] * e[1] - r[1] * e[0])
+            j += 1
+    r = _nnls_rnorm(A / sig_col, wn)
+    return float(r * r)
+
+
+def _fit_cones(wn: np.ndarray, sig_col: np.ndarray, arms: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """:func:`_fit_cone_arms` for many hypotheses at once: ``arms`` (N, c, 2) the moment
+    arms of each hypothesis' c contacts, ``edges`` (N, c, 2, 2) (or broadcastable) their
+    two cone edges; the matrices built elementwise at once (the same arithmetic), one
+    NNLS each."""
+    m, nc = arms.shape[0], arms.shape[1]
+    edges = np.broadcast_to(edges, (m, nc, 2, 2))
+    A = np.empty((m, 3, 2 * nc))
+    for i in range(nc):
+        r = arms[:, i]
+        for k in range(2):
+            e = edges[:, i, k]
+            j = 2 * i + k
+            A[:, 0, j] = e[:, 0]
+            A[:, 1, j] = e[:, 1]
+            A[:, 2, j] = r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]
+    A /= sig_col
+    out = np.empty(m)
+    if _nnls_core is None:  # pragma: no cover
+        for k in range(m):
+            rn = _nnls_rnorm(A[k], wn)
+            out[k] = rn * rn
+        return out
+    core, maxiter = _nnls_core, 3 * A.shape[2]
+    for k in range(m):
+        _, rn, info = core(A[k], wn, maxiter)
+        if info == 3:  # pragma: no cover
+            raise RuntimeError("Maximum number of iterations reached.")
+        out[k] = rn * rn
+    return out
+
+
+def _fit_cones_arms(wn: np.ndarray, sig_col: np.ndarray, arms1: np.ndarray, arms2: np.ndarray,
+                    edges: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """:func:`_fit_cones` for two contacts with fixed cone edges at many pairs of moment
+    arms (``arms1``, ``arms2``: (N, 2))."""
+    return _fit_cones(wn, sig_col, np.stack([arms1, arms2], axis=1), np.array(edges, dtype=float)[None])
+
+
+@functools.lru_cache(maxsize=64)
+def _scan_layout(len1: float | None, len2: float | None, scan: int):
+    """Grids along two contacts' faces (``None``: a corner, one point), their coarse
+    subsets and the grid pairs the scan of :func:`estimate_contact` fits: each point of
+    one face against the coarse set of the other, and vice versa."""
+    grids = [np.array([0.0]) if ln is None else np.linspace(0.0, ln, scan) for ln in (len1, len2)]
+    sub = [np.unique(np.linspace(0, len(g) - 1, min(len(g), 5)).round().astype(int)) for g in grids]
+    need = np.zeros((len(grids[0]), len(grids[1])), dtype=bool)
+    need[:, sub[1]] = True
+    need[sub[0], :] = True
+    ii, jj = np.nonzero(need)
+    for a in (*grids, *sub, ii, jj):
+        a.setflags(write=False)
+    return grids, sub, ii, jj
 
 
 def _gauss_cost(e: np.ndarray, C: np.ndarray, extent_rows: Sequence[int] = (), tol2: float = 1e-8) -> float:
@@ -695,6 +793,27 @@ def _gauss_cost(e: np.ndarray, C: np.ndarray, extent_rows: Sequence[int] = (), t
     return float(e @ np.linalg.solve(C, e))
 
 
+def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], tol2: float) -> list[float]:
+    """:func:`_gauss_cost` of each ``(e, C, extent_rows)``, the solves stacked by size
+    (one LAPACK ``gesv`` per matrix, as in the single call)."""
+    out = [0.0] * len(items)
+    groups: dict[int, list] = {}
+    for idx, (e, C, extent_rows) in enumerate(items):
+        if extent_rows:
+            keep = [k for k in range(len(e)) if k not in extent_rows or e[k] != 0.0]
+            if len(keep) < len(e):
+                e, C = e[keep], C[keep][:, keep]
+        groups.setdefault(len(e), []).append((idx, e, C))
+    for n, grp in groups.items():
+        if n == 0:  # pragma: no cover - every hypothesis keeps its non-extent rows
+            continue
+        Cs = np.array([C for _, _, C in grp]) + tol2 * np.eye(n)
+        X = np.linalg.solve(Cs, np.array([e for _, e, _ in grp])[..., None])[..., 0]
+        for (idx, e, _), x in zip(grp, X):
+            out[idx] = float(e @ x)
+    return out
+
+
 def _num_jac(fun, n: int = 3, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     e0 = np.asarray(fun(np.zeros(n)), dtype=float)
     J = np.empty((e0.size, n))
@@ -703,6 +822,58 @@ def _num_jac(fun, n: int = 3, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
         d[k] = h
         J[:, k] = (np.asarray(fun(d)) - np.asarray(fun(-d))) / (2 * h)
     return e0, J
+
+
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])
+_I2 = np.eye(2)
+
+
+@dataclass(frozen=True)
+class _Constants:
+    """Per-geometry constants of :func:`estimate_contact` (faces, corners, object cones)."""
+
+    sensor: np.ndarray
+    phi: float
+    reach: float
+    corner: dict
+    vertex: dict
+    oface: dict
+    oface_reach: dict
+    oedges: dict
+    douter: dict
+    sface: dict
+
+
+@functools.lru_cache(maxsize=64)
+def _constants(geom: InsertionGeometry) -> _Constants:
+    o, site = geom.obj, geom.site
+    phi = math.atan(geom.mu)
+    reach = min(o.length, 1.5 * (site.depth + site.width))
+    oface = {fn: o.face(fn) for fn in OBJECT_FACES}
+    rots = (_rot(phi), _rot(-phi))
+    for d in (oface,):
+        for v in d.values():
+            for a in v:
+                a.setflags(write=False)
+    K = _Constants(
+        sensor=o.sensor, phi=phi, reach=reach,
+        corner={cn: o.corner(cn) for cn in ("BL", "BR")},
+        vertex={vn: site.vertex(vn) for vn in ("ML", "MR")},
+        oface=oface,
+        oface_reach={fn: min(o.face_length(fn), reach) for fn in OBJECT_FACES},
+        oedges={fn: _edge_pair(oface[fn][2], rots) for fn in OBJECT_FACES},
+        douter={fn: np.outer(oface[fn][1], oface[fn][1]) for fn in OBJECT_FACES},
+        sface={fn: site.face(fn) for fn in SITE_FACES},
+    )
+    for d in (K.corner, K.vertex, K.oedges, K.douter):
+        for v in d.values():
+            for a in (v if isinstance(v, tuple) else (v,)):
+                a.setflags(write=False)
+    for v in K.sface.values():
+        for a in v[:3]:
+            a.setflags(write=False)
+    K.sensor.setflags(write=False)
+    return K
 
 
 def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometry, *,
@@ -751,29 +922,39 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     ps = np.asarray(pose_sigma, dtype=float)
     if ps.shape != (3,) or np.any(ps < 0) or not np.all(np.isfinite(ps)):
         raise ContactError(f"pose_sigma must be three finite values >= 0 (got {list(pose_sigma)})")
-    Sigma = np.diag(np.maximum(ps, 1e-9) ** 2)
+    sd = np.maximum(ps, 1e-9) ** 2  # diag(Sigma): J @ diag(sd) == J * sd exactly (one nonzero term per sum)
     if not (math.isfinite(geometry_tol) and geometry_tol > 0):
         raise ContactError(f"geometry_tol must be > 0 (got {geometry_tol!r})")
     tol2 = geometry_tol ** 2
     o, site, mu = geom.obj, geom.site, geom.mu
-    s = o.sensor
+    K = _constants(geom)
+    s = K.sensor
     rel = relative_pose(pose, site)
-    phi = math.atan(mu)
+    phi = K.phi
     phi_site = min(phi + 2 * ps[2], 0.5 * math.pi - 1e-6)
-    reach = min(o.length, 1.5 * (site.depth + site.width))  # how far up a side face a mouth edge can touch
+    rot_site = (_rot(phi_site), _rot(-phi_site))
+    reach = K.reach  # how far up a side face a mouth edge can touch
+    wn, sig_col = w / sig, sig[:, None]
 
     R0, p0 = _rot(rel.theta), np.array([rel.x, rel.y])
-    S = np.array([[0.0, -1.0], [1.0, 0.0]])
+    R0T = R0.T
+    S = _S
 
     def vertex_o(vn: str) -> tuple[np.ndarray, np.ndarray]:
         """A mouth edge in the object frame and its Jacobian w.r.t. the relative-pose error."""
-        q = R0.T @ (site.vertex(vn) - p0)
-        return q, np.column_stack([-R0.T, -S @ q])
+        q = R0T @ (K.vertex[vn] - p0)
+        J = np.empty((2, 3))
+        J[:, :2] = -R0T
+        J[:, 2] = -S @ q
+        return q, J
 
     def corner_s(cn: str) -> tuple[np.ndarray, np.ndarray]:
         """An object corner in the site frame and its Jacobian."""
-        c_o = o.corner(cn)
-        return R0 @ c_o + p0, np.column_stack([np.eye(2), R0 @ S @ c_o])
+        c_o = K.corner[cn]
+        J = np.empty((2, 3))
+        J[:, :2] = _I2
+        J[:, 2] = R0 @ S @ c_o
+        return R0 @ c_o + p0, J
 
     def ext(u: float, ln: float) -> float:
         return min(u, 0.0) + max(u - ln, 0.0)
@@ -781,6 +962,7 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     F = w[:2]
     fnorm = float(np.hypot(F[0], F[1]))
     hyps: list[_Hyp] = []
+    geo: list[tuple[_Hyp, np.ndarray, np.ndarray, Sequence[int]]] = []  # geometric mismatches, solved together
 
     # state 0
     h0 = _Hyp(ContactState.NONE, "")
@@ -791,8 +973,8 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     # states 1, 2: a mouth edge on an object face, located on the line of action
     verts = {vn: vertex_o(vn) for vn in ("ML", "MR")}
     for fn in OBJECT_FACES:
-        a, dvec, n = o.face(fn)
-        ln = min(o.face_length(fn), reach)
+        a, dvec, n = K.oface[fn]
+        ln = K.oface_reach[fn]
         st = ContactState.EDGE_ON_END if fn == "end" else ContactState.EDGE_ON_SIDE
         den = _cross(dvec, F)
         if abs(den) > 1e-9 * max(fnorm, 1e-300) and fnorm > 0:
@@ -805,60 +987,60 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
             t, var_t = 0.5 * ln, ln ** 2
         tc = min(max(t, 0.0), ln)
         p = a + dvec * tc
-        resid = _fit_cone(w, sig, [(p, e) for e in _edges(n, phi)], s)
+        resid = _fit_cone_arms(wn, sig_col, (p - s,), (K.oedges[fn],))
+        dd = K.douter[fn]
         for vn in ("ML", "MR"):
             q, J = verts[vn]
-            C = J @ Sigma @ J.T + var_t * np.outer(dvec, dvec)
+            C = (J * sd) @ J.T + var_t * dd
             hyp = _Hyp(st, f"{vn}@{fn}", resid=resid, point=p, contacts=((p, n.copy()),))
-            hyp.cost = resid + _gauss_cost(q - p, C, (), tol2)
+            geo.append((hyp, q - p, C, ()))  # hyp.cost = resid + _gauss_cost(...), below
             hyps.append(hyp)
 
     # state 3: an object corner on a site face
     corners = {cn: corner_s(cn) for cn in ("BL", "BR")}
-    for cn in ("BL", "BR"):
-        c_o = o.corner(cn)
+    n_os = {fn: R0T @ K.sface[fn][2] for fn in SITE_FACES}
+    edges_site = {fn: _edge_pair(n_os[fn], rot_site) for fn in SITE_FACES}
+    e_site = np.array([edges_site[fn] for fn in SITE_FACES])  # (faces, 2 edges, 2)
+    resid3 = _fit_cones(wn, sig_col, np.repeat(np.array([K.corner[cn] - s for cn in ("BL", "BR")]),
+                                                len(SITE_FACES), axis=0)[:, None],
+                        np.concatenate([e_site, e_site])[:, None])
+    for ic, cn in enumerate(("BL", "BR")):
+        c_o = K.corner[cn]
         c, Jc = corners[cn]
-        for fn in SITE_FACES:
-            a, dvec, n_s, ln = site.face(fn)
-            n_o = R0.T @ n_s
-            resid = _fit_cone(w, sig, [(c_o, e) for e in _edges(n_o, phi_site)], s)
+        for jf, fn in enumerate(SITE_FACES):
+            a, dvec, n_s, ln = K.sface[fn]
+            n_o = n_os[fn]
+            resid = float(resid3[ic * len(SITE_FACES) + jf])
             e0 = np.array([float(n_s @ (c - a)), ext(float(dvec @ (c - a)), ln)])
-            J = np.vstack([n_s @ Jc, dvec @ Jc])
+            J = np.array([n_s @ Jc, dvec @ Jc])
             hyp = _Hyp(ContactState.CORNER_ON_SITE, f"{cn}@{fn}", resid=resid, point=c_o.copy(),
                        contacts=((c_o.copy(), n_o),))
-            hyp.cost = resid + _gauss_cost(e0, J @ Sigma @ J.T, (1,), tol2)
+            geo.append((hyp, e0, (J * sd) @ J.T, (1,)))
             hyps.append(hyp)
 
     two: list[tuple[_Hyp, tuple, tuple]] = []  # two-point hypotheses, scanned lazily below
 
     def two_point(st: ContactState, variant: str, e0: np.ndarray, J: np.ndarray, c1: tuple, c2: tuple,
                   extent_rows) -> None:
-        """``c = (start, direction or None for a corner, face length, normal, predicted param, cone half-angle)``."""
+        """``c = (start, direction or None for a corner, face length, normal, predicted param, cone edges)``."""
         hyp = _Hyp(st, variant)
-        hyp.cost = _gauss_cost(e0, J @ Sigma @ J.T, extent_rows, tol2)  # geometric part; the wrench misfit is added below
+        geo.append((hyp, e0, (J * sd) @ J.T, extent_rows))  # geometric part; the wrench misfit is added below
         pts = tuple(c[0] + (c[1] * min(max(c[4], 0.0), c[2]) if c[1] is not None else 0.0) for c in (c1, c2))
-        hyp.resid = _fit_cone(w, sig, _cols2(c1, c2, pts[0], pts[1]), s)
-        hyp.contacts = ((pts[0], c1[3]), (pts[1], c2[3]))
+        hyp.resid = _fit_cone_arms(wn, sig_col, (pts[0] - s, pts[1] - s), (c1[5], c2[5]))
+        hyp.contacts = ((pts[0], c1[3].copy()), (pts[1], c2[3].copy()))
         hyps.append(hyp)
         two.append((hyp, c1, c2))
-
-    def _cols2(c1, c2, p1, p2):
-        return [(p1, e) for e in _edges(c1[3], c1[5])] + [(p2, e) for e in _edges(c2[3], c2[5])]
 
     def scan_two(hyp: _Hyp, c1: tuple, c2: tuple) -> None:
         """Admissible positions of each contact along its face: those for which, with the
         other contact anywhere on its own face, the wrench fits within the gate."""
-        grids = [np.array([0.0]) if c[1] is None else np.linspace(0.0, min(c[2], reach), scan) for c in (c1, c2)]
-        pts = [[c[0] + (c[1] * t if c[1] is not None else 0.0) for t in g] for c, g in zip((c1, c2), grids)]
-        sub = [np.unique(np.linspace(0, len(g) - 1, min(len(g), 5)).round().astype(int)) for g in grids]
+        grids, sub, ii, jj = _scan_layout(*(None if c[1] is None else min(c[2], reach) for c in (c1, c2)), scan)
+        # moment arms p - s of every grid point (elementwise: the same arithmetic as point by point)
+        arms = [(c[0] + (c[1] * g[:, None] if c[1] is not None else 0.0)) - s for c, g in zip((c1, c2), grids)]
+        arms = [np.broadcast_to(a, (len(g), 2)) for a, g in zip(arms, grids)]
+        edges = (c1[5], c2[5])
         r = np.full((len(grids[0]), len(grids[1])), np.inf)
-        for i in range(len(grids[0])):  # each row against a coarse set of the other, and vice versa
-            for j in sub[1]:
-                r[i, j] = _fit_cone(w, sig, _cols2(c1, c2, pts[0][i], pts[1][j]), s)
-        for j in range(len(grids[1])):
-            for i in sub[0]:
-                if not np.isfinite(r[i, j]):
-                    r[i, j] = _fit_cone(w, sig, _cols2(c1, c2, pts[0][i], pts[1][j]), s)
+        r[ii, jj] = _fit_cones_arms(wn, sig_col, arms[0][ii], arms[1][jj], edges)
         best = float(np.min(r))
         hyp.resid = min(hyp.resid, best)
         lim = max(best + 1e-9, min(gate, best + 9.0))
@@ -874,28 +1056,32 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
 
     # state 4: bridging (side face on one mouth edge, end face on the other)
     for side, v_side, v_end in (("left", "ML", "MR"), ("right", "MR", "ML")):
-        a1, d1, n1 = o.face(side)
-        a2, d2, n2 = o.face("end")
+        a1, d1, n1 = K.oface[side]
+        a2, d2, n2 = K.oface["end"]
         (q1, J1), (q2, J2) = verts[v_side], verts[v_end]
         u1, u2 = float(d1 @ (q1 - a1)), float(d2 @ (q2 - a2))
         e0 = np.array([float(n1 @ (a1 - q1)), float(n2 @ (a2 - q2)), ext(u1, o.length), ext(u2, o.width)])
-        J = np.vstack([-n1 @ J1, -n2 @ J2, d1 @ J1, d2 @ J2])
+        J = np.array([-n1 @ J1, -n2 @ J2, d1 @ J1, d2 @ J2])
         two_point(ContactState.BRIDGING, f"{v_side}@{side}+{v_end}@end", e0, J,
-                  (a1, d1, o.length, n1, u1, phi), (a2, d2, o.width, n2, u2, phi), (2, 3))
+                  (a1, d1, o.length, n1, u1, K.oedges[side]), (a2, d2, o.width, n2, u2, K.oedges["end"]), (2, 3))
 
     # state 5: corner on a wall and a mouth edge on a side face (opposite: wedged; same: flush)
     for wall, cn, vn, side in (("left_wall", "BL", "MR", "right"), ("right_wall", "BR", "ML", "left"),
                                ("left_wall", "BL", "ML", "left"), ("right_wall", "BR", "MR", "right")):
-        aw, dw, nw_s, lw = site.face(wall)
-        nw_o = R0.T @ nw_s
-        a2, d2, n2 = o.face(side)
+        aw, dw, nw_s, lw = K.sface[wall]
+        nw_o = n_os[wall]
+        a2, d2, n2 = K.oface[side]
         (c, Jc), (q, Jq) = corners[cn], verts[vn]
         u, u2 = float(dw @ (c - aw)), float(d2 @ (q - a2))
         e0 = np.array([float(nw_s @ (c - aw)), ext(u, lw), float(n2 @ (a2 - q)), ext(u2, o.length)])
-        J = np.vstack([nw_s @ Jc, dw @ Jc, -n2 @ Jq, d2 @ Jq])
+        J = np.array([nw_s @ Jc, dw @ Jc, -n2 @ Jq, d2 @ Jq])
         two_point(ContactState.CORNER_AND_EDGE, f"{cn}@{wall}+{vn}@{side}", e0, J,
-                  (o.corner(cn), None, 0.0, nw_o, 0.0, phi_site), (a2, d2, o.length, n2, u2, phi), (1, 3))
+                  (K.corner[cn], None, 0.0, nw_o, 0.0, edges_site[wall]),
+                  (a2, d2, o.length, n2, u2, K.oedges[side]), (1, 3))
 
+
+    for (hyp, *_), gc in zip(geo, _gauss_costs([g[1:] for g in geo], tol2)):
+        hyp.cost = hyp.resid + gc if hyp.state.points < 2 else gc
 
     # Scan two-point hypotheses where it can matter: plausible ones, or when nothing fits yet.
     single_best = min(h.cost for h in hyps if h.state.points < 2)
@@ -919,7 +1105,7 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     post = np.exp(-0.5 * (costs - costs.min()))
     post /= post.sum()
     # uniform prior over the six states: weight each hypothesis by 1 / (variants of its state)
-    counts = {st: sum(1 for h in hyps if h.state == st) for st in ContactState}
+    counts = collections.Counter(h.state for h in hyps)
     post = post / np.array([counts[h.state] for h in hyps])
     post /= post.sum()
     probs = {st: 0.0 for st in ContactState}
