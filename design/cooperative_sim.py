@@ -41,6 +41,7 @@ from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
 from .sensors import thv_ddot_filter
+from .simulation import split_state
 from .controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
@@ -239,14 +240,7 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     noise = ca.SX.sym("noise", 6)
     x = X[:nplant]
 
-    def split(v):
-        out, k = {}, 0
-        for name, size in sizes:
-            out[name] = v[k:k + size]
-            k += size
-        return out
-
-    cA, cB = split(X[nplant:nplant + nc]), split(X[nplant + nc:])
+    cA, cB = split_state(X[nplant:nplant + nc], sizes), split_state(X[nplant + nc:], sizes)
     _, aux0 = rhs(x, cA["taup"], cB["taup"])
     ideal = p["ideal"]
     sel = lambda true, meas: ideal * true + (1 - ideal) * meas  # noqa: E731

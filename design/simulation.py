@@ -224,6 +224,15 @@ def _tustin_lp(tau, T):
     return (2 * tau - T) / (2 * tau + T), T / (2 * tau + T)
 
 
+
+def split_state(v, sizes: Sequence[tuple[str, int]]) -> dict:
+    """Named slices of a stacked state vector laid out as ``[(name, size), ...]`` (CasADi or NumPy)."""
+    out, i = {}, 0
+    for name, size in sizes:
+        out[name] = v[i:i + size]
+        i += size
+    return out
+
 class Simulator:
     """The compiled closed loop of one robot and one structure (vehicle mode, sampling, sub-steps).
 
@@ -474,11 +483,7 @@ class Simulator:
         xc = ca.SX.sym("xc", nc)
 
         def split(v):
-            out, i = {}, 0
-            for name, size in sizes:
-                out[name] = v[i:i + size]
-                i += size
-            return out
+            return split_state(v, sizes)
 
         cs = split(xc)
         taus_bw = 1.0 / (2 * np.pi * p["abw"]), 1.0 / (2 * np.pi * p["gbw"])
