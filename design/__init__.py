@@ -1,51 +1,27 @@
-"""design: controllers (PID, DDC), closed loops, simulation, stability, ZMP filter, contact.
+"""design: the controller and everything that checks it, following the paper's block diagram.
 
-Returns data; never plots, reads files or parses command lines.
+blocks (sensors, PID, DDC) -> loops (closed loops, Bode) -> simulation (time domain, Table 2)
+-> stability (certificates) ; zmp (tip-over) ; contact (estimation, planning) ; cooperative (insertion).
+Returns data; never plots, reads files other than scenarios, or parses command lines.
 """
 
-__all__: list[str] = []
+from . import blocks, contact, cooperative, loops, simulation, stability, zmp
 
-from .closed_loop import Blocks, ClosedLoop, closed_loop, closed_loops, default_blocks, joint_loop
-from .controllers import PIDGains, ddc_block, ddc_feedforward, gravity_compensation, pid_block
-from .controllers import (DDCMode, ddc_mode, ddc_torque, external_acceleration, predicted_reaction,
-                          reaction_aware_gains, reaction_latency_s, reaction_matrix)
-from .frequency import TABLE2_HZ, BodeData, bode_data, bode_json, joint_margins
-from .sensors import SensorModel, sensor_block
+from .blocks import *  # noqa: F401,F403
+from .blocks import __all__ as _blocks_all
+from .loops import *  # noqa: F401,F403
+from .loops import __all__ as _loops_all
+from .simulation import *  # noqa: F401,F403
+from .simulation import __all__ as _simulation_all
+from .stability import *  # noqa: F401,F403
+from .stability import __all__ as _stability_all
+from .zmp import *  # noqa: F401,F403
+from .zmp import __all__ as _zmp_all
+from .contact import *  # noqa: F401,F403
+from .contact import __all__ as _contact_all
+from .cooperative import *  # noqa: F401,F403
+from .cooperative import __all__ as _cooperative_all
 
-__all__ += ["Blocks", "ClosedLoop", "closed_loop", "closed_loops", "default_blocks", "joint_loop",
-            "PIDGains", "pid_block", "ddc_block", "ddc_feedforward", "gravity_compensation",
-            "DDCMode", "ddc_mode", "ddc_torque", "external_acceleration", "predicted_reaction",
-            "reaction_aware_gains", "reaction_latency_s", "reaction_matrix",
-            "TABLE2_HZ", "BodeData", "bode_data", "bode_json", "joint_margins",
-            "SensorModel", "sensor_block"]
-
-from .contact import (ContactError, ContactEstimate, ContactGeometryError, ContactState, InfeasibleWrenchError,
-                      InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry, WrenchReading,
-                      combine_wrenches, estimate_contact, forward_wrench, paper_geometry)
-from .contact_montecarlo import LocationStudy, location_error_study
-from .insertion_planner import (PlannerParams, PlanStep, insertion_study, least_resistance_direction,
-                                planner_step, quasi_static_step, simulate_insertion)
-
-__all__ += ["ContactError", "ContactEstimate", "ContactGeometryError", "ContactState", "InfeasibleWrenchError",
-            "InsertionGeometry", "NoiseModel", "ObjectGeometry", "Pose", "SiteGeometry", "WrenchReading",
-            "combine_wrenches", "estimate_contact", "forward_wrench", "paper_geometry",
-            "LocationStudy", "location_error_study",
-            "PlannerParams", "PlanStep", "insertion_study", "least_resistance_direction", "planner_step",
-            "quasi_static_step", "simulate_insertion"]
-
-from .zmp import ZmpFunctions, footprint_world, ground_height, zmp, zmp_affine, zmp_functions
-# (the cached factory design.zmp_filter.zmp_filter is not re-exported: it would shadow the module's name)
-from .zmp_filter import FilterResult, ZmpFilter, ZmpFilterReference, ZmpFilterSettings
-from .zmp_scenario import ZmpRun, ZmpScenario, ZmpScenarioResult, run_zmp_scenario, simulate_zmp
-
-__all__ += ["ZmpFunctions", "footprint_world", "ground_height", "zmp", "zmp_affine", "zmp_functions",
-            "FilterResult", "ZmpFilter", "ZmpFilterReference", "ZmpFilterSettings",
-            "ZmpRun", "ZmpScenario", "ZmpScenarioResult", "run_zmp_scenario", "simulate_zmp"]
-
-from .simulation import (BaseMotion, SimulationOptions, SimulationResult, Simulator, simulate, simulator,
-                         steady_amplitude, step_halving_error)
-from .table2 import Table2Result, Table2Row, Table2Scenario, load_scenario, run_table2
-
-__all__ += ["BaseMotion", "SimulationOptions", "SimulationResult", "Simulator", "simulate", "simulator",
-            "steady_amplitude", "step_halving_error",
-            "Table2Result", "Table2Row", "Table2Scenario", "load_scenario", "run_table2"]
+__all__ = ["blocks", "contact", "cooperative", "loops", "simulation", "stability", "zmp"]
+for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all):
+    __all__ += [n for n in _names if n not in __all__]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from design.frequency import BodeData
+from design.loops.frequency import BodeData
 
 __all__ = ["bode_figure", "UNITS"]
 

@@ -11,7 +11,7 @@ import pytest
 matplotlib.use("Agg")
 
 import linmodel
-from design.frequency import TABLE2_HZ, bode_data, bode_json
+from design.loops.frequency import TABLE2_HZ, bode_data, bode_json
 from reports.cli import main
 from reports.figures_bode import bode_figure
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.closed_loop import closed_loop, default_blocks, joint_loop
-from design.frequency import frequency_gain, joint_margins
-from design.sensors import SensorModel
+from design.loops.closed_loop import closed_loop, default_blocks, joint_loop
+from design.loops.frequency import frequency_gain, continuous_joint_margins
+from design.blocks.sensors import SensorModel
 
 F_HZ = np.array([0.06, 0.5, 1.0, 7.0, 100.0])
 
@@ -143,7 +143,7 @@ def test_gravity_compensation_at_the_nominal_attitude_is_worse(robot, lin):
 
 def test_joint_margins_are_read_at_their_crossovers(robot, lin):
     blocks = default_blocks(robot, linearisation=lin)
-    margins = joint_margins(blocks)
+    margins = continuous_joint_margins(blocks)
     assert [m["joint"] for m in margins] == ["theta1", "theta2", "theta3"]
     for j, m in enumerate(margins):
         L = joint_loop(blocks, j)

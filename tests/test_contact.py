@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from design.contact import (Contact, ContactError, ContactGeometryError, ContactState, InfeasibleWrenchError,
+from design.contact.estimator import (Contact, ContactError, ContactGeometryError, ContactState, InfeasibleWrenchError,
                             InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry, WrenchReading,
                             classify_contacts, combine_wrenches, configure_state, detect_contacts,
                             equilibrium_residual, estimate_contact, forward_wrench, state_normals_world)
-from design.contact_montecarlo import location_error, location_error_study
+from design.contact.montecarlo import location_error, location_error_study
 
 EXACT = dict(noise=NoiseModel(0.0), pose_sigma=(1e-6, 1e-6, 1e-6))
 

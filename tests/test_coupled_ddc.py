@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.controllers import reaction_aware_gains, reaction_matrix
-from design.simulation import BaseMotion, SimulationOptions, simulator
-from design.stability import certify
-from design.stability_grid import certification_grid, evaluate_grid
-from design.stability_linear import LoopOptions, coupled_loop, ddc_loop_gain
+from design.blocks.controllers import reaction_aware_gains, reaction_matrix
+from design.simulation.simulator import BaseMotion, SimulationOptions, simulator
+from design.stability.certificate import certify
+from design.stability.grid import certification_grid, evaluate_grid
+from design.stability.sampled_loop import LoopOptions, coupled_loop, ddc_loop_gain
 
 warnings.filterwarnings("ignore", category=UserWarning)
 

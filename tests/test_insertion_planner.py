@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from design.contact import (ContactError, InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry,
+from design.contact.estimator import (ContactError, InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry,
                             configure_state, ContactState, paper_geometry)
-from design.insertion_planner import (PlannerParams, least_resistance_direction, quasi_static_step,
+from design.contact.planner import (PlannerParams, least_resistance_direction, quasi_static_step,
                                       simulate_insertion)
 
 
@@ -107,8 +107,8 @@ def test_report_section_builds(monkeypatch):
 def test_loop_options_by_hand():
     """planner_step(None) is the no-contact step; learn=False keeps the correction; corner_search moves a
     belief that has a top-surface corner inside the mouth to corner_search outside the edge (hand case)."""
-    from design.contact import ContactEstimate, relative_pose, world_pose
-    from design.insertion_planner import planner_step, update_correction
+    from design.contact.estimator import ContactEstimate, relative_pose, world_pose
+    from design.contact.planner import planner_step, update_correction
     g = paper_geometry()
     raw = world_pose(Pose(0.0, 0.003, 0.0), g.site)
     corr = np.array([1e-3, 0.0, 0.0])

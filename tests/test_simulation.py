@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation import (BaseMotion, SimulationOptions, simulate, simulator, steady_amplitude,
+from design.simulation.simulator import (BaseMotion, SimulationOptions, simulate, simulator, steady_amplitude,
                                step_halving_error)
 
 ROBOT = linmodel.paper_robot()
@@ -24,8 +24,8 @@ def _amp(res, period, start, periods=2, which="fund"):
 
 def _linear_gain(ideal: bool, ddc: bool, f: float) -> np.ndarray:
     """|x_err_vehicle|, |y_err_vehicle| per rad of theta_v from issue 3's linear closed loop."""
-    from design.closed_loop import closed_loops
-    from design.frequency import frequency_gain
+    from design.loops.closed_loop import closed_loops
+    from design.loops.frequency import frequency_gain
     cl = closed_loops(ROBOT, ideal_sensors=ideal)["with_ddc" if ddc else "without_ddc"]
     G = frequency_gain(cl.ss, [f])
     j = list(cl.ss.input_labels).index("theta_v")

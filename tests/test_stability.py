@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.closed_loop import default_blocks, closed_loop
-from design.controllers import PIDGains, ddc_block, pid_block
-from design.sensors import SensorModel, sensor_block
-from design.stability import certify
-from design.stability_grid import certification_grid, evaluate_grid
-from design.stability_linear import LoopOptions, prescribed_loop, coupled_loop
-from design.stability_lyapunov import lyapunov_simulation
+from design.loops.closed_loop import default_blocks, closed_loop
+from design.blocks.controllers import PIDGains, ddc_block, pid_block
+from design.blocks.sensors import SensorModel, sensor_block
+from design.stability.certificate import certify
+from design.stability.grid import certification_grid, evaluate_grid
+from design.stability.sampled_loop import LoopOptions, prescribed_loop, coupled_loop
+from design.stability.lyapunov import lyapunov_simulation
 from linmodel.linearise import VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, linearise
 from reports.cli import main
 

@@ -13,10 +13,10 @@ import pytest
 import scipy.linalg as sla
 
 import linmodel
-from design.stability import certify
-from design.stability_grid import certification_grid, evaluate_grid
-from design.stability_linear import prescribed_loop
-from design.stability_lmi import (a_posteriori, balance, check_common_lyapunov, modal_coordinates,
+from design.stability.certificate import certify
+from design.stability.grid import certification_grid, evaluate_grid
+from design.stability.sampled_loop import prescribed_loop
+from design.stability.lmi import (a_posteriori, balance, check_common_lyapunov, modal_coordinates,
                                   robust_lmi, tustin)
 
 warnings.filterwarnings("ignore", category=UserWarning)
@@ -71,7 +71,7 @@ def test_no_common_P_when_a_convex_combination_is_unstable():
     assert res.margin <= res.decay_upper
     assert "none exists" in res.reason
     # the candidate really achieves its (negative) rate: V grows at most that fast
-    from design.stability_lmi import decay_rate
+    from design.stability.lmi import decay_rate
     assert decay_rate(res.candidate, T).min() == pytest.approx(res.margin, rel=1e-6)
 
 

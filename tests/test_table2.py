@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation import SimulationOptions
-from design.table2 import Table2Scenario, run_case, scenario_from_dict, scenario_robot
+from design.simulation.simulator import SimulationOptions
+from design.simulation.table2 import Table2Scenario, run_case, table2_scenario_from_dict, scenario_robot
 from reports.cli import main
 
 ROBOT = linmodel.paper_robot()
@@ -79,16 +79,16 @@ def test_roll_reading_scales_gravity():
 
 def test_scenario_file_validation():
     with pytest.raises(linmodel.RobotConfigError, match=r"table2.roll_dge is not a known key; did you mean 'table2.roll_deg'"):
-        scenario_from_dict({"table2": {"roll_dge": 1.0}}, ROBOT)
+        table2_scenario_from_dict({"table2": {"roll_dge": 1.0}}, ROBOT)
     with pytest.raises(linmodel.RobotConfigError, match=r"table2.frequencies_hz\[1\] must be > 0 \(got -1.0\)"):
-        scenario_from_dict({"table2": {"frequencies_hz": [1.0, -1.0]}}, ROBOT)
+        table2_scenario_from_dict({"table2": {"frequencies_hz": [1.0, -1.0]}}, ROBOT)
     with pytest.raises(linmodel.RobotConfigError, match=r"table2.error_frame must be 'vehicle' or 'world'"):
-        scenario_from_dict({"table2": {"error_frame": "tool"}}, ROBOT)
+        table2_scenario_from_dict({"table2": {"error_frame": "tool"}}, ROBOT)
     with pytest.raises(linmodel.RobotConfigError, match="nominal_deg must have one entry per link"):
-        scenario_from_dict({"table2": {"nominal_deg": [10.0]}}, ROBOT)
+        table2_scenario_from_dict({"table2": {"nominal_deg": [10.0]}}, ROBOT)
     with pytest.raises(linmodel.RobotConfigError, match="scenario is not a known section"):
-        scenario_from_dict({"scenario": {}}, ROBOT)
-    sc = scenario_from_dict({"table2": {"pitch_deg": 1.0, "centre_m": [0.0, -0.3], "nominal_deg": [30, -30, -30]}}, ROBOT)
+        table2_scenario_from_dict({"scenario": {}}, ROBOT)
+    sc = table2_scenario_from_dict({"table2": {"pitch_deg": 1.0, "centre_m": [0.0, -0.3], "nominal_deg": [30, -30, -30]}}, ROBOT)
     r = scenario_robot(ROBOT, sc)
     assert np.allclose(r.nominal_joints, np.radians([30, -30, -30])) and r.payload.mass == 8.0
     assert ROBOT.nominal_joints[0] == pytest.approx(math.pi / 4)       # the description is unchanged
@@ -106,7 +106,7 @@ def test_report_section_builds():
     """The report section renders (reduced frequencies; its own sensitivity runs) and states its verdict."""
     import matplotlib
     matplotlib.use("Agg")
-    from design.table2 import run_table2
+    from design.simulation.table2 import run_table2
     from reports.report import ReportContext
     from reports.sections import table2 as section
     ctx = ReportContext(ROBOT)

@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 
 import linmodel
 import pinocchio_model
-from design.zmp import footprint_world, zmp, zmp_affine
-from design.zmp_filter import ZmpFilter, ZmpFilterReference, ZmpFilterSettings, zmp_filter
+from design.zmp.point import footprint_world, zero_moment_point, zmp_affine
+from design.zmp.filter import ZmpFilter, ZmpFilterReference, ZmpFilterSettings, zmp_filter
 from strategies import robots, states
 
 
@@ -58,7 +58,7 @@ def test_zmp_equals_pinocchio_momentum_rate(robot, seed):
     rng = np.random.default_rng(seed + 1)
     qdd = rng.uniform(-3, 3, dyn.nq)
     F = rng.uniform(-20, 20, 3)
-    ours = zmp(dyn, q, qd, qdd, F)
+    ours = zero_moment_point(dyn, q, qd, qdd, F)
     ref = zmp_pinocchio(robot, q, qd, qdd, F)
     if np.isfinite(ours):
         assert abs(ours - ref) <= 1e-9 * max(1.0, abs(ref))
@@ -84,15 +84,15 @@ def test_static_hand_cases():
     q = np.zeros(4)      # link along +x: vehicle at 0, link COM at 0.5, payload at 1.0
     z0 = np.zeros(4)
     W = 15.0 * g
-    assert zmp(dyn, q, z0, z0) == pytest.approx((2.0 * 0.5 + 3.0 * 1.0) / 15.0, abs=1e-12)
+    assert zero_moment_point(dyn, q, z0, z0) == pytest.approx((2.0 * 0.5 + 3.0 * 1.0) / 15.0, abs=1e-12)
     # Upward force Fy on the tip (x_S = 1): the ground carries W - Fy, its moment drops by Fy * 1.
-    assert zmp(dyn, q, z0, z0, [0.0, 50.0]) == pytest.approx((4.0 * g - 50.0) / (W - 50.0), abs=1e-12)
+    assert zero_moment_point(dyn, q, z0, z0, [0.0, 50.0]) == pytest.approx((4.0 * g - 50.0) / (W - 50.0), abs=1e-12)
     # Horizontal push Fx at the tip (height 0 + cg_height 0.4 above the ground line).
-    assert zmp(dyn, q, z0, z0, [30.0, 0.0]) == pytest.approx((4.0 * g + 0.4 * 30.0) / W, abs=1e-12)
+    assert zero_moment_point(dyn, q, z0, z0, [30.0, 0.0]) == pytest.approx((4.0 * g + 0.4 * 30.0) / W, abs=1e-12)
     # A counter-clockwise moment Mz on the robot moves the ZMP back by Mz / W.
-    assert zmp(dyn, q, z0, z0, [0.0, 0.0, 20.0]) == pytest.approx((4.0 * g - 20.0) / W, abs=1e-12)
+    assert zero_moment_point(dyn, q, z0, z0, [0.0, 0.0, 20.0]) == pytest.approx((4.0 * g - 20.0) / W, abs=1e-12)
     # Arm straight up: everything over the CG.
-    assert zmp(dyn, np.array([0, 0, 0, np.pi / 2]), z0, z0) == pytest.approx(0.0, abs=1e-12)
+    assert zero_moment_point(dyn, np.array([0, 0, 0, np.pi / 2]), z0, z0) == pytest.approx(0.0, abs=1e-12)
 
 
 def test_rotational_inertia_term_by_hand():
@@ -104,7 +104,7 @@ def test_rotational_inertia_term_by_hand():
     q = np.array([0, 0, 0, np.pi / 2])
     qdd = np.array([0, 0, 0, alpha])
     num = 2.0 * 0.5 * (0.5 + h) * alpha + 3.0 * 1.0 * (1.0 + h) * alpha + 0.2 * alpha
-    assert zmp(dyn, q, np.zeros(4), qdd) == pytest.approx(num / (15.0 * robot.world.gravity), abs=1e-12)
+    assert zero_moment_point(dyn, q, np.zeros(4), qdd) == pytest.approx(num / (15.0 * robot.world.gravity), abs=1e-12)
 
 
 @settings(max_examples=15, deadline=None)
@@ -124,7 +124,7 @@ def test_zmp_under_the_dynamics_is_the_suspension_wrench(robot, seed):
     if S[1] <= 0:
         return
     expected = q[0] + (S[2] - (q[1] - yg) * S[0]) / S[1]
-    assert zmp(dyn, q, qd, qdd) == pytest.approx(expected, abs=1e-8 * max(1.0, abs(expected)))
+    assert zero_moment_point(dyn, q, qd, qdd) == pytest.approx(expected, abs=1e-8 * max(1.0, abs(expected)))
 
 
 def test_affine_form_matches():
@@ -132,7 +132,7 @@ def test_affine_form_matches():
     rng = np.random.default_rng(3)
     q, qd, qdd = dyn.rest_state(), rng.uniform(-1, 1, dyn.nq), rng.uniform(-4, 4, dyn.nq)
     a, b, c, d = zmp_affine(dyn, q, qd, [5.0, -3.0, 1.0])
-    assert (a + b @ qdd) / (c + d @ qdd) == pytest.approx(zmp(dyn, q, qd, qdd, [5.0, -3.0, 1.0]), abs=1e-12)
+    assert (a + b @ qdd) / (c + d @ qdd) == pytest.approx(zero_moment_point(dyn, q, qd, qdd, [5.0, -3.0, 1.0]), abs=1e-12)
 
 
 # -- the filter ----------------------------------------------------------------------------
@@ -144,7 +144,7 @@ def paper():
 
 
 def _true_zmp(dyn, q, qd):
-    return zmp(dyn, q, qd, dyn.forward_dynamics(q, qd, np.zeros(dyn.n)))
+    return zero_moment_point(dyn, q, qd, dyn.forward_dynamics(q, qd, np.zeros(dyn.n)))
 
 
 def check_constraints(dyn, filt, q, qd, res, tol=1e-6):
@@ -162,7 +162,7 @@ def check_constraints(dyn, filt, q, qd, res, tol=1e-6):
         z = _true_zmp(dyn, q, qd) + s.horizon_s * dz
         assert lo - tol <= z <= hi + tol
     else:
-        z = zmp(dyn, q, qd, np.concatenate([np.zeros(3), res.a]))
+        z = zero_moment_point(dyn, q, qd, np.concatenate([np.zeros(3), res.a]))
         assert lo - tol <= z <= hi + tol
     return z
 
@@ -174,7 +174,7 @@ states_st = st.tuples(st.lists(st.floats(-2.5, 2.5), min_size=3, max_size=3),
 
 
 def _state(dyn, joints, qdj, veh):
-    from design.zmp_scenario import static_equilibrium
+    from design.zmp.scenario import static_equilibrium
     q = static_equilibrium(dyn, joints)
     q[:3] += np.asarray(veh[:3]) * 2e-4
     qd = np.concatenate([np.asarray(veh[3:]) * 2e-2, qdj])

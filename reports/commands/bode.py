@@ -26,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from design.frequency import TABLE2_HZ, bode_data, bode_json
+    from design.loops.frequency import TABLE2_HZ, bode_data, bode_json
 
     freqs = args.freq if args.freq is not None else list(TABLE2_HZ)
     for f in freqs:

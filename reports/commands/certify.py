@@ -48,7 +48,7 @@ def _validate(args: argparse.Namespace) -> None:
             raise InputError(f"--payload-range MIN must be <= MAX (got {lo} > {hi})")
     if not (np.isfinite(args.pose_halfwidth_deg) and args.pose_halfwidth_deg >= 0):
         raise InputError(f"--pose-halfwidth-deg must be >= 0 (got {args.pose_halfwidth_deg})")
-    from design.stability import SCOPES
+    from design.stability.certificate import SCOPES
     parts = [s.strip() for s in args.scope.split(",") if s.strip()]
     bad = [s for s in parts if s not in SCOPES]
     if bad or not parts:
@@ -60,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
     _validate(args)
     robot = load_robot_arg(args.robot)
     import warnings
-    from design.stability import certify
-    from design.stability_grid import DEFAULT_GRID
+    from design.stability.certificate import certify
+    from design.stability.grid import DEFAULT_GRID
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cert = certify(robot, args.grid or DEFAULT_GRID, args.payload_range,

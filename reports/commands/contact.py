@@ -7,9 +7,9 @@ import json
 import math
 import sys
 
-from design.contact import paper_geometry
-from design.contact_montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
-from design.insertion_planner import insertion_study
+from design.contact.estimator import paper_geometry
+from design.contact.montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
+from design.contact.planner import insertion_study
 
 from ..cli import InputError
 

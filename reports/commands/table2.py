@@ -41,10 +41,10 @@ def table2_json(result) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from design.table2 import Table2Scenario, load_scenario, run_table2
+    from design.simulation.table2 import Table2Scenario, load_table2_scenario, run_table2
 
     robot = load_robot_arg(args.robot)
-    scenario = load_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
+    scenario = load_table2_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
     result = run_table2(robot, scenario)
     if args.json:
         json.dump(table2_json(result), sys.stdout, indent=1)

@@ -21,7 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import linmodel
-    from design.zmp_scenario import run_zmp_scenario
+    from design.zmp.scenario import run_zmp_scenario
 
     robot = load_robot_arg(args.robot)
     res = run_zmp_scenario(linmodel.derive(robot))

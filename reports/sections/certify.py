@@ -38,7 +38,7 @@ def _plot(cert):
 
 
 def build(ctx) -> str:
-    from design.stability import certify
+    from design.stability.certificate import certify
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cert = ctx.cache.get("certificate") or certify(ctx.robot, REPORT_GRID, simulations=2)

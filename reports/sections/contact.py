@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 
-from design.contact import (STATE_LABELS, ContactState, configure_state, detect_contacts, paper_geometry,
+from design.contact.estimator import (STATE_LABELS, ContactState, configure_state, detect_contacts, paper_geometry,
                             relative_pose, forward_wrench)
-from design.contact_montecarlo import location_error_study
-from design.insertion_planner import insertion_study
+from design.contact.montecarlo import location_error_study
+from design.contact.planner import insertion_study
 
 ORDER = 70
 TITLE = "Contact-state estimation and insertion (Eqs. 21-25, Figs. 5-11)"

@@ -12,7 +12,7 @@ TITLE = "Cooperative insertion of a truss segment (paper Figs. 12, 14-16)"
 
 def _runs(ctx):
     if "cooperative" not in ctx.cache:
-        from design.cooperative import compare_insertion
+        from design.cooperative.run import compare_insertion
         ctx.cache["cooperative"] = compare_insertion()
     return ctx.cache["cooperative"]
 
@@ -61,7 +61,7 @@ def _draw_scene(ax, plt, r, k, robot, scene, sc, zoom: bool = False) -> None:
 
 
 def _snapshots(res, plt):
-    from design.cooperative import PHASES, CooperativeScenario, Scene
+    from design.cooperative.run import PHASES, CooperativeScenario, Scene
     import linmodel
     r = res.with_ddc
     sc = CooperativeScenario()
@@ -90,7 +90,7 @@ def build(ctx) -> str:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from design.cooperative import PHASES, CooperativeScenario
+    from design.cooperative.run import PHASES, CooperativeScenario
     try:
         res = _runs(ctx)
     except Exception as e:  # noqa: BLE001  a section must never break the report
@@ -178,6 +178,6 @@ def build(ctx) -> str:
         "by the soft joint PID of Table 1 (tip stiffness of order 100 N/m), not by the base. Sampled DDC on a "
         "free 10 kg vehicle also needs the model's prediction of the vehicle's reaction to the arm's own torque "
         "(the measured-acceleration loop has a gain near 10 and diverges otherwise): see design.cooperative_sim.</p>"
-        "<p class='how'>Both runs are computed here by design.cooperative.compare_insertion (1 kHz control, "
+        "<p class='how'>Both runs are computed here by design.cooperative.run.compare_insertion (1 kHz control, "
         "RK4 with 2 sub-steps, the whole step one compiled CasADi Function run with mapaccum), full length, "
         "once per report (ctx.cache).</p>")

@@ -11,14 +11,14 @@ TITLE = "Linear model, DDC closed loops and Bode responses (Eqs. 8-16, Table 2)"
 
 
 def _bode(ctx):
-    from design.frequency import bode_data
+    from design.loops.frequency import bode_data
     if "bode_default" not in ctx.cache:
         ctx.cache["bode_default"] = bode_data(ctx.robot, dense=200)
     return ctx.cache["bode_default"]
 
 
 def build(ctx) -> str:
-    from design.frequency import bode_data
+    from design.loops.frequency import bode_data
     from linmodel.linearise import joint_names, joint_rate_names
 
     from ..figures_bode import bode_figure
@@ -83,8 +83,8 @@ def build(ctx) -> str:
                                    "control.stability_margins; empty = no crossover (infinite margin). The "
                                    "certificate's sampled margins open the loop at the PID output instead "
                                    "(gravity compensation closed) and so read differently."))
-    from design.closed_loop import closed_loop
-    from design.sensors import sensor_block
+    from design.loops.closed_loop import closed_loop
+    from design.blocks.sensors import sensor_block
     from dataclasses import replace as _replace
     raw_sm = _replace(sm, attitude_prediction=False)
     swapped = data.blocks.replace(sensors=sensor_block(raw_sm))

@@ -20,7 +20,7 @@ SENS_HZ = 0.5
 
 
 def _table2(ctx):
-    from design.table2 import Table2Scenario, run_table2
+    from design.simulation.table2 import Table2Scenario, run_table2
     if "table2" not in ctx.cache:
         t0 = time.perf_counter()
         res = run_table2(ctx.robot, Table2Scenario(), keep={0.5, 0.06})
@@ -30,8 +30,8 @@ def _table2(ctx):
 
 
 def _sensitivity(ctx, res):
-    from design.simulation import SimulationOptions
-    from design.table2 import run_case
+    from design.simulation.simulator import SimulationOptions
+    from design.simulation.table2 import run_case
     if "table2_sensitivity" in ctx.cache:
         return ctx.cache["table2_sensitivity"]
     r, sc = res.robot, res.scenario

@@ -10,7 +10,7 @@ TITLE = "Tip-over: the zero-moment point and the QP filter (Eq. 20)"
 
 def _scenario(ctx):
     if "zmp_scenario" not in ctx.cache:
-        from design.zmp_scenario import run_zmp_scenario
+        from design.zmp.scenario import run_zmp_scenario
         ctx.cache["zmp_scenario"] = run_zmp_scenario(ctx.dynamics)
     return ctx.cache["zmp_scenario"]
 
@@ -45,7 +45,7 @@ def build(ctx) -> str:
     ax2.legend(loc="upper right", fontsize=8)
     fig_html = ctx.figure(fig, "ZMP with and without the filter")
     sc = res.scenario
-    from design.zmp_scenario import _endpoints
+    from design.zmp.scenario import _endpoints
     q0, q1 = _endpoints(ctx.robot, sc)
     table = ctx.table(["run", "ZMP min (m)", "ZMP max (m)", "filter active steps", "infeasible steps",
                        "max joint error (rad)", "tracking cost ((rad/s^2)^2 s)"], [

@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 
 import linmodel
-from design.stability import certify
-from design.stability_grid import certification_grid, evaluate_grid
-from design.stability_linear import prescribed_loop
+from design.stability.certificate import certify
+from design.stability.grid import certification_grid, evaluate_grid
+from design.stability.sampled_loop import prescribed_loop
 
 
 def test_certify_default(benchmark):

@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
-from design import contact as dc
-from design.contact_montecarlo import draw_single_contact, location_error_study
+from design.contact import estimator as dc
+from design.contact.montecarlo import draw_single_contact, location_error_study
 
 RESULTS: dict[str, float] = {}
 

@@ -10,7 +10,7 @@ import dataclasses
 
 import pytest
 
-from design import cooperative as co
+from design.cooperative import run as co
 
 
 @pytest.mark.parametrize("jit", [True, False], ids=["jit", "sx-vm"])

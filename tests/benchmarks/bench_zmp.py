@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.zmp_filter import ZmpFilter, ZmpFilterReference, ZmpFilterSettings
-from design.zmp_scenario import ZmpScenario, simulate_zmp
+from design.zmp.filter import ZmpFilter, ZmpFilterReference, ZmpFilterSettings
+from design.zmp.scenario import ZmpScenario, simulate_zmp
 
 RESULTS: dict[str, float] = {}
 

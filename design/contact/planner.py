@@ -49,11 +49,11 @@ from typing import Sequence
 
 import numpy as np
 
-from .contact import (Contact, ContactError, ContactEstimate, ContactState, InfeasibleWrenchError,
+from .estimator import (Contact, ContactError, ContactEstimate, ContactState, InfeasibleWrenchError,
                       InsertionGeometry, NoiseModel, Pose, SITE_FACES, _cross, _rot, detect_contacts,
                       estimate_contact, forward_wrench, relative_pose, world_pose)
 
-__all__ = ["PlannerParams", "PlanStep", "InsertionRun", "InsertionStudy", "least_resistance_direction",
+__all__ = ["PlannerParams", "PlanStep", "QuasiStaticRun", "InsertionStudy", "least_resistance_direction",
            "goal_increment", "update_correction", "planner_step", "quasi_static_step", "simulate_insertion",
            "insertion_study"]
 
@@ -340,7 +340,7 @@ def quasi_static_step(pose: Pose, command: Pose, geom: InsertionGeometry,
 
 # -- insertion runs ---------------------------------------------------------------
 @dataclass(frozen=True)
-class InsertionRun:
+class QuasiStaticRun:
     """One quasi-static insertion: ``success``, ``steps``, ``peak_force`` (N, largest
     resultant contact force), final depth of the end face below the mouth (m),
     the estimated states' counts and how often the estimate matched the truth."""
@@ -358,7 +358,7 @@ def simulate_insertion(geom: InsertionGeometry, offset: float, tilt: float, *,
                        pose_error: Sequence[float] = (0.0, 0.0, 0.0), noise: NoiseModel | None = None,
                        rng: np.random.Generator | None = None, params: PlannerParams | None = None,
                        planner: str = "least_resistance", start_height: float = 3e-3,
-                       pose_sigma: Sequence[float] = (2e-3, 2e-3, math.radians(1.0))) -> InsertionRun:
+                       pose_sigma: Sequence[float] = (2e-3, 2e-3, math.radians(1.0))) -> QuasiStaticRun:
     """Quasi-static insertion from first approach to full depth.
 
     The object starts ``start_height`` above the mouth, ``offset`` (m) across the slot
@@ -391,7 +391,7 @@ def simulate_insertion(geom: InsertionGeometry, offset: float, tilt: float, *,
     for k in range(params.max_steps):
         rel_true = relative_pose(X, geom.site)
         if rel_true.y <= -geom.site.depth + params.depth_tol:
-            return InsertionRun(True, k, peak, -rel_true.y, counts, agree / max(n_est, 1), "full depth")
+            return QuasiStaticRun(True, k, peak, -rel_true.y, counts, agree / max(n_est, 1), "full depth")
         raw = X.moved(pe)
         if planner == "blind":
             rel = relative_pose(raw, geom.site)
@@ -405,7 +405,7 @@ def simulate_insertion(geom: InsertionGeometry, offset: float, tilt: float, *,
             except InfeasibleWrenchError:
                 est = None
             if est is not None:
-                from .contact import classify_contacts
+                from .estimator import classify_contacts
                 truth, _ = classify_contacts(detect_contacts(X, geom, tol=1e-6)) if contacts else (ContactState.NONE, "")
                 counts[est.state.name] = counts.get(est.state.name, 0) + 1
                 n_est += 1
@@ -428,7 +428,7 @@ def simulate_insertion(geom: InsertionGeometry, offset: float, tilt: float, *,
             break
     rel_true = relative_pose(X, geom.site)
     ok = rel_true.y <= -geom.site.depth + params.depth_tol
-    return InsertionRun(bool(ok), k + 1, peak, -rel_true.y, counts, agree / max(n_est, 1),
+    return QuasiStaticRun(bool(ok), k + 1, peak, -rel_true.y, counts, agree / max(n_est, 1),
                         "full depth" if ok else reason)
 
 

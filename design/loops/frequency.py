@@ -7,7 +7,7 @@ One code path: :func:`bode_data` evaluates both closed loops once on one frequen
 Conventions (python-control 0.10 wrapped here once): ``frequency_response`` takes rad/s and
 returns absolute magnitude and wrapped phase in radians; we store frequencies in Hz,
 gains as absolute SI ratios (m/rad from ``theta_v``, m/m from ``x_v``, ``y_v``) and phase
-in degrees. ``stability_margins`` is SISO: one joint loop at a time (:func:`joint_margins`);
+in degrees. ``stability_margins`` is SISO: one joint loop at a time (:func:`continuous_joint_margins`);
 gain margins as ratio and dB, ``None`` where there is no phase crossover (infinite).
 """
 
@@ -25,7 +25,7 @@ from linmodel.linearise import ERRORS, VEHICLE, joint_names
 
 from .closed_loop import Blocks, ClosedLoop, closed_loop, default_blocks, joint_loop
 
-__all__ = ["TABLE2_HZ", "BodeData", "bode_data", "bode_json", "joint_margins", "frequency_gain"]
+__all__ = ["TABLE2_HZ", "BodeData", "bode_data", "bode_json", "continuous_joint_margins", "frequency_gain"]
 
 #: Table 2's base-oscillation frequencies [Hz] (periods 17, 10, 2, 1, 0.01 s).
 TABLE2_HZ = (0.06, 0.1, 0.5, 1.0, 100.0)
@@ -83,7 +83,7 @@ class BodeData:
             return self.gain("without_ddc", output, input) / self.gain("with_ddc", output, input)
 
 
-def joint_margins(blocks: Blocks) -> list[dict[str, Any]]:
+def continuous_joint_margins(blocks: Blocks) -> list[dict[str, Any]]:
     """Gain and phase margins of each joint loop (``control.stability_margins``, loop at a time).
 
     Each loop is broken at the plant's torque input with the other loops closed
@@ -149,7 +149,7 @@ def bode_data(robot: linmodel.Robot, frequencies_hz: Sequence[float] | None = No
     for key, cl in loops.items():
         response[key] = cl.response(freqs)[rows]
     return BodeData(frequencies_hz=freqs, inputs=inputs, outputs=outputs, response=response,
-                    requested_hz=req, marked=marked, margins=joint_margins(blocks),
+                    requested_hz=req, marked=marked, margins=continuous_joint_margins(blocks),
                     blocks=blocks, loops=loops)
 
 

@@ -63,13 +63,13 @@ import linmodel
 from linmodel import N_VEHICLE, RobotConfigError
 from linmodel.config import build, read_toml, spec
 
-from . import contact as _contact
-from .insertion_planner import PlannerParams, planner_step
-from .cooperative_sim import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
+from ..contact import estimator as _contact
+from ..contact.planner import PlannerParams, planner_step
+from .chain import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
 
 __all__ = ["SceneConfig", "SegmentConfig", "GraspConfig", "StageConfig", "EstimateConfig", "PlanConfig",
-           "LimitsConfig", "RunConfig", "CooperativeScenario", "load_scenario", "scenario_from_dict",
-           "InsertionRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model",
+           "LimitsConfig", "RunConfig", "CooperativeScenario", "load_cooperative_scenario", "cooperative_scenario_from_dict",
+           "CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model",
            "arm_ik", "Scene"]
 
 
@@ -213,7 +213,7 @@ class CooperativeScenario:
         return s.length if s.length is not None else math.sqrt(12 * s.inertia / s.mass)
 
 
-def scenario_from_dict(data: dict, source: str = "") -> CooperativeScenario:
+def cooperative_scenario_from_dict(data: dict, source: str = "") -> CooperativeScenario:
     """Validate a parsed TOML table (RobotConfigError naming key, value and rule)."""
     try:
         return build(CooperativeScenario, data)
@@ -221,9 +221,9 @@ def scenario_from_dict(data: dict, source: str = "") -> CooperativeScenario:
         raise RobotConfigError(f"{source}: {e}" if source else str(e)) from None
 
 
-def load_scenario(path: str | Path) -> CooperativeScenario:
+def load_cooperative_scenario(path: str | Path) -> CooperativeScenario:
     """Load and validate a scenario TOML file."""
-    return scenario_from_dict(read_toml(path), str(path))
+    return cooperative_scenario_from_dict(read_toml(path), str(path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -336,7 +336,7 @@ def chain_model(sc: CooperativeScenario, robot: linmodel.Robot | None = None) ->
 
 # ---------------------------------------------------------------------------------------------
 @dataclass
-class InsertionRun:
+class CooperativeRun:
     """One simulated insertion. Arrays sampled at the control instants (1 kHz).
 
     ``y``: dict of the step's outputs (``cooperative_sim.Y_LAYOUT``: q, qd of both robots, segment
@@ -395,7 +395,7 @@ def _initial_state(scene: Scene, model: ChainModel, dyn: linmodel.Dynamics, c0: 
             elif name in ("lpy", "lpu", "buf"):
                 parts.append(np.zeros(size))
             elif name == "est":   # the tracking filter at rest on the external acceleration -B tau
-                from .sensors import filter_steady_state
+                from ..blocks.sensors import filter_steady_state
                 Hq = dyn.H(q)
                 B = np.linalg.solve(Hq, np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]
                 parts.append(filter_steady_state(model.est_filter, -(B @ tau)[2]))
@@ -409,7 +409,7 @@ def _initial_state(scene: Scene, model: ChainModel, dyn: linmodel.Dynamics, c0: 
 
 
 def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, ideal: bool = False,
-                  robot: linmodel.Robot | None = None) -> InsertionRun:
+                  robot: linmodel.Robot | None = None) -> CooperativeRun:
     """Simulate the whole cooperative insertion (Figs. 14-16) with or without DDC.
 
     The closed chain (both vehicles free on their suspensions, both arms, the segment, the stage
@@ -683,7 +683,7 @@ def _contact_wrench(scene: Scene, dyn: linmodel.Dynamics, Yd: dict, window: int 
     return _contact.combine_wrenches(readings, pose, scene.geom.obj, weight=scene.m * scene.g)
 
 
-def _summarise(sc, scene, dyn, ddc, t, y, phase, events, estimates, seated, wall) -> InsertionRun:
+def _summarise(sc, scene, dyn, ddc, t, y, phase, events, estimates, seated, wall) -> CooperativeRun:
     hold = np.flatnonzero(phase == PHASES.index("hold"))
     if hold.size:
         win = hold[hold.size // 2:]
@@ -702,7 +702,7 @@ def _summarise(sc, scene, dyn, ddc, t, y, phase, events, estimates, seated, wall
     track = float(np.sqrt(np.mean(np.sum((y["tipA"][app, :2] - plan_tip) ** 2, axis=1)))) if app.size else 0.0
     ok = (seated and abs(tip_final[1] - sc.stage.target_height) <= lim.position_tol
           and abs(final_angle - target_angle) <= lim.angle_tol_deg and peak < lim.damage_force)
-    return InsertionRun(ddc=ddc, t=t, y=y, phase=phase, events=events, success=bool(ok), seated=seated,
+    return CooperativeRun(ddc=ddc, t=t, y=y, phase=phase, events=events, success=bool(ok), seated=seated,
                         final_y_m=float(tip_final[1]), final_angle_deg=final_angle, load_n=load,
                         peak_contact_force_n=peak, max_base_deflection_m=defl,
                         target_y_m=sc.stage.target_height, target_angle_deg=target_angle, wall_s=wall,
@@ -711,8 +711,8 @@ def _summarise(sc, scene, dyn, ddc, t, y, phase, events, estimates, seated, wall
 
 @dataclass
 class InsertionComparison:
-    with_ddc: InsertionRun
-    without_ddc: InsertionRun
+    with_ddc: CooperativeRun
+    without_ddc: CooperativeRun
 
     def summary(self) -> dict:
         return {"with_ddc": self.with_ddc.summary(), "without_ddc": self.without_ddc.summary()}

@@ -24,7 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .contact import (ContactError, ContactState, InsertionGeometry, NoiseModel, configure_state,
+from .estimator import (ContactError, ContactState, InsertionGeometry, NoiseModel, configure_state,
                       detect_contacts, estimate_contact, forward_wrench)
 
 __all__ = ["LocationStudy", "location_error_study", "location_error", "draw_single_contact", "DEFAULT_NOISE_LEVELS"]

@@ -41,14 +41,14 @@ import numpy as np
 import linmodel
 from linmodel.dynamics import N_VEHICLE
 
-from .stability_grid import CertificationGrid, GridData
+from .grid import CertificationGrid, GridData
 
 __all__ = ["PremiseResults", "check_premises", "LyapunovRun", "lyapunov_simulation",
-           "lyapunov_runs", "BaseMotion"]
+           "lyapunov_runs", "LyapunovMotion"]
 
 
 @dataclass(frozen=True)
-class BaseMotion:
+class LyapunovMotion:
     """Prescribed vehicle motion ``d(t) = amplitude * sin(2 pi f t)`` per coordinate.
 
     Default: Table 2's experiment, 0.5 Hz, 11 deg roll (the planar ``theta_v``) and a
@@ -167,7 +167,7 @@ class LyapunovRun:
     message: str = ""
 
 
-def _integrator(dyn: linmodel.Dynamics, tgrid: np.ndarray, motion: BaseMotion) -> ca.Function:
+def _integrator(dyn: linmodel.Dynamics, tgrid: np.ndarray, motion: LyapunovMotion) -> ca.Function:
     n, nv = dyn.n, N_VEHICLE
     th, thd, w = ca.SX.sym("th", n), ca.SX.sym("thd", n), ca.SX.sym("w")
     t = ca.SX.sym("t")
@@ -202,7 +202,7 @@ def _decay_rate(HM: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> float:
 
 def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence[float],
                         e0: Sequence[float], ed0: Sequence[float], *, kp: Sequence[float] | None = None,
-                        kd: Sequence[float] | None = None, motion: BaseMotion = BaseMotion(),
+                        kd: Sequence[float] | None = None, motion: LyapunovMotion = LyapunovMotion(),
                         duration: float | None = None, samples: int = 4001,
                         target_ratio: float = 1e-4, max_duration: float = 120.0) -> LyapunovRun:
     """Simulate Eq. 16's loop on the nonlinear arm (prescribed base motion) and evaluate V (Eq. 17).

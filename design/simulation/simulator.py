@@ -102,8 +102,8 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
-from .controllers import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
-from .sensors import attitude_latency_s, estimator_latency_s, thv_ddot_filter, tracking_filter
+from ..blocks.controllers import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
+from ..blocks.sensors import attitude_latency_s, estimator_latency_s, thv_ddot_filter, tracking_filter
 
 __all__ = ["BaseMotion", "SimulationOptions", "SimulationResult", "Simulator", "simulator", "simulate",
            "steady_amplitude", "step_halving_error", "jit_available"]

@@ -42,15 +42,15 @@ import numpy as np
 
 import linmodel
 
-from .controllers import ddc_mode
-from .stability_grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
+from ..blocks.controllers import ddc_mode
+from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
-from .stability_linear import (LoopOptions, SampledLoop, broken_loop, coupled_loop, ddc_loop_gain,
+from .sampled_loop import (LoopOptions, SampledLoop, broken_loop, coupled_loop, ddc_loop_gain,
                                prescribed_loop)
-from .stability_lmi import LMIResult, check_common_lyapunov, robust_lmi
-from .stability_lyapunov import check_premises, lyapunov_runs
+from .lmi import LMIResult, check_common_lyapunov, robust_lmi
+from .lyapunov import check_premises, lyapunov_runs
 
-__all__ = ["Check", "Certificate", "certify", "SCOPES", "dlyap_certificates", "joint_margins", "loop_margins",
+__all__ = ["Check", "Certificate", "certify", "SCOPES", "dlyap_certificates", "sampled_joint_margins", "loop_margins",
            "SKEW_TOL", "BALANCE_TOL", "CONVERGENCE_RATIO"]
 
 SCOPES = ("paper", "sampled", "coupled")
@@ -193,7 +193,7 @@ def loop_margins(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, Ts:
             "phase_crossover_rad_s": wpc, "gain_crossover_rad_s": wgc}
 
 
-def joint_margins(loop: SampledLoop, points: Sequence[int]) -> list[dict]:
+def sampled_joint_margins(loop: SampledLoop, points: Sequence[int]) -> list[dict]:
     """Gain (ratio and dB) and phase [deg] margins per joint loop at grid ``points``, one
     SISO loop at a time with the others closed (:func:`loop_margins`)."""
     n = loop.Bd.shape[2]
@@ -320,7 +320,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
         checks.append(_lyap_check("sampled_lyapunov_matrix", "sampled", A, grid))
         near = np.flatnonzero(grid.nominal_mask())
         pts = np.array([near[grid.masses[near] == m][0] for m in grid.payloads])
-        mg = joint_margins(loop, pts)
+        mg = sampled_joint_margins(loop, pts)
         gm_db = min(x["gain_margin_db"] for x in mg)
         pm = min(x["phase_margin_deg"] for x in mg)
         checks.append(_check("joint_margins", "sampled",
@@ -358,7 +358,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
         if mode != "off":
             model_H = None
             if options.model_payload is not None:
-                from .stability_linear import _model_pieces
+                from .sampled_loop import _model_pieces
                 model_H = _model_pieces(robot, data, options, "eq")[0]
             g = ddc_loop_gain(data, model_H)
             checks.append(_check("naive_ddc_self_loop_gain", "coupled", f"all {grid.size} grid points",

@@ -38,10 +38,10 @@ import numpy as np
 import linmodel
 from linmodel.config import RobotConfigError, build, read_toml, spec
 
-from .simulation import BaseMotion, SimulationOptions, SimulationResult, simulator, steady_amplitude
+from .simulator import BaseMotion, SimulationOptions, SimulationResult, simulator, steady_amplitude
 
-__all__ = ["Table2Scenario", "Amplitude", "Table2Row", "Table2Result", "load_scenario",
-           "scenario_from_dict", "scenario_robot", "run_table2", "run_case"]
+__all__ = ["Table2Scenario", "Amplitude", "Table2Row", "Table2Result", "load_table2_scenario",
+           "table2_scenario_from_dict", "scenario_robot", "run_table2", "run_case"]
 
 
 def _one_of(*choices: str):
@@ -89,7 +89,7 @@ class Table2Scenario:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
-def scenario_from_dict(data: dict[str, Any], robot: linmodel.Robot, source: str = "") -> Table2Scenario:
+def table2_scenario_from_dict(data: dict[str, Any], robot: linmodel.Robot, source: str = "") -> Table2Scenario:
     """Validate a parsed scenario file (``{"table2": {...}}``) for ``robot``."""
     prefix = f"{source}: " if source else ""
     try:
@@ -104,9 +104,9 @@ def scenario_from_dict(data: dict[str, Any], robot: linmodel.Robot, source: str 
         raise RobotConfigError(f"{prefix}{e}") from None
 
 
-def load_scenario(path: str | Path, robot: linmodel.Robot) -> Table2Scenario:
+def load_table2_scenario(path: str | Path, robot: linmodel.Robot) -> Table2Scenario:
     """Load and validate a Table 2 scenario TOML file (RobotConfigError on bad content)."""
-    return scenario_from_dict(read_toml(path), robot, str(path))
+    return table2_scenario_from_dict(read_toml(path), robot, str(path))
 
 
 def scenario_robot(robot: linmodel.Robot, scenario: Table2Scenario) -> linmodel.Robot:

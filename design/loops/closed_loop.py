@@ -32,8 +32,8 @@ import linmodel
 from linmodel.linearise import (ERRORS, VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, Linearisation,
                                 joint_names, linearise, torque_names)
 
-from .controllers import GravityMode, PIDGains, ddc_block, pid_block
-from .sensors import SensorModel, sensor_block
+from ..blocks.controllers import GravityMode, PIDGains, ddc_block, pid_block
+from ..blocks.sensors import SensorModel, sensor_block
 
 __all__ = ["Blocks", "ClosedLoop", "default_blocks", "closed_loop", "closed_loops",
            "from_derivative_inputs", "joint_loop", "MOTION_INPUTS"]

@@ -40,9 +40,9 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
-from .sensors import thv_ddot_filter
-from .simulation import split_state
-from .controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
+from ..blocks.sensors import thv_ddot_filter
+from ..simulation.simulator import split_state
+from ..blocks.controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
 

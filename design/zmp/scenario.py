@@ -11,7 +11,7 @@ turned into torques with the full dynamics at the measured state (``tau = T a + 
 :mod:`design.zmp_filter`): the vehicle's reaction is part of the torque. Without the
 filter the torque is ``tau(a_cmd)`` clipped to the actuator limits; with it, the
 filter's admissible ``a`` (its torques meet the limits). The ZMP reported is the true
-one: Eq. 20 with the plant's own accelerations at each sample (:func:`design.zmp`).
+one: Eq. 20 with the plant's own accelerations at each sample (:func:`design.zmp.zero_moment_point`).
 
 The default motion swings the arm with the 8 kg payload over the vehicle, from the
 arm leaning back (absolute link angles 120, 90, 60 deg) to its mirror image (60, 90,
@@ -34,8 +34,8 @@ import numpy as np
 
 import linmodel
 
-from .zmp import footprint_world, zmp_functions
-from .zmp_filter import ZmpFilter, ZmpFilterSettings, zmp_filter
+from .point import footprint_world, zmp_functions
+from .filter import ZmpFilter, ZmpFilterSettings, zmp_filter
 
 __all__ = ["ZmpScenario", "ZmpRun", "ZmpScenarioResult", "run_zmp_scenario", "simulate_zmp", "static_equilibrium",
            "default_endpoints"]

@@ -81,7 +81,7 @@ import scipy.sparse as sp
 import linmodel
 from linmodel.dynamics import tip_wrench
 
-from .zmp import footprint_world, zmp_functions
+from .point import footprint_world, zmp_functions
 
 __all__ = ["ZmpFilterSettings", "FilterResult", "ZmpFilter", "ZmpFilterReference", "zmp_filter"]
 

@@ -44,7 +44,7 @@ import numpy as np
 import linmodel
 from linmodel.dynamics import tip_wrench
 
-__all__ = ["ZmpFunctions", "zmp", "zmp_affine", "zmp_functions", "footprint_world", "ground_height"]
+__all__ = ["ZmpFunctions", "zero_moment_point", "zmp_affine", "zmp_functions", "footprint_world", "ground_height"]
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,7 @@ def _build(dyn: linmodel.Dynamics) -> ZmpFunctions:
     num += -tip[0] * F[1] + (tip[1] - yg) * F[0] - F[2]
     den += -F[1]
     x = num / den
-    zmp_fn = ca.Function("zmp", [q, qd, qdd, F], [x, num, den], ["q", "qd", "qdd", "F"], ["x", "num", "den"])
+    zmp_fn = ca.Function("zero_moment_point", [q, qd, qdd, F], [x, num, den], ["q", "qd", "qdd", "F"], ["x", "num", "den"])
     bn = ca.jacobian(num, qdd)
     bd = ca.jacobian(den, qdd)
     zero = ca.SX.zeros(nq)
@@ -118,7 +118,7 @@ def zmp_functions(dynamics: linmodel.Dynamics) -> ZmpFunctions:
     return fns
 
 
-def zmp(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
+def zero_moment_point(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
         tip_force: Sequence[float] | None = None) -> float:
     """World x of the zero-moment point on the ground line ``y = -vehicle.cg_height`` (Eq. 20).
 

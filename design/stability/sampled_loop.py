@@ -57,9 +57,9 @@ from linmodel.dynamics import N_VEHICLE
 
 from linmodel.linearise import VEHICLE_DDOT
 
-from .controllers import ddc_mode, external_acceleration, reaction_aware_gains, reaction_latency_s
-from .sensors import attitude_latency_s, thv_ddot_filter
-from .stability_grid import GridData
+from ..blocks.controllers import ddc_mode, external_acceleration, reaction_aware_gains, reaction_latency_s
+from ..blocks.sensors import attitude_latency_s, thv_ddot_filter
+from .grid import GridData
 
 __all__ = ["LoopOptions", "SampledLoop", "prescribed_loop", "coupled_loop", "zoh",
            "closed_loop_matrix", "broken_loop", "ddc_loop_gain"]
@@ -188,7 +188,7 @@ def _model_pieces(robot: linmodel.Robot, data: GridData, opts: LoopOptions, wher
     """(H, dG/dq) of the controller's internal model at the grid points."""
     if opts.model_payload is None:
         return (data.H_rest, data.dG_rest) if where == "rest" else (data.H_eq, data.dG_eq)
-    from .stability_grid import _pieces
+    from .grid import _pieces
     dyn = linmodel.derive(robot.with_payload(float(opts.model_payload)))
     q = np.zeros((data.grid.size, robot.n + N_VEHICLE))
     q[:, N_VEHICLE:] = data.grid.joints
