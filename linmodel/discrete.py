@@ -1,0 +1,52 @@
+"""The package's discrete-time elements, each defined once: Tustin coefficients, RK4 step.
+
+Controllers, simulators and certificates build their sampled blocks from these, so a
+filter or an integrator means the same thing wherever it appears.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["tustin_lowpass", "bilinear_to_continuous", "rk4_step"]
+
+
+def tustin_lowpass(tau: float, T: float) -> tuple[float, float]:
+    """Coefficients ``(a, b)`` of the Tustin (bilinear) first-order low-pass ``1 / (tau s + 1)``
+    sampled at period ``T`` [s]: ``y_k = a y_{k-1} + b (u_k + u_{k-1})``,
+    ``a = (2 tau - T) / (2 tau + T)``, ``b = T / (2 tau + T)``. Works on CasADi symbols too."""
+    return (2 * tau - T) / (2 * tau + T), T / (2 * tau + T)
+
+
+def bilinear_to_continuous(A: np.ndarray, Ts: float) -> np.ndarray:
+    """The inverse bilinear (Tustin) map ``(2/Ts)(A - I)(A + I)^-1`` of stacked (..., n, n)
+    discrete matrices: a discrete matrix with eigenvalues inside the unit circle maps to a
+    Hurwitz one, and a quadratic Lyapunov function of one is one of the other."""
+    n = A.shape[-1]
+    I = np.eye(n)
+    # (A - I)(A + I)^-1 = ((A + I)^-T (A - I)^T)^T
+    X = np.linalg.solve(np.swapaxes(A + I, -1, -2), np.swapaxes(A - I, -1, -2))
+    return (2.0 / Ts) * np.swapaxes(X, -1, -2)
+
+
+def rk4_step(f: Callable, t, x, h):
+    """One classical Runge-Kutta step of ``xdot = f(t, x)`` over ``h``.
+
+    ``f`` may return ``xdot`` or a tuple ``(xdot, *extras)``. Returns ``(x_next, outs)`` with
+    ``outs`` the four stage evaluations as ``f`` returned them (for quantities, such as power,
+    that are integrated by the same stages). NumPy or CasADi alike.
+    """
+    outs = []
+
+    def stage(ti, xi):
+        out = f(ti, xi)
+        outs.append(out)
+        return out[0] if isinstance(out, tuple) else out
+
+    k1 = stage(t, x)
+    k2 = stage(t + h / 2, x + h / 2 * k1)
+    k3 = stage(t + h / 2, x + h / 2 * k2)
+    k4 = stage(t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), outs
