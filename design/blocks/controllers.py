@@ -98,6 +98,8 @@ import numpy as np
 import linmodel
 from linmodel.dynamics import N_VEHICLE
 from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT, Linearisation, joint_names, torque_names
+from linmodel.latency import reaction_latency_s
+from linmodel.reaction import reaction_matrix
 
 from .sensors import measured
 
@@ -224,16 +226,6 @@ def ddc_mode(ddc: "bool | str | None") -> str:
     raise ValueError(f"ddc must be True, False or one of {_DDC_MODES} (got {ddc!r})")
 
 
-def reaction_matrix(H: np.ndarray) -> np.ndarray:
-    """``B = (H^-1)[vehicle rows, arm columns]``: the vehicle's acceleration per unit joint torque
-    (Eq. 2 with ``Q = [0; tau]``) [m/s^2 / N m, rad/s^2 / N m]; ``H`` (..., nq, nq) -> (..., 3, n)."""
-    H = np.asarray(H, float)
-    nq = H.shape[-1]
-    E = np.zeros(H.shape[:-2] + (nq, nq - N_VEHICLE))
-    E[..., N_VEHICLE:, :] = np.eye(nq - N_VEHICLE)
-    return np.linalg.solve(H, E)[..., :N_VEHICLE, :]
-
-
 def reaction_aware_gains(H_model: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The linear form of the reaction-aware DDC (module docstring), batched over leading axes.
 
@@ -248,23 +240,6 @@ def reaction_aware_gains(H_model: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     B = reaction_matrix(H)
     W = np.linalg.inv(np.eye(n) - Fv @ B)
     return Fv, B, W
-
-
-def reaction_latency_s(sensors: "linmodel.Sensors", sample_period_s: float) -> np.ndarray:
-    """Latency of the measured external acceleration per channel ``[x, y, theta]`` [s], which the
-    reaction-aware DDC's predictor removes: ``delay + 1 / (2 pi f)`` (the whole-sample delay and the
-    first-order low-pass's low-frequency lag; ``f`` the accelerometer's or the gyro's bandwidth),
-    plus ``T / 2`` on theta (the angular acceleration is the backward difference of the rate).
-    Zeros for ideal sensors. With ``thv_ddot_estimator = "tracking"`` theta's entry is 0: the
-    tracking filter of :mod:`design.sensors` predicts over that latency itself."""
-    if sensors.ideal:
-        return np.zeros(N_VEHICLE)
-    d = sensors.delay_s
-    la = d + 1.0 / (2 * np.pi * sensors.accel_bandwidth_hz)
-    lg = d + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
-    if getattr(sensors, "thv_ddot_estimator", "difference") == "tracking":
-        lg = 0.0
-    return np.array([la, la, lg])
 
 
 def external_acceleration(dd_meas, reaction_seen, a_prev, lead):

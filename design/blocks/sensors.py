@@ -49,6 +49,7 @@ from scipy.linalg import block_diag
 
 import linmodel
 from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT
+from linmodel.latency import attitude_latency_s, estimator_latency_s
 
 __all__ = ["SensorModel", "sensor_block", "SENSOR_INPUTS", "SENSOR_OUTPUTS", "measured",
            "attitude_latency_s", "estimator_latency_s", "tracking_filter", "tracking_filter_discrete",
@@ -96,7 +97,7 @@ class SensorModel:
         """The attitude predictor's horizon [s] (0 when ideal or prediction is off)."""
         if self.ideal or not self.attitude_prediction:
             return 0.0
-        return self.delay_s + 1.0 / (2 * np.pi * self.gyro_bandwidth_hz)
+        return attitude_latency_s(self)
 
     def bandwidth_hz(self, signal: str) -> float:
         """The low-pass corner of the channel measuring ``signal`` [Hz]."""
@@ -112,30 +113,6 @@ class SensorModel:
                "; angular acceleration = the gyro rate differentiated")
         return (f"accelerometers {self.accel_bandwidth_hz:g} Hz and gyro {self.gyro_bandwidth_hz:g} Hz "
                 f"first-order low-pass, delay {self.delay_s * 1e3:g} ms (Pade order {self.pade_order}){pred}{est}")
-
-
-def attitude_latency_s(sensors: "linmodel.Sensors") -> float:
-    """Latency of the attitude chain [s], ``delay + 1 / (2 pi f_gyro)``, that the predictor removes.
-
-    0 for ideal sensors or with ``attitude_prediction = false``. The sampled simulation uses the
-    same horizon: ``thv_hat = thv_meas + attitude_latency_s * thv_dot_meas``.
-    """
-    if sensors.ideal or not sensors.attitude_prediction:
-        return 0.0
-    return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz)
-
-
-def estimator_latency_s(sensors, sample_period_s: float = 0.0) -> float:
-    """Latency of the measured angular acceleration that :func:`tracking_filter` predicts over [s].
-
-    ``delay + 1 / (2 pi f_gyro) + T / 2``: the whole-sample delay, the gyro low-pass's
-    low-frequency lag and (sampled, ``sample_period_s = T``) the backward difference's half
-    sample; ``T = 0`` for the continuous linear model. ``sensors``: a ``linmodel.Sensors`` or a
-    :class:`SensorModel`. 0 for ideal sensors.
-    """
-    if sensors.ideal:
-        return 0.0
-    return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
 
 
 def tracking_filter(bandwidth_hz: float, latency_s: float) -> tuple[np.ndarray, ...]:
