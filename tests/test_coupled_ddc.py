@@ -5,7 +5,6 @@ decay rates of small perturbations)."""
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -18,7 +17,6 @@ from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
 from design.stability.sampled_loop import LoopOptions, coupled_loop, ddc_loop_gain
 
-warnings.filterwarnings("ignore", category=UserWarning)
 
 # The naive law's divergence is shown with the raw differenced gyro (thv_ddot_estimator =
 # "difference"): the tracking filter (the package default) damps it at most grid points, which

@@ -6,7 +6,6 @@ confirmed on an independently built system (more on the coupled loop: tests/test
 from __future__ import annotations
 
 import json
-import warnings
 from dataclasses import replace
 
 import control as ct
@@ -24,7 +23,6 @@ from design.stability.lyapunov import lyapunov_simulation
 from linmodel.linearise import VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, linearise
 from reports.cli import main
 
-warnings.filterwarnings("ignore", category=UserWarning)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ generalised symmetric eigensolver in the original coordinates, switching simulat
 
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 import pytest
@@ -19,7 +18,6 @@ from design.stability.sampled_loop import prescribed_loop
 from design.stability.lmi import (a_posteriori, balance, check_common_lyapunov, modal_coordinates,
                                   robust_lmi, tustin)
 
-warnings.filterwarnings("ignore", category=UserWarning)
 
 TS = 0.01
 

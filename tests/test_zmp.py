@@ -14,7 +14,7 @@ import contextlib
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import linmodel
@@ -121,8 +121,7 @@ def test_zmp_under_the_dynamics_is_the_suspension_wrench(robot, seed):
     qdd = dyn.forward_dynamics(q, qd, tau)
     S = dyn.suspension(q, qd)[:3]
     yg = -robot.vehicle.cg_height
-    if S[1] <= 0:
-        return
+    assume(S[1] > 0)  # the ZMP exists only while the ground pushes up
     expected = q[0] + (S[2] - (q[1] - yg) * S[0]) / S[1]
     assert zero_moment_point(dyn, q, qd, qdd) == pytest.approx(expected, abs=1e-8 * max(1.0, abs(expected)))
 
