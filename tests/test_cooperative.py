@@ -1,4 +1,4 @@
-"""Cooperative insertion (issue 8): the closed chain, the master/slave control, the planner, the CLI."""
+"""Cooperative insertion: the closed chain, the master/slave control, the planner, the CLI."""
 
 from __future__ import annotations
 

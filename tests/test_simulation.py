@@ -23,7 +23,7 @@ def _amp(res, period, start, periods=2, which="fund"):
 
 
 def _linear_gain(ideal: bool, ddc: bool, f: float) -> np.ndarray:
-    """|x_err_vehicle|, |y_err_vehicle| per rad of theta_v from issue 3's linear closed loop."""
+    """|x_err_vehicle|, |y_err_vehicle| per rad of theta_v from the continuous linear closed loop (design.loops)."""
     from design.loops.closed_loop import closed_loops
     from design.loops.frequency import frequency_gain
     cl = closed_loops(ROBOT, ideal_sensors=ideal)["with_ddc" if ddc else "without_ddc"]

@@ -1,4 +1,4 @@
-"""Stability certification (issue 5): must pass for the paper's robot (prescribed-motion loops and the
+"""Stability certification: must pass for the paper's robot (prescribed-motion loops and the
 coupled loop with the package's reaction-aware DDC), must fail for destabilising gains, payloads
 outside the certified range, and the coupled loop with the naive (delayed) DDC; each failing case
 confirmed on an independently built system (more on the coupled loop: tests/test_coupled_ddc.py)."""
@@ -39,7 +39,7 @@ def _by_name(cert):
 
 
 def _continuous_eigs(robot, **kw):
-    """Independent: issue 3's continuous closed loop (control.interconnect of named blocks)."""
+    """Independent: the continuous closed loop (control.interconnect of named blocks)."""
     cl = closed_loop(default_blocks(robot, **kw), with_ddc=True)
     return np.linalg.eigvals(cl.motion.A)
 
@@ -51,12 +51,12 @@ def test_paper_robot_prescribed_loops_certified(robot):
     c = _by_name(cert)
     assert c["sampled_eigenvalues"].numbers["max_abs_z"] < 1
     assert c["joint_margins"].numbers["min_phase_margin_deg"] > 0
-    # the frozen-parameter certificate agrees with issue 3's continuous loop at the nominal pose
+    # the frozen-parameter certificate agrees with the continuous loop of design.loops at the nominal pose
     assert _continuous_eigs(robot).real.max() < 0
 
 
 def test_sampled_loop_matches_python_control_build(robot):
-    """My NumPy assembly vs python-control: ZOH of issue 3's plant and PID blocks, interconnected."""
+    """My NumPy assembly vs python-control: ZOH of design.loops' plant and PID blocks, interconnected."""
     grid = certification_grid(robot, 1)            # the nominal pose, the robot's payload
     A = prescribed_loop(robot, evaluate_grid(robot, grid)).A[0]
     dyn = linmodel.derive(robot)
@@ -121,7 +121,7 @@ def test_naive_ddc_destabilises_coupled_loop_reaction_aware_does_not(robot):
     assert not _by_name(default)["coupled_eigenvalues_naive_ddc"].required
     off = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc=False))
     assert _by_name(off)["coupled_eigenvalues"].passed
-    # independent (naive DDC): continuous interconnect of issue 3's blocks on linmodel's free-vehicle model
+    # independent (naive DDC): continuous interconnect of design.loops' blocks on linmodel's free-vehicle model
     dyn = linmodel.derive(robot)
     lin = linearise(dyn, dyn.rest_state())
     A, B, nq = lin.full.A, lin.full.B, dyn.nq

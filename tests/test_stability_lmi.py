@@ -1,4 +1,4 @@
-"""Robust LMI certificate (issue 5, design/stability_lmi.py): a common quadratic Lyapunov
+"""Robust LMI certificate (design.stability.lmi): a common quadratic Lyapunov
 function where one is known to exist, a verified "none" where one provably cannot, the paper
 robot's close vertex pair, and the a-posteriori check catching a spoiled P. Each verdict is
 confirmed on an independent path (hand-built P, convex-combination argument, SciPy's

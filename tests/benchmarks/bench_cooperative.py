@@ -1,4 +1,4 @@
-"""Wall time of the whole cooperative insertion (issue 8: target under a minute).
+"""Wall time of the whole cooperative insertion (target: under a minute).
 
 Run: ``pytest tests/benchmarks/bench_cooperative.py``. The peer in the same process is the same
 insertion with the compiled step replaced by the SX virtual machine (no C compiler).

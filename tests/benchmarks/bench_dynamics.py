@@ -1,4 +1,4 @@
-"""Speed of the dynamics (issue 2, item 7), each figure against a peer run in the same process.
+"""Speed of the dynamics, each figure against a peer run in the same process.
 
 Run: ``pytest tests/benchmarks/bench_dynamics.py`` (add ``-s`` to see the summary table).
 
@@ -246,7 +246,7 @@ def test_batch_sx_vm_fallback(benchmark, setup, model):
     _run(benchmark, f"batch_vm_{model}", lambda: vm(s["Q"], s["QD"]), rounds=3)
 
 
-# -- Summary and targets (issue 2, item 7) -------------------------------------------------
+# -- Summary and targets -------------------------------------------------
 def _fmt(t) -> str:
     if isinstance(t, str):
         return t

@@ -1,4 +1,4 @@
-"""Speed of the tip-over filter inside the loop (issue 6, item 5), against cvxpy in the same run.
+"""Speed of the tip-over filter inside the loop, against cvxpy in the same run.
 
 Run: ``pytest tests/benchmarks/bench_zmp.py -s`` (``-s`` prints the summary table).
 
