@@ -3,7 +3,7 @@
 Knows nothing of controllers, files other than robot descriptions, or plots.
 """
 
-from .config import RobotConfigError
+from .config import RobotConfigError, RobotConfigWarning
 from .description import (Actuators, Controller, Link, Nominal, Payload, Robot, Sensors, Vehicle,
                           Wheel, World, example_toml, load_robot, paper_robot, robot_from_dict,
                           robot_to_toml)
@@ -17,7 +17,7 @@ from .compile import compile_function, compiler_available
 from .layout import Layout
 
 __all__ = [
-    "RobotConfigError", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
+    "RobotConfigError", "RobotConfigWarning", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
     "Sensors", "Actuators", "Nominal", "load_robot", "robot_from_dict", "paper_robot",
     "example_toml", "robot_to_toml", "Dynamics", "Body", "derive", "N_VEHICLE",
     "cg_matrices", "planar_suspension", "series_element",

@@ -6,7 +6,10 @@ fields, so adding a section is adding a dataclass, not another parser.
 
 Errors are :class:`RobotConfigError` with the key path, the value and the rule,
 e.g. ``links[1].mass must be > 0 (got -3.0)``; unknown keys name the closest
-known key.
+known key. Every field of a file is checked before the error is raised, so one
+run lists all of its problems (up to :data:`MAX_ERRORS`, one per line). A value
+in a radians field that looks like degrees (``|value| > 2 pi``) is accepted
+with a :class:`RobotConfigWarning`.
 """
 
 from __future__ import annotations
@@ -17,14 +20,36 @@ import math
 import tomllib
 import types
 import typing
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["RobotConfigError", "spec", "build", "read_toml", "to_toml"]
+__all__ = ["RobotConfigError", "RobotConfigWarning", "MAX_ERRORS", "spec", "build", "read_toml", "to_toml"]
+
+MAX_ERRORS = 20
+"""At most this many problems are listed for one file; the rest are counted."""
 
 
 class RobotConfigError(ValueError):
-    """A robot or scenario file (or dict) breaks a rule; the message names key, value and rule."""
+    """A robot or scenario file (or dict) breaks rules; each line names a key, its value and the rule.
+
+    ``errors`` lists every problem found (one line each); ``str(error)`` shows the first
+    :data:`MAX_ERRORS` of them, one per line.
+    """
+
+    def __init__(self, errors: "str | list[str]"):
+        self.errors: list[str] = [errors] if isinstance(errors, str) else list(errors)
+        shown = self.errors[:MAX_ERRORS]
+        more = len(self.errors) - len(shown)
+        super().__init__("\n".join(shown + ([f"... and {more} more"] if more > 0 else [])))
+
+    def with_source(self, source: object) -> "RobotConfigError":
+        """The same problems, each line prefixed with the file (or other source) they are in."""
+        return RobotConfigError([f"{source}: {line}" for line in self.errors])
+
+
+class RobotConfigWarning(UserWarning):
+    """A value is accepted but probably not what was meant (an angle that looks like degrees)."""
 
 
 Rule = Callable[[Any], "str | None"]
@@ -96,13 +121,21 @@ def _convert(path: str, value: Any, tp: Any, meta: dict, context: dict) -> Any:
         if want is not None and len(value) != want:
             what = f"one entry per link ({want})" if meta.get("length") == "links" else f"{want} entries"
             raise RobotConfigError(f"{path} must have {what} (got {len(value)}: {_fmt(list(value))})")
-        return tuple(_convert(f"{path}[{i}]", v, elem, {}, context) for i, v in enumerate(value))
+        elem_meta = {"unit": meta.get("unit", "")}
+        return _convert_items(path, value, elem, elem_meta, context)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise RobotConfigError(f"{path} must be a number (got {_fmt(value)})")
-        if not math.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:
+            raise RobotConfigError(f"{path} must be finite (got an integer of {len(str(value))} digits)") from None
+        if not math.isfinite(number):
             raise RobotConfigError(f"{path} must be finite (got {_fmt(value)})")
-        return float(value)
+        if meta.get("unit") == "rad" and abs(number) > 2 * math.pi:
+            warnings.warn(f"{path} = {_fmt(value)} is in radians; {_fmt(value)} rad is "
+                          f"{math.degrees(number):.0f} deg: was degrees meant?", RobotConfigWarning, stacklevel=2)
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise RobotConfigError(f"{path} must be an integer (got {_fmt(value)})")
@@ -118,6 +151,19 @@ def _convert(path: str, value: Any, tp: Any, meta: dict, context: dict) -> Any:
     raise TypeError(f"unsupported field type {tp!r} at {path}")  # a schema bug, not user input
 
 
+def _convert_items(path: str, value: Any, elem: Any, meta: dict, context: dict) -> tuple:
+    """Each item of a list converted; the errors of all items raised together."""
+    out, errors = [], []
+    for i, v in enumerate(value):
+        try:
+            out.append(_convert(f"{path}[{i}]", v, elem, meta, context))
+        except RobotConfigError as e:
+            errors.extend(e.errors)
+    if errors:
+        raise RobotConfigError(errors)
+    return tuple(out)
+
+
 def build(cls: type, data: dict, path: str = "", context: dict | None = None) -> Any:
     """Build dataclass ``cls`` from a TOML table, validating every field.
 
@@ -131,21 +177,28 @@ def build(cls: type, data: dict, path: str = "", context: dict | None = None) ->
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     prefix = f"{path}." if path else ""
+    errors: list[str] = []
     for key in data:
         if key not in fields:
             close = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.5)
             hint = f"; did you mean '{prefix}{close[0]}'?" if close else f"; known keys: {', '.join(fields)}"
-            raise RobotConfigError(f"{prefix}{key} is not a known key{hint}")
+            errors.append(f"{prefix}{key} is not a known key{hint}")
     kwargs = {}
     for name, f in fields.items():
         key_path = f"{prefix}{name}"
         if name not in data:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise RobotConfigError(f"{key_path} is required (missing)")
+                errors.append(f"{key_path} is required (missing)")
             continue
-        value = _convert(key_path, data[name], hints[name], dict(f.metadata), context)
-        _check_rule(key_path, value, f.metadata.get("rule"))
+        try:
+            value = _convert(key_path, data[name], hints[name], dict(f.metadata), context)
+            _check_rule(key_path, value, f.metadata.get("rule"))
+        except RobotConfigError as e:
+            errors.extend(e.errors)
+            continue
         kwargs[name] = value
+    if errors:
+        raise RobotConfigError(errors)
     obj = cls(**kwargs)
     if hasattr(obj, "_validate"):
         obj._validate(path)

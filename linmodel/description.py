@@ -208,7 +208,7 @@ def load_robot(path: str | Path) -> Robot:
     try:
         return robot_from_dict(data)
     except RobotConfigError as e:
-        raise RobotConfigError(f"{path}: {e}") from None
+        raise e.with_source(path) from None
 
 
 def example_toml() -> str:

@@ -10,6 +10,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -57,7 +58,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Input warnings as one ``ddc: warning:`` line each (no source location: it is the user's file)."""
+    if issubclass(category, linmodel.RobotConfigWarning):
+        print(f"ddc: warning: {message}", file=sys.stderr)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+_default_showwarning = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        warnings.simplefilter("always", linmodel.RobotConfigWarning)
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -66,7 +85,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         return int(args._run(args) or 0)
     except (linmodel.RobotConfigError, InputError) as e:
-        print(f"ddc: error: {e}", file=sys.stderr)
+        for line in str(e).splitlines():  # a robot file's problems, all of them, one line each
+            print(f"ddc: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -52,7 +52,7 @@ def _commands_with(flag: str) -> list[str]:
 def test_every_command_rejects_a_bad_robot_in_one_line(command, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     bad = tmp_path / "bad.toml"
-    bad.write_text("[vehicle]\nmass = -1.0\n")
+    bad.write_text(linmodel.example_toml().replace("mass = 10.0 ", "mass = -1.0 ", 1))
     assert main([command, "--robot", str(bad)]) == 2
     captured = capsys.readouterr()
     assert captured.err == f"ddc: error: {bad}: vehicle.mass must be > 0 (got -1.0)\n"
@@ -107,8 +107,20 @@ def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch):
 @pytest.mark.skipif(shutil.which("ddc") is None, reason="console script not installed")
 def test_console_script_prints_no_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text("[vehicle]\nmass = 'heavy'\n")
+    bad.write_text(linmodel.example_toml().replace("mass = 10.0 ", "mass = 'heavy' ", 1))
     r = subprocess.run(["ddc", "report", "--robot", str(bad), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert "vehicle.mass must be a number (got 'heavy')" in r.stderr
+
+
+def test_all_problems_of_a_robot_file_one_line_each_and_degree_warnings(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    text = linmodel.example_toml().replace("mass = 3.0", "mass = -3.0", 1).replace("length = ", "lenght = ", 1)
+    bad.write_text(text.replace("joints = [0.7853981633974483, -0.7853981633974483, -0.7853981633974483]",
+                                "joints = [45.0, -45.0, -45.0]"))
+    assert main(["robot", "--robot", str(bad)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert [s.split(":")[1].strip() for s in err].count("error") >= 2
+    assert all(s.startswith(("ddc: error: ", "ddc: warning: ")) for s in err)
+    assert any("nominal.joints[0] = 45.0 is in radians" in s and s.startswith("ddc: warning: ") for s in err)

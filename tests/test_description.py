@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+import warnings
 
 import numpy as np
 import pytest
@@ -108,3 +109,41 @@ def test_wheels_replace_stiffness_and_damping():
     assert np.isclose(K[0, 0], 4 * 8e4) and np.isclose(K[1, 1], 4 * 8e4)
     dyn = linmodel.derive(r)
     assert np.allclose(dyn.K_suspension, K)
+
+
+def test_every_problem_of_a_file_is_reported_at_once(tmp_path):
+    from linmodel.config import MAX_ERRORS
+    text = (linmodel.example_toml().replace("mass = 3.0", "mass = -3.0", 1)
+            .replace("length = ", "lenght = ", 1))
+    path = tmp_path / "r.toml"
+    path.write_text(text)
+    with pytest.raises(linmodel.RobotConfigError) as info:
+        linmodel.load_robot(path)
+    lines = str(info.value).splitlines()
+    assert any("links[1].mass must be > 0 (got -3.0)" in s for s in lines)
+    assert any("links[0].lenght is not a known key; did you mean 'links[0].length'?" in s for s in lines)
+    assert all(s.startswith(f"{path}: ") for s in lines)
+    # many problems: the first MAX_ERRORS listed, the rest counted
+    data = {"links": [{"length": -1.0, "mass": -1.0, "inertia": -1.0}] * 10, "vehicle": {"mass": -1.0}}
+    with pytest.raises(linmodel.RobotConfigError) as info:
+        linmodel.robot_from_dict(data)
+    assert len(info.value.errors) > MAX_ERRORS
+    assert str(info.value).splitlines()[-1] == f"... and {len(info.value.errors) - MAX_ERRORS} more"
+
+
+def test_an_angle_that_looks_like_degrees_warns():
+    data = tomllib.loads(linmodel.example_toml())
+    data["nominal"] = {"joints": [45.0, -45.0, -45.0]}
+    with pytest.warns(linmodel.RobotConfigWarning, match=r"nominal.joints\[0\] = 45.0 is in radians"):
+        linmodel.robot_from_dict(data)
+    data["nominal"] = {"joints": [0.7, -0.7, -0.7]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        linmodel.robot_from_dict(data)
+
+
+def test_an_integer_too_large_for_a_float_is_an_error():
+    data = tomllib.loads(linmodel.example_toml())
+    data["payload"] = {"mass": 10 ** 400}
+    with pytest.raises(linmodel.RobotConfigError, match=r"payload.mass must be finite \(got an integer of 401 digits\)"):
+        linmodel.robot_from_dict(data)
