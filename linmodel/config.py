@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["RobotConfigError", "RobotConfigWarning", "MAX_ERRORS", "spec", "build", "read_toml", "to_toml"]
+__all__ = ["RobotConfigError", "RobotConfigWarning", "MAX_ERRORS", "MAX_FILE_BYTES", "spec", "build", "read_toml", "to_toml"]
 
 MAX_ERRORS = 20
 """At most this many problems are listed for one file; the rest are counted."""
@@ -205,13 +205,25 @@ def build(cls: type, data: dict, path: str = "", context: dict | None = None) ->
     return obj
 
 
+MAX_FILE_BYTES = 1 << 20
+"""A robot or scenario file larger than this (1 MiB) is refused before it is read whole."""
+
+
 def read_toml(path: str | Path) -> dict:
-    """Parse a TOML file; syntax errors become RobotConfigError naming the file and line."""
+    """Parse a TOML file of at most :data:`MAX_FILE_BYTES`, UTF-8; every failure (unreadable,
+    too large, not UTF-8, TOML syntax) becomes a one-line RobotConfigError naming the file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with open(p, "rb") as f:  # bounded read: a device or a huge file never fills memory
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as e:
         raise RobotConfigError(f"{p}: cannot read file ({e.strerror or e})") from e
+    if len(raw) > MAX_FILE_BYTES:
+        raise RobotConfigError(f"{p}: file is larger than {MAX_FILE_BYTES} bytes (the limit for a robot or scenario file)")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise RobotConfigError(f"{p}: not UTF-8 text (byte {e.start}: {raw[e.start:e.start + 1]!r})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

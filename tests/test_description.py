@@ -147,3 +147,20 @@ def test_an_integer_too_large_for_a_float_is_an_error():
     data["payload"] = {"mass": 10 ** 400}
     with pytest.raises(linmodel.RobotConfigError, match=r"payload.mass must be finite \(got an integer of 401 digits\)"):
         linmodel.robot_from_dict(data)
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\xff\xfe[vehicle]\n", "not UTF-8 text (byte 0"),
+    (b"name = 'x'\n" + b"#" * (1 << 20), "file is larger than 1048576 bytes"),
+])
+def test_unreadable_files_are_one_line_errors(tmp_path, content, message):
+    path = tmp_path / "r.toml"
+    path.write_bytes(content)
+    with pytest.raises(linmodel.RobotConfigError, match=message) as info:
+        linmodel.load_robot(path)
+    assert len(str(info.value).splitlines()) == 1 and str(info.value).startswith(f"{path}: ")
+
+
+def test_a_device_is_read_bounded():
+    with pytest.raises(linmodel.RobotConfigError, match="file is larger than"):
+        linmodel.load_robot("/dev/zero")
