@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 import warnings
 
@@ -156,7 +157,7 @@ def test_an_integer_too_large_for_a_float_is_an_error():
 def test_unreadable_files_are_one_line_errors(tmp_path, content, message):
     path = tmp_path / "r.toml"
     path.write_bytes(content)
-    with pytest.raises(linmodel.RobotConfigError, match=message) as info:
+    with pytest.raises(linmodel.RobotConfigError, match=re.escape(message)) as info:
         linmodel.load_robot(path)
     assert len(str(info.value).splitlines()) == 1 and str(info.value).startswith(f"{path}: ")
 
