@@ -12,10 +12,13 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from design.contact.estimator import (Contact, ContactError, ContactGeometryError, ContactState, InfeasibleWrenchError,
-                            InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry, WrenchReading,
-                            classify_contacts, combine_wrenches, configure_state, detect_contacts,
-                            equilibrium_residual, estimate_contact, forward_wrench, state_normals_world)
+from design.contact.detection import detect_contacts
+from design.contact.errors import ContactError, ContactGeometryError, InfeasibleWrenchError
+from design.contact.estimator import estimate_contact
+from design.contact.geometry import InsertionGeometry, ObjectGeometry, Pose, SiteGeometry
+from design.contact.states import ContactState, classify_contacts, configure_state, state_normals_world
+from design.contact.wrench import (Contact, NoiseModel, WrenchReading, combine_wrenches, equilibrium_residual,
+                                   forward_wrench)
 from design.contact.montecarlo import location_error, location_error_study
 
 EXACT = dict(noise=NoiseModel(0.0), pose_sigma=(1e-6, 1e-6, 1e-6))

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from design.contact.estimator import (ContactError, InsertionGeometry, NoiseModel, ObjectGeometry, Pose, SiteGeometry,
-                            configure_state, ContactState, paper_geometry)
+from design.contact.errors import ContactError
+from design.contact.geometry import InsertionGeometry, ObjectGeometry, Pose, SiteGeometry, paper_geometry
+from design.contact.states import ContactState, configure_state
+from design.contact.wrench import NoiseModel
 from design.contact.planner import (PlannerParams, least_resistance_direction, quasi_static_step,
                                       simulate_insertion)
 
@@ -107,7 +109,8 @@ def test_report_section_builds(monkeypatch):
 def test_loop_options_by_hand():
     """planner_step(None) is the no-contact step; learn=False keeps the correction; corner_search moves a
     belief that has a top-surface corner inside the mouth to corner_search outside the edge (hand case)."""
-    from design.contact.estimator import ContactEstimate, relative_pose, world_pose
+    from design.contact.estimator import ContactEstimate
+    from design.contact.geometry import relative_pose, world_pose
     from design.contact.planner import planner_step, update_correction
     g = paper_geometry()
     raw = world_pose(Pose(0.0, 0.003, 0.0), g.site)

@@ -24,8 +24,12 @@ from typing import Sequence
 
 import numpy as np
 
-from .estimator import (ContactError, ContactState, InsertionGeometry, NoiseModel, configure_state,
-                      detect_contacts, estimate_contact, forward_wrench)
+from .detection import detect_contacts
+from .errors import ContactError
+from .estimator import estimate_contact
+from .geometry import InsertionGeometry
+from .states import ContactState, configure_state
+from .wrench import NoiseModel, forward_wrench
 
 __all__ = ["LocationStudy", "location_error_study", "location_error", "draw_single_contact", "DEFAULT_NOISE_LEVELS"]
 

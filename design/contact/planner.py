@@ -49,9 +49,12 @@ from typing import Sequence
 
 import numpy as np
 
-from .estimator import (Contact, ContactError, ContactEstimate, ContactState, InfeasibleWrenchError,
-                      InsertionGeometry, NoiseModel, Pose, SITE_FACES, _cross, _rot, detect_contacts,
-                      estimate_contact, forward_wrench, relative_pose, world_pose)
+from .detection import detect_contacts
+from .errors import ContactError, InfeasibleWrenchError
+from .estimator import ContactEstimate, estimate_contact
+from .geometry import SITE_FACES, InsertionGeometry, Pose, _cross, _rot, relative_pose, world_pose
+from .states import ContactState, classify_contacts
+from .wrench import Contact, NoiseModel, forward_wrench
 
 __all__ = ["PlannerParams", "PlanStep", "QuasiStaticRun", "InsertionStudy", "least_resistance_direction",
            "goal_increment", "update_correction", "planner_step", "quasi_static_step", "simulate_insertion",
@@ -405,7 +408,6 @@ def simulate_insertion(geom: InsertionGeometry, offset: float, tilt: float, *,
             except InfeasibleWrenchError:
                 est = None
             if est is not None:
-                from .estimator import classify_contacts
                 truth, _ = classify_contacts(detect_contacts(X, geom, tol=1e-6)) if contacts else (ContactState.NONE, "")
                 counts[est.state.name] = counts.get(est.state.name, 0) + 1
                 n_est += 1

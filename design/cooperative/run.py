@@ -63,7 +63,7 @@ import linmodel
 from linmodel import N_VEHICLE, RobotConfigError
 from linmodel.config import build, read_toml, spec
 
-from ..contact import estimator as _contact
+from .. import contact as _contact
 from ..contact.planner import PlannerParams, planner_step
 from .chain import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
 

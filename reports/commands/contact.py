@@ -7,7 +7,7 @@ import json
 import math
 import sys
 
-from design.contact.estimator import paper_geometry
+from design.contact.geometry import paper_geometry
 from design.contact.montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
 from design.contact.planner import insertion_study
 

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
-from design.contact.estimator import (STATE_LABELS, ContactState, configure_state, detect_contacts, paper_geometry,
-                            relative_pose, forward_wrench)
+from design.contact.detection import detect_contacts
+from design.contact.geometry import paper_geometry, relative_pose
+from design.contact.states import STATE_LABELS, ContactState, configure_state
 from design.contact.montecarlo import location_error_study
 from design.contact.planner import insertion_study
 

@@ -23,7 +23,8 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
-from design.contact import estimator as dc
+import design.contact as dc
+from design.contact import cone_fit, estimator
 from design.contact.montecarlo import draw_single_contact, location_error_study
 
 RESULTS: dict[str, float] = {}
@@ -65,11 +66,11 @@ def _scan_fits(geom):
     phi = math.atan(geom.mu)
     a1, d1, n1 = o.face("left")
     a2, d2, n2 = o.face("end")
-    grids, _, ii, jj = dc._scan_layout(min(o.length, 0.234), o.width, 25)
+    grids, _, ii, jj = estimator._scan_layout(min(o.length, 0.234), o.width, 25)
     p1 = a1 + d1 * grids[0][ii][:, None]
     p2 = a2 + d2 * grids[1][jj][:, None]
-    e1 = dc._edges(n1, phi)
-    e2 = dc._edges(n2, phi)
+    e1 = cone_fit._edges(n1, phi)
+    e2 = cone_fit._edges(n2, phi)
     w = np.array([3.0, 5.0, 0.4])
     sig = dc.NoiseModel(0.1).sigmas
     return w, sig, s, p1, p2, e1, e2
@@ -81,7 +82,7 @@ def test_cone_fit_against_peers(geom):
     edges = ((e1[0], e1[1]), (e2[0], e2[1]))
 
     def ours():
-        return dc._fit_cones_arms(w / sig, sig[:, None], p1 - s, p2 - s, edges)
+        return cone_fit._fit_cones_arms(w / sig, sig[:, None], p1 - s, p2 - s, edges)
 
     def scipy_peer():
         out = np.empty(m)
