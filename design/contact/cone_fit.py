@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import nnls
 
-from .geometry import _cross, _rot
+from .geometry import _rot
 
 __all__: list[str] = []  # private helpers of the estimator (and its benchmark)
 
@@ -44,17 +44,11 @@ def _nnls_rnorm(A: np.ndarray, b: np.ndarray) -> float:
     return float(rnorm)
 
 
-def _fit_cone(w: np.ndarray, sig: np.ndarray, cols: list[tuple[np.ndarray, np.ndarray]], s: np.ndarray) -> float:
-    """Chi-square misfit of ``w`` by nonnegative combinations of unit forces ``e`` at points ``p``."""
-    A = np.array([[e[0], e[1], _cross(p - s, e)] for p, e in cols]).T / sig[:, None]
-    r = _nnls_rnorm(np.ascontiguousarray(A), w / sig)
-    return float(r * r)
-
-
 def _fit_cone_arms(wn: np.ndarray, sig_col: np.ndarray, arms: Sequence[np.ndarray],
                    edges: Sequence[tuple[np.ndarray, np.ndarray]]) -> float:
-    """:func:`_fit_cone` given ``wn = w / sig``, ``sig_col = sig[:, None]``, the moment arms
-    ``p - s`` of the contacts and each contact's cone edges (the same arithmetic)."""
+    """Chi-square misfit of ``w`` by nonnegative combinations of each contact's two cone-edge
+    forces, given ``wn = w / sig``, ``sig_col = sig[:, None]``, the moment arms ``p - s`` of
+    the contacts (``s`` the sensor point) and each contact's cone edges."""
     k = 2 * len(arms)
     A = np.empty((3, k))
     j = 0

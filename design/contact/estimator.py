@@ -86,24 +86,14 @@ def _scan_layout(len1: float | None, len2: float | None, scan: int):
     return grids, sub, ii, jj
 
 
-def _gauss_cost(e: np.ndarray, C: np.ndarray, extent_rows: Sequence[int] = (), tol2: float = 1e-8) -> float:
-    """Mahalanobis cost ``e^T C^-1 e`` of a geometric mismatch ``e`` with covariance ``C``.
+def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], tol2: float) -> list[float]:
+    """Mahalanobis cost ``e^T (C + tol2 I)^-1 e`` of each geometric mismatch ``e`` with
+    covariance ``C``, the solves stacked by size (one LAPACK ``gesv`` per matrix).
 
     Extent rows (a contact point beyond the end of its face) that are exactly zero
     are inactive constraints and dropped; no log-determinant term, so hypotheses of
     different dimension compare by chi-square, which slightly favours fewer contacts.
     """
-    keep = np.ones(len(e), dtype=bool)
-    for k in extent_rows:
-        keep[k] = e[k] != 0.0
-    e, C = e[keep], C[np.ix_(keep, keep)]
-    C = C + tol2 * np.eye(len(e))
-    return float(e @ np.linalg.solve(C, e))
-
-
-def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], tol2: float) -> list[float]:
-    """:func:`_gauss_cost` of each ``(e, C, extent_rows)``, the solves stacked by size
-    (one LAPACK ``gesv`` per matrix, as in the single call)."""
     out = [0.0] * len(items)
     groups: dict[int, list] = {}
     for idx, (e, C, extent_rows) in enumerate(items):
@@ -120,16 +110,6 @@ def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], 
         for (idx, e, _), x in zip(grp, X):
             out[idx] = float(e @ x)
     return out
-
-
-def _num_jac(fun, n: int = 3, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    e0 = np.asarray(fun(np.zeros(n)), dtype=float)
-    J = np.empty((e0.size, n))
-    for k in range(n):
-        d = np.zeros(n)
-        d[k] = h
-        J[:, k] = (np.asarray(fun(d)) - np.asarray(fun(-d))) / (2 * h)
-    return e0, J
 
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -301,7 +281,7 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
             q, J = verts[vn]
             C = (J * sd) @ J.T + var_t * dd
             hyp = _Hyp(st, f"{vn}@{fn}", resid=resid, point=p, contacts=((p, n.copy()),))
-            geo.append((hyp, q - p, C, ()))  # hyp.cost = resid + _gauss_cost(...), below
+            geo.append((hyp, q - p, C, ()))  # hyp.cost = resid + its Gaussian cost, below
             hyps.append(hyp)
 
     # state 3: an object corner on a site face

@@ -161,10 +161,6 @@ class Pose:
     def array(self) -> np.ndarray:
         return np.array([self.x, self.y, self.theta], dtype=float)
 
-    @staticmethod
-    def of(a: Sequence[float]) -> "Pose":
-        return Pose(float(a[0]), float(a[1]), float(a[2]))
-
     def moved(self, d: Sequence[float]) -> "Pose":
         return Pose(self.x + float(d[0]), self.y + float(d[1]), self.theta + float(d[2]))
 

@@ -119,7 +119,6 @@ def classify_contacts(pairs: Sequence[GeometricContact]) -> tuple[ContactState |
             return st, f"{c.site_feature}@{c.object_feature}"
         return ContactState.CORNER_ON_SITE, f"{c.object_feature}@{c.site_feature}"
     if len(pairs) == 2:
-        kinds = sorted((c.kind, c.object_feature, c.site_feature) for c in pairs)
         vf = [c for c in pairs if c.kind == "vertex-face"]
         cf = [c for c in pairs if c.kind == "corner-face"]
         if len(vf) == 2 and {c.object_feature for c in vf} in ({"end", "left"}, {"end", "right"}):
@@ -130,7 +129,6 @@ def classify_contacts(pairs: Sequence[GeometricContact]) -> tuple[ContactState |
         if len(vf) == 1 and len(cf) == 1 and cf[0].site_feature.endswith("wall") and vf[0].object_feature != "end":
             return ContactState.CORNER_AND_EDGE, (f"{cf[0].object_feature}@{cf[0].site_feature}+"
                                                   f"{vf[0].site_feature}@{vf[0].object_feature}")
-        del kinds
     return None, "+".join(f"{c.object_feature}/{c.site_feature}" for c in pairs)
 
 
