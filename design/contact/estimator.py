@@ -17,16 +17,15 @@ interval of its face on which it may lie.
 from __future__ import annotations
 
 import collections
-import functools
 import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from .cone_fit import _edge_pair, _fit_cone_arms, _fit_cones, _fit_cones_arms
 from .errors import ContactError, InfeasibleWrenchError
-from .geometry import OBJECT_FACES, SITE_FACES, InsertionGeometry, Pose, _cross, _rot, relative_pose
+from .geometry import InsertionGeometry, Pose, _rot
+from .hypotheses import _frame, _Hyp, _hypotheses, _Hypotheses, _Frame, _scan_two
 from .states import ContactState
 from .wrench import NoiseModel
 
@@ -57,35 +56,6 @@ class ContactEstimate:
     residual: float
 
 
-@dataclass
-class _Hyp:
-    state: ContactState
-    variant: str
-    cost: float = math.inf
-    resid: float = math.inf
-    point: np.ndarray | None = None
-    contacts: tuple = ()
-    admissible: tuple = ()
-    geo: float = 0.0
-
-
-
-@functools.lru_cache(maxsize=64)
-def _scan_layout(len1: float | None, len2: float | None, scan: int):
-    """Grids along two contacts' faces (``None``: a corner, one point), their coarse
-    subsets and the grid pairs the scan of :func:`estimate_contact` fits: each point of
-    one face against the coarse set of the other, and vice versa."""
-    grids = [np.array([0.0]) if ln is None else np.linspace(0.0, ln, scan) for ln in (len1, len2)]
-    sub = [np.unique(np.linspace(0, len(g) - 1, min(len(g), 5)).round().astype(int)) for g in grids]
-    need = np.zeros((len(grids[0]), len(grids[1])), dtype=bool)
-    need[:, sub[1]] = True
-    need[sub[0], :] = True
-    ii, jj = np.nonzero(need)
-    for a in (*grids, *sub, ii, jj):
-        a.setflags(write=False)
-    return grids, sub, ii, jj
-
-
 def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], tol2: float) -> list[float]:
     """Mahalanobis cost ``e^T (C + tol2 I)^-1 e`` of each geometric mismatch ``e`` with
     covariance ``C``, the solves stacked by size (one LAPACK ``gesv`` per matrix).
@@ -112,56 +82,64 @@ def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], 
     return out
 
 
-_S = np.array([[0.0, -1.0], [1.0, 0.0]])
-_I2 = np.eye(2)
+
+def _validated(wrench: Sequence[float], noise: NoiseModel | None, pose_sigma: Sequence[float],
+               geometry_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The wrench, its standard deviations, the pose sigmas and ``geometry_tol^2``, checked."""
+    w = np.asarray(wrench, dtype=float).reshape(3)
+    if not np.all(np.isfinite(w)):
+        raise ContactError(f"wrench must be finite (got {w.tolist()})")
+    noise = noise or NoiseModel()
+    sig = noise.sigmas
+    ps = np.asarray(pose_sigma, dtype=float)
+    if ps.shape != (3,) or np.any(ps < 0) or not np.all(np.isfinite(ps)):
+        raise ContactError(f"pose_sigma must be three finite values >= 0 (got {list(pose_sigma)})")
+    if not (math.isfinite(geometry_tol) and geometry_tol > 0):
+        raise ContactError(f"geometry_tol must be > 0 (got {geometry_tol!r})")
+    return w, sig, ps, geometry_tol ** 2
 
 
-@dataclass(frozen=True)
-class _Constants:
-    """Per-geometry constants of :func:`estimate_contact` (faces, corners, object cones)."""
+def _score(fr: _Frame, acc: _Hypotheses, tol2: float, gate: float, scan: int) -> float:
+    """Each hypothesis' cost (wrench misfit + geometric cost); two-point hypotheses scanned
+    where it can matter (plausible ones, or when nothing fits yet).  Returns the smallest
+    wrench misfit of the plausible hypotheses (geometric cost <= ``gate``)."""
+    hyps = acc.hyps
+    for (hyp, *_), gc in zip(acc.geo, _gauss_costs([g[1:] for g in acc.geo], tol2)):
+        hyp.cost = hyp.resid + gc if hyp.state.points < 2 else gc
+    single_best = min(h.cost for h in hyps if h.state.points < 2)
+    for h in hyps:
+        h.geo = h.cost - (h.resid if h.state.points < 2 else 0.0)
+    plausible = [h for h in hyps if h.geo <= gate]
+    nothing_fits = min(h.resid for h in plausible) > gate
+    for hyp, c1, c2 in acc.two:
+        if (nothing_fits and hyp.geo <= gate) or hyp.cost < single_best + 40.0:
+            _scan_two(fr, hyp, c1, c2, gate, scan)
+        hyp.cost += hyp.resid
+    return min(h.resid for h in plausible)
 
-    sensor: np.ndarray
-    phi: float
-    reach: float
-    corner: dict
-    vertex: dict
-    oface: dict
-    oface_reach: dict
-    oedges: dict
-    douter: dict
-    sface: dict
 
-
-@functools.lru_cache(maxsize=64)
-def _constants(geom: InsertionGeometry) -> _Constants:
-    o, site = geom.obj, geom.site
-    phi = math.atan(geom.mu)
-    reach = min(o.length, 1.5 * (site.depth + site.width))
-    oface = {fn: o.face(fn) for fn in OBJECT_FACES}
-    rots = (_rot(phi), _rot(-phi))
-    for d in (oface,):
-        for v in d.values():
-            for a in v:
-                a.setflags(write=False)
-    K = _Constants(
-        sensor=o.sensor, phi=phi, reach=reach,
-        corner={cn: o.corner(cn) for cn in ("BL", "BR")},
-        vertex={vn: site.vertex(vn) for vn in ("ML", "MR")},
-        oface=oface,
-        oface_reach={fn: min(o.face_length(fn), reach) for fn in OBJECT_FACES},
-        oedges={fn: _edge_pair(oface[fn][2], rots) for fn in OBJECT_FACES},
-        douter={fn: np.outer(oface[fn][1], oface[fn][1]) for fn in OBJECT_FACES},
-        sface={fn: site.face(fn) for fn in SITE_FACES},
-    )
-    for d in (K.corner, K.vertex, K.oedges, K.douter):
-        for v in d.values():
-            for a in (v if isinstance(v, tuple) else (v,)):
-                a.setflags(write=False)
-    for v in K.sface.values():
-        for a in v[:3]:
-            a.setflags(write=False)
-    K.sensor.setflags(write=False)
-    return K
+def _select(hyps: list[_Hyp], pose: Pose) -> ContactEstimate:
+    """Posterior ∝ exp(-cost/2) with a uniform prior over the six states; the likeliest
+    state and, within it, its likeliest hypothesis."""
+    costs = np.array([h.cost for h in hyps])
+    post = np.exp(-0.5 * (costs - costs.min()))
+    post /= post.sum()
+    # uniform prior over the six states: weight each hypothesis by 1 / (variants of its state)
+    counts = collections.Counter(h.state for h in hyps)
+    post = post / np.array([counts[h.state] for h in hyps])
+    post /= post.sum()
+    probs = {st: 0.0 for st in ContactState}
+    for h, p in zip(hyps, post):
+        probs[h.state] += float(p)
+    best_state = max(probs, key=probs.get)
+    idx = max((i for i, h in enumerate(hyps) if h.state == best_state), key=lambda i: post[i])
+    hb = hyps[idx]
+    pw = None
+    if hb.point is not None:
+        R = _rot(pose.theta)
+        pw = np.array([pose.x, pose.y]) + R @ hb.point
+    return ContactEstimate(best_state, probs[best_state], probs, hb.variant,
+                           None if hb.point is None else hb.point.copy(), pw, hb.contacts, hb.admissible, hb.resid)
 
 
 def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometry, *,
@@ -173,8 +151,8 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     Parameters
     ----------
     wrench : (F_x, F_y, M), N and N m: the contact wrench on the object, object axes,
-        moment about the sensor point (module docstring; :func:`combine_wrenches`
-        for several robots).
+        moment about the sensor point (:mod:`design.contact.wrench`;
+        :func:`design.contact.combine_wrenches` for several robots).
     pose : the object's world pose as the robot believes it.
     geom : object, nominal site and friction coefficient.
     noise : sensor noise model (default :class:`NoiseModel`).
@@ -202,209 +180,15 @@ def estimate_contact(wrench: Sequence[float], pose: Pose, geom: InsertionGeometr
     orientation in the object frame comes from the believed pose, are widened by
     ``2 sigma_theta``.
     """
-    w = np.asarray(wrench, dtype=float).reshape(3)
-    if not np.all(np.isfinite(w)):
-        raise ContactError(f"wrench must be finite (got {w.tolist()})")
-    noise = noise or NoiseModel()
-    sig = noise.sigmas
-    ps = np.asarray(pose_sigma, dtype=float)
-    if ps.shape != (3,) or np.any(ps < 0) or not np.all(np.isfinite(ps)):
-        raise ContactError(f"pose_sigma must be three finite values >= 0 (got {list(pose_sigma)})")
-    sd = np.maximum(ps, 1e-9) ** 2  # diag(Sigma): J @ diag(sd) == J * sd exactly (one nonzero term per sum)
-    if not (math.isfinite(geometry_tol) and geometry_tol > 0):
-        raise ContactError(f"geometry_tol must be > 0 (got {geometry_tol!r})")
-    tol2 = geometry_tol ** 2
-    o, site, mu = geom.obj, geom.site, geom.mu
-    K = _constants(geom)
-    s = K.sensor
-    rel = relative_pose(pose, site)
-    phi = K.phi
-    phi_site = min(phi + 2 * ps[2], 0.5 * math.pi - 1e-6)
-    rot_site = (_rot(phi_site), _rot(-phi_site))
-    reach = K.reach  # how far up a side face a mouth edge can touch
-    wn, sig_col = w / sig, sig[:, None]
-
-    R0, p0 = _rot(rel.theta), np.array([rel.x, rel.y])
-    R0T = R0.T
-    S = _S
-
-    def vertex_o(vn: str) -> tuple[np.ndarray, np.ndarray]:
-        """A mouth edge in the object frame and its Jacobian w.r.t. the relative-pose error."""
-        q = R0T @ (K.vertex[vn] - p0)
-        J = np.empty((2, 3))
-        J[:, :2] = -R0T
-        J[:, 2] = -S @ q
-        return q, J
-
-    def corner_s(cn: str) -> tuple[np.ndarray, np.ndarray]:
-        """An object corner in the site frame and its Jacobian."""
-        c_o = K.corner[cn]
-        J = np.empty((2, 3))
-        J[:, :2] = _I2
-        J[:, 2] = R0 @ S @ c_o
-        return R0 @ c_o + p0, J
-
-    def ext(u: float, ln: float) -> float:
-        return min(u, 0.0) + max(u - ln, 0.0)
-
-    F = w[:2]
-    fnorm = float(np.hypot(F[0], F[1]))
-    hyps: list[_Hyp] = []
-    geo: list[tuple[_Hyp, np.ndarray, np.ndarray, Sequence[int]]] = []  # geometric mismatches, solved together
-
-    # state 0
-    h0 = _Hyp(ContactState.NONE, "")
-    h0.resid = float(np.sum((w / sig) ** 2))
-    h0.cost = h0.resid
-    hyps.append(h0)
-
-    # states 1, 2: a mouth edge on an object face, located on the line of action
-    verts = {vn: vertex_o(vn) for vn in ("ML", "MR")}
-    for fn in OBJECT_FACES:
-        a, dvec, n = K.oface[fn]
-        ln = K.oface_reach[fn]
-        st = ContactState.EDGE_ON_END if fn == "end" else ContactState.EDGE_ON_SIDE
-        den = _cross(dvec, F)
-        if abs(den) > 1e-9 * max(fnorm, 1e-300) and fnorm > 0:
-            t = (w[2] - _cross(a - s, F)) / den
-            # sensitivity of t to (F_x, F_y, M), for the located point's variance
-            r0 = a + dvec * t - s  # moment arm of the located point
-            g = np.array([r0[1], -r0[0], 1.0]) / den  # dt/dF, dt/dM from M = (a + t d - s) x F
-            var_t = min(float(np.sum((g * sig) ** 2)), ln ** 2)
-        else:
-            t, var_t = 0.5 * ln, ln ** 2
-        tc = min(max(t, 0.0), ln)
-        p = a + dvec * tc
-        resid = _fit_cone_arms(wn, sig_col, (p - s,), (K.oedges[fn],))
-        dd = K.douter[fn]
-        for vn in ("ML", "MR"):
-            q, J = verts[vn]
-            C = (J * sd) @ J.T + var_t * dd
-            hyp = _Hyp(st, f"{vn}@{fn}", resid=resid, point=p, contacts=((p, n.copy()),))
-            geo.append((hyp, q - p, C, ()))  # hyp.cost = resid + its Gaussian cost, below
-            hyps.append(hyp)
-
-    # state 3: an object corner on a site face
-    corners = {cn: corner_s(cn) for cn in ("BL", "BR")}
-    n_os = {fn: R0T @ K.sface[fn][2] for fn in SITE_FACES}
-    edges_site = {fn: _edge_pair(n_os[fn], rot_site) for fn in SITE_FACES}
-    e_site = np.array([edges_site[fn] for fn in SITE_FACES])  # (faces, 2 edges, 2)
-    resid3 = _fit_cones(wn, sig_col, np.repeat(np.array([K.corner[cn] - s for cn in ("BL", "BR")]),
-                                                len(SITE_FACES), axis=0)[:, None],
-                        np.concatenate([e_site, e_site])[:, None])
-    for ic, cn in enumerate(("BL", "BR")):
-        c_o = K.corner[cn]
-        c, Jc = corners[cn]
-        for jf, fn in enumerate(SITE_FACES):
-            a, dvec, n_s, ln = K.sface[fn]
-            n_o = n_os[fn]
-            resid = float(resid3[ic * len(SITE_FACES) + jf])
-            e0 = np.array([float(n_s @ (c - a)), ext(float(dvec @ (c - a)), ln)])
-            J = np.array([n_s @ Jc, dvec @ Jc])
-            hyp = _Hyp(ContactState.CORNER_ON_SITE, f"{cn}@{fn}", resid=resid, point=c_o.copy(),
-                       contacts=((c_o.copy(), n_o),))
-            geo.append((hyp, e0, (J * sd) @ J.T, (1,)))
-            hyps.append(hyp)
-
-    two: list[tuple[_Hyp, tuple, tuple]] = []  # two-point hypotheses, scanned lazily below
-
-    def two_point(st: ContactState, variant: str, e0: np.ndarray, J: np.ndarray, c1: tuple, c2: tuple,
-                  extent_rows) -> None:
-        """``c = (start, direction or None for a corner, face length, normal, predicted param, cone edges)``."""
-        hyp = _Hyp(st, variant)
-        geo.append((hyp, e0, (J * sd) @ J.T, extent_rows))  # geometric part; the wrench misfit is added below
-        pts = tuple(c[0] + (c[1] * min(max(c[4], 0.0), c[2]) if c[1] is not None else 0.0) for c in (c1, c2))
-        hyp.resid = _fit_cone_arms(wn, sig_col, (pts[0] - s, pts[1] - s), (c1[5], c2[5]))
-        hyp.contacts = ((pts[0], c1[3].copy()), (pts[1], c2[3].copy()))
-        hyps.append(hyp)
-        two.append((hyp, c1, c2))
-
-    def scan_two(hyp: _Hyp, c1: tuple, c2: tuple) -> None:
-        """Admissible positions of each contact along its face: those for which, with the
-        other contact anywhere on its own face, the wrench fits within the gate."""
-        grids, sub, ii, jj = _scan_layout(*(None if c[1] is None else min(c[2], reach) for c in (c1, c2)), scan)
-        # moment arms p - s of every grid point (elementwise: the same arithmetic as point by point)
-        arms = [(c[0] + (c[1] * g[:, None] if c[1] is not None else 0.0)) - s for c, g in zip((c1, c2), grids)]
-        arms = [np.broadcast_to(a, (len(g), 2)) for a, g in zip(arms, grids)]
-        edges = (c1[5], c2[5])
-        r = np.full((len(grids[0]), len(grids[1])), np.inf)
-        r[ii, jj] = _fit_cones_arms(wn, sig_col, arms[0][ii], arms[1][jj], edges)
-        best = float(np.min(r))
-        hyp.resid = min(hyp.resid, best)
-        lim = max(best + 1e-9, min(gate, best + 9.0))
-        adm = []
-        for k, c in enumerate((c1, c2)):
-            ok = np.where(np.min(r, axis=1 - k) <= lim)[0]
-            g = grids[k]
-            if c[1] is None:
-                adm.append((c[0].copy(), c[0].copy()))
-            else:
-                adm.append((c[0] + c[1] * g[ok.min()], c[0] + c[1] * g[ok.max()]))
-        hyp.admissible = tuple(adm)
-
-    # state 4: bridging (side face on one mouth edge, end face on the other)
-    for side, v_side, v_end in (("left", "ML", "MR"), ("right", "MR", "ML")):
-        a1, d1, n1 = K.oface[side]
-        a2, d2, n2 = K.oface["end"]
-        (q1, J1), (q2, J2) = verts[v_side], verts[v_end]
-        u1, u2 = float(d1 @ (q1 - a1)), float(d2 @ (q2 - a2))
-        e0 = np.array([float(n1 @ (a1 - q1)), float(n2 @ (a2 - q2)), ext(u1, o.length), ext(u2, o.width)])
-        J = np.array([-n1 @ J1, -n2 @ J2, d1 @ J1, d2 @ J2])
-        two_point(ContactState.BRIDGING, f"{v_side}@{side}+{v_end}@end", e0, J,
-                  (a1, d1, o.length, n1, u1, K.oedges[side]), (a2, d2, o.width, n2, u2, K.oedges["end"]), (2, 3))
-
-    # state 5: corner on a wall and a mouth edge on a side face (opposite: wedged; same: flush)
-    for wall, cn, vn, side in (("left_wall", "BL", "MR", "right"), ("right_wall", "BR", "ML", "left"),
-                               ("left_wall", "BL", "ML", "left"), ("right_wall", "BR", "MR", "right")):
-        aw, dw, nw_s, lw = K.sface[wall]
-        nw_o = n_os[wall]
-        a2, d2, n2 = K.oface[side]
-        (c, Jc), (q, Jq) = corners[cn], verts[vn]
-        u, u2 = float(dw @ (c - aw)), float(d2 @ (q - a2))
-        e0 = np.array([float(nw_s @ (c - aw)), ext(u, lw), float(n2 @ (a2 - q)), ext(u2, o.length)])
-        J = np.array([nw_s @ Jc, dw @ Jc, -n2 @ Jq, d2 @ Jq])
-        two_point(ContactState.CORNER_AND_EDGE, f"{cn}@{wall}+{vn}@{side}", e0, J,
-                  (K.corner[cn], None, 0.0, nw_o, 0.0, edges_site[wall]),
-                  (a2, d2, o.length, n2, u2, K.oedges[side]), (1, 3))
-
-
-    for (hyp, *_), gc in zip(geo, _gauss_costs([g[1:] for g in geo], tol2)):
-        hyp.cost = hyp.resid + gc if hyp.state.points < 2 else gc
-
-    # Scan two-point hypotheses where it can matter: plausible ones, or when nothing fits yet.
-    single_best = min(h.cost for h in hyps if h.state.points < 2)
-    for h in hyps:
-        h.geo = h.cost - (h.resid if h.state.points < 2 else 0.0)
-    plausible = [h for h in hyps if h.geo <= gate]
-    nothing_fits = min(h.resid for h in plausible) > gate
-    for hyp, c1, c2 in two:
-        if (nothing_fits and hyp.geo <= gate) or hyp.cost < single_best + 40.0:
-            scan_two(hyp, c1, c2)
-        hyp.cost += hyp.resid
-
-    best_fit = min(h.resid for h in plausible)
+    w, sig, ps, tol2 = _validated(wrench, noise, pose_sigma, geometry_tol)
+    fr = _frame(w, sig, ps, pose, geom)
+    acc = _hypotheses(fr, geom.obj)
+    best_fit = _score(fr, acc, tol2, gate, scan)
     if best_fit > gate:
         raise InfeasibleWrenchError(
             f"wrench (F_x, F_y, M) = ({w[0]:.4g} N, {w[1]:.4g} N, {w[2]:.4g} N m) lies outside the friction cones "
-            f"(mu = {mu:g}) of every contact state plausible at the believed pose ({pose.x:.4g} m, {pose.y:.4g} m, "
-            f"{pose.theta:.4g} rad): smallest chi-square misfit {best_fit:.3g} > gate {gate:g}; check the sensor's "
-            "sign convention (force on the object by the environment), weight compensation and the pose")
-    costs = np.array([h.cost for h in hyps])
-    post = np.exp(-0.5 * (costs - costs.min()))
-    post /= post.sum()
-    # uniform prior over the six states: weight each hypothesis by 1 / (variants of its state)
-    counts = collections.Counter(h.state for h in hyps)
-    post = post / np.array([counts[h.state] for h in hyps])
-    post /= post.sum()
-    probs = {st: 0.0 for st in ContactState}
-    for h, p in zip(hyps, post):
-        probs[h.state] += float(p)
-    best_state = max(probs, key=probs.get)
-    idx = max((i for i, h in enumerate(hyps) if h.state == best_state), key=lambda i: post[i])
-    hb = hyps[idx]
-    pw = None
-    if hb.point is not None:
-        R = _rot(pose.theta)
-        pw = np.array([pose.x, pose.y]) + R @ hb.point
-    return ContactEstimate(best_state, probs[best_state], probs, hb.variant,
-                           None if hb.point is None else hb.point.copy(), pw, hb.contacts, hb.admissible, hb.resid)
+            f"(mu = {geom.mu:g}) of every contact state plausible at the believed pose ({pose.x:.4g} m, "
+            f"{pose.y:.4g} m, {pose.theta:.4g} rad): smallest chi-square misfit {best_fit:.3g} > gate {gate:g}; "
+            "check the sensor's sign convention (force on the object by the environment), weight compensation "
+            "and the pose")
+    return _select(acc.hyps, pose)

@@ -24,7 +24,7 @@ import pytest
 from scipy.optimize import nnls
 
 import design.contact as dc
-from design.contact import cone_fit, estimator
+from design.contact import cone_fit, hypotheses
 from design.contact.montecarlo import draw_single_contact, location_error_study
 
 RESULTS: dict[str, float] = {}
@@ -66,7 +66,7 @@ def _scan_fits(geom):
     phi = math.atan(geom.mu)
     a1, d1, n1 = o.face("left")
     a2, d2, n2 = o.face("end")
-    grids, _, ii, jj = estimator._scan_layout(min(o.length, 0.234), o.width, 25)
+    grids, _, ii, jj = hypotheses._scan_layout(min(o.length, 0.234), o.width, 25)
     p1 = a1 + d1 * grids[0][ii][:, None]
     p2 = a2 + d2 * grids[1][jj][:, None]
     e1 = cone_fit._edges(n1, phi)
