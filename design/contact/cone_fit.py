@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import nnls
 
-from .geometry import _rot
+from linmodel.frames import cross2, rotation
 
 __all__: list[str] = []  # private helpers of the estimator (and its benchmark)
 
@@ -25,11 +25,12 @@ except ImportError:  # pragma: no cover
 
 
 def _edges(n: np.ndarray, half: float) -> list[np.ndarray]:
-    return [_rot(half) @ n, _rot(-half) @ n]
+    """The two edges of the friction cone of half-angle ``half`` (rad) about the unit normal ``n``."""
+    return [rotation(half) @ n, rotation(-half) @ n]
 
 
 def _edge_pair(n: np.ndarray, rots: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_edges` with the two rotations ``(_rot(half), _rot(-half))`` made once by the caller."""
+    """:func:`_edges` with the two rotations ``(rotation(half), rotation(-half))`` made once by the caller."""
     return rots[0] @ n, rots[1] @ n
 
 
@@ -56,7 +57,7 @@ def _fit_cone_arms(wn: np.ndarray, sig_col: np.ndarray, arms: Sequence[np.ndarra
         for e in (e1, e2):
             A[0, j] = e[0]
             A[1, j] = e[1]
-            A[2, j] = float(r[0] * e[1] - r[1] * e[0])
+            A[2, j] = cross2(r, e)
             j += 1
     r = _nnls_rnorm(A / sig_col, wn)
     return float(r * r)
@@ -77,7 +78,7 @@ def _fit_cones(wn: np.ndarray, sig_col: np.ndarray, arms: np.ndarray, edges: np.
             j = 2 * i + k
             A[:, 0, j] = e[:, 0]
             A[:, 1, j] = e[:, 1]
-            A[:, 2, j] = r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]
+            A[:, 2, j] = cross2(r.T, e.T)  # row by row: r[:, 0] e[:, 1] - r[:, 1] e[:, 0]
     A /= sig_col
     out = np.empty(m)
     if _nnls_core is None:  # pragma: no cover

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import OBJECT_FACES, SITE_FACES, InsertionGeometry, Pose, _rot, relative_pose
+from linmodel.frames import rotation
+
+from .geometry import OBJECT_FACES, SITE_FACES, InsertionGeometry, Pose, relative_pose
 from .wrench import Contact
 
 __all__ = ["GeometricContact", "detect_contacts", "overlaps"]
@@ -42,7 +44,7 @@ def detect_contacts(pose: Pose, geom: InsertionGeometry, tol: float = 1e-7,
     contacts (a vertex behind a face's line beyond its end)."""
     max_penetration = tol if max_penetration is None else max_penetration
     rel = relative_pose(pose, geom.site)
-    R, p = _rot(rel.theta), np.array([rel.x, rel.y])
+    R, p = rotation(rel.theta), np.array([rel.x, rel.y])
     out: list[GeometricContact] = []
     lim = max(tol, lookahead)
     for cn in ("BL", "BR"):
@@ -69,7 +71,7 @@ def overlaps(pose: Pose, geom: InsertionGeometry, tol: float = 1e-9, samples: in
     """Whether the object at ``pose`` (world) penetrates the site's material by more
     than ``tol`` (boundary points of the object sampled; mouth edges inside the object)."""
     rel = relative_pose(pose, geom.site)
-    R, p = _rot(rel.theta), np.array([rel.x, rel.y])
+    R, p = rotation(rel.theta), np.array([rel.x, rel.y])
     o, s = geom.obj, geom.site
     h, L = 0.5 * o.width, o.length
     u = np.linspace(0.0, 1.0, samples)

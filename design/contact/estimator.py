@@ -23,8 +23,10 @@ from typing import Sequence
 
 import numpy as np
 
+from linmodel.frames import rotation
+
 from .errors import ContactError, InfeasibleWrenchError
-from .geometry import InsertionGeometry, Pose, _rot
+from .geometry import InsertionGeometry, Pose
 from .hypotheses import _frame, _Hyp, _hypotheses, _Hypotheses, _Frame, _scan_two
 from .states import ContactState
 from .wrench import NoiseModel
@@ -136,7 +138,7 @@ def _select(hyps: list[_Hyp], pose: Pose) -> ContactEstimate:
     hb = hyps[idx]
     pw = None
     if hb.point is not None:
-        R = _rot(pose.theta)
+        R = rotation(pose.theta)
         pw = np.array([pose.x, pose.y]) + R @ hb.point
     return ContactEstimate(best_state, probs[best_state], probs, hb.variant,
                            None if hb.point is None else hb.point.copy(), pw, hb.contacts, hb.admissible, hb.resid)

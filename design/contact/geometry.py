@@ -31,6 +31,8 @@ from typing import Sequence
 
 import numpy as np
 
+from linmodel.frames import rotation
+
 from .errors import _check
 
 __all__ = ["ObjectGeometry", "SiteGeometry", "InsertionGeometry", "Pose", "SITE_FACES", "OBJECT_FACES",
@@ -165,23 +167,14 @@ class Pose:
         return Pose(self.x + float(d[0]), self.y + float(d[1]), self.theta + float(d[2]))
 
 
-def _rot(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s], [s, c]])
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> float:
-    return float(a[0] * b[1] - a[1] * b[0])
-
-
 def relative_pose(pose: Pose, site: SiteGeometry) -> Pose:
     """The object's pose in the site frame."""
-    p = _rot(-site.slant) @ (np.array([pose.x, pose.y]) - np.array([site.x, site.y]))
+    p = rotation(-site.slant) @ (np.array([pose.x, pose.y]) - np.array([site.x, site.y]))
     return Pose(float(p[0]), float(p[1]), pose.theta - site.slant)
 
 
 def world_pose(rel: Pose, site: SiteGeometry) -> Pose:
     """Inverse of :func:`relative_pose`."""
-    p = _rot(site.slant) @ np.array([rel.x, rel.y]) + np.array([site.x, site.y])
+    p = rotation(site.slant) @ np.array([rel.x, rel.y]) + np.array([site.x, site.y])
     return Pose(float(p[0]), float(p[1]), rel.theta + site.slant)
 

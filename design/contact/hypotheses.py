@@ -20,13 +20,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from linmodel.frames import cross2, rotation
+
 from .cone_fit import _edge_pair, _fit_cone_arms, _fit_cones, _fit_cones_arms
-from .geometry import OBJECT_FACES, SITE_FACES, InsertionGeometry, ObjectGeometry, Pose, _cross, _rot, relative_pose
+from .geometry import OBJECT_FACES, SITE_FACES, InsertionGeometry, ObjectGeometry, Pose, relative_pose
 from .states import ContactState
 
 __all__: list[str] = []  # the estimator's internals
 
-_S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d rot(a) / da = rot(a) @ _S
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d rotation(a) / da = rotation(a) @ _S
 _I2 = np.eye(2)
 
 
@@ -69,7 +71,7 @@ def _constants(geom: InsertionGeometry) -> _Constants:
     phi = math.atan(geom.mu)
     reach = min(o.length, 1.5 * (site.depth + site.width))
     oface = {fn: o.face(fn) for fn in OBJECT_FACES}
-    rots = (_rot(phi), _rot(-phi))
+    rots = (rotation(phi), rotation(-phi))
     for v in oface.values():
         for a in v:
             a.setflags(write=False)
@@ -166,8 +168,8 @@ def _frame(w: np.ndarray, sig: np.ndarray, ps: np.ndarray, pose: Pose, geom: Ins
     K = _constants(geom)
     rel = relative_pose(pose, geom.site)
     phi_site = min(K.phi + 2 * ps[2], 0.5 * math.pi - 1e-6)
-    rot_site = (_rot(phi_site), _rot(-phi_site))
-    R0, p0 = _rot(rel.theta), np.array([rel.x, rel.y])
+    rot_site = (rotation(phi_site), rotation(-phi_site))
+    R0, p0 = rotation(rel.theta), np.array([rel.x, rel.y])
     R0T = R0.T
     verts = {vn: _vertex_o(K.vertex[vn], R0T, p0) for vn in ("ML", "MR")}
     corners = {cn: _corner_s(K.corner[cn], R0, p0) for cn in ("BL", "BR")}
@@ -194,9 +196,9 @@ def _edge_hypotheses(fr: _Frame, acc: _Hypotheses) -> None:
         a, dvec, n = K.oface[fn]
         ln = K.oface_reach[fn]
         st = ContactState.EDGE_ON_END if fn == "end" else ContactState.EDGE_ON_SIDE
-        den = _cross(dvec, F)
+        den = cross2(dvec, F)
         if abs(den) > 1e-9 * max(fnorm, 1e-300) and fnorm > 0:
-            t = (w[2] - _cross(a - s, F)) / den
+            t = (w[2] - cross2(a - s, F)) / den
             # sensitivity of t to (F_x, F_y, M), for the located point's variance
             r0 = a + dvec * t - s  # moment arm of the located point
             g = np.array([r0[1], -r0[0], 1.0]) / den  # dt/dF, dt/dM from M = (a + t d - s) x F

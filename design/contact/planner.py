@@ -49,10 +49,12 @@ from typing import Sequence
 
 import numpy as np
 
+from linmodel.frames import cross2, rotation
+
 from .detection import detect_contacts
 from .errors import ContactError, InfeasibleWrenchError
 from .estimator import ContactEstimate, estimate_contact
-from .geometry import SITE_FACES, InsertionGeometry, Pose, _cross, _rot, relative_pose, world_pose
+from .geometry import SITE_FACES, InsertionGeometry, Pose, relative_pose, world_pose
 from .states import ContactState, classify_contacts
 from .wrench import Contact, NoiseModel, forward_wrench
 
@@ -109,11 +111,11 @@ class PlanStep:
 
 
 def _rows_world(est: ContactEstimate, theta: float) -> np.ndarray:
-    R = _rot(theta)
+    R = rotation(theta)
     rows = []
     for p, n in est.contacts:
         nw, rw = R @ np.asarray(n), R @ np.asarray(p)
-        rows.append([nw[0], nw[1], _cross(rw, nw)])
+        rows.append([nw[0], nw[1], cross2(rw, nw)])
     return np.array(rows).reshape(-1, 3)
 
 
@@ -192,7 +194,7 @@ def update_correction(est: ContactEstimate, pose_est: Pose, correction: np.ndarr
         return correction
     site = geom.site
     rel = relative_pose(pose_est, site)
-    R, p = _rot(rel.theta), np.array([rel.x, rel.y])
+    R, p = rotation(rel.theta), np.array([rel.x, rel.y])
     shift = np.zeros(2)  # site-frame shift of the believed object position
     if est.state in (ContactState.EDGE_ON_END, ContactState.EDGE_ON_SIDE) and est.point is not None:
         vn = est.variant.split("@")[0]
@@ -210,7 +212,7 @@ def update_correction(est: ContactEstimate, pose_est: Pose, correction: np.ndarr
                 lack = 0.5 * site.width + corner_search - side * float(c[0])
                 if lack > 0:
                     shift = shift + np.array([side * lack, 0.0])
-    shift_w = _rot(site.slant) @ shift * params.update_gain
+    shift_w = rotation(site.slant) @ shift * params.update_gain
     return np.asarray(correction, dtype=float) + np.array([shift_w[0], shift_w[1], 0.0])
 
 
@@ -245,7 +247,7 @@ def planner_step(est: ContactEstimate | None, pose_raw: Pose, correction: np.nda
     believed = pose_raw.moved(corr)
     rel = relative_pose(believed, geom.site)
     g_site = goal_increment(rel, geom, params)
-    gw = _rot(geom.site.slant) @ g_site[:2]
+    gw = rotation(geom.site.slant) @ g_site[:2]
     goal = np.array([gw[0], gw[1], g_site[2]])
     rows = _rows_world(est, believed.theta) if contact else np.zeros((0, 3))
     delta = least_resistance_direction(goal, rows, params.relief, params.length)
@@ -255,12 +257,12 @@ def planner_step(est: ContactEstimate | None, pose_raw: Pose, correction: np.nda
 
 # -- the quasi-static world -------------------------------------------------------
 def _contact_rows(pairs, theta: float):
-    R = _rot(theta)
+    R = rotation(theta)
     out = []
     for c in pairs:
         n, r = R @ c.normal, R @ c.point
         t = np.array([-n[1], n[0]])
-        out.append((np.array([n[0], n[1], _cross(r, n)]), np.array([t[0], t[1], _cross(r, t)]), c))
+        out.append((np.array([n[0], n[1], cross2(r, n)]), np.array([t[0], t[1], cross2(r, t)]), c))
     return out
 
 
@@ -399,7 +401,7 @@ def simulate_insertion(geom: InsertionGeometry, offset: float, tilt: float, *,
         if planner == "blind":
             rel = relative_pose(raw, geom.site)
             g = goal_increment(rel, geom, params)
-            gw = _rot(geom.site.slant) @ g[:2]
+            gw = rotation(geom.site.slant) @ g[:2]
             cmd = cmd.moved([gw[0], gw[1], g[2]])
         else:
             w_meas = wrench + rng.normal(0.0, 1.0, 3) * sig

@@ -43,9 +43,11 @@ from typing import Sequence
 
 import numpy as np
 
+from linmodel.frames import rotation, unit
+
 from .detection import GeometricContact, detect_contacts, overlaps
 from .errors import ContactGeometryError
-from .geometry import InsertionGeometry, Pose, _rot, world_pose
+from .geometry import InsertionGeometry, Pose, world_pose
 
 __all__ = ["ContactState", "STATE_LABELS", "state_normals_world", "classify_contacts", "configure_state"]
 
@@ -85,23 +87,21 @@ def state_normals_world(state: ContactState, theta: float, alpha: float,
     ``alpha``.  ``variant`` picks the side (``"left"``: the contact face or wall on
     the object's/site's left; default ``"left"``) and, for state 3, the site face.
     E.g. state 2: ``(cos th, sin th)``, so ``f_y/f_x = tan th`` (Eq. 22)."""
-    side = (cos_t := math.cos(theta), math.sin(theta))
-    end = (-math.sin(theta), cos_t)
-    wall = (math.cos(alpha), math.sin(alpha))
-    top = (-math.sin(alpha), math.cos(alpha))
+    side, wall = unit(theta), unit(alpha)  # (cos th, sin th), (cos a, sin a)
+    end = np.array([-side[1], side[0]])  # (-sin th, cos th)
+    top = np.array([-wall[1], wall[0]])  # (-sin a, cos a)
     sgn = -1.0 if variant.startswith("right") else 1.0
-    v = lambda a, k=1.0: np.array(a) * k  # noqa: E731
     if state == ContactState.EDGE_ON_END:
-        return [v(end)]
+        return [end]
     if state == ContactState.EDGE_ON_SIDE:
-        return [v(side, sgn)]
+        return [side * sgn]
     if state == ContactState.CORNER_ON_SITE:
-        return [v(top)] if "wall" not in variant else [v(wall, sgn)]
+        return [top] if "wall" not in variant else [wall * sgn]
     if state == ContactState.BRIDGING:
-        return [v(side, sgn), v(end)]
+        return [side * sgn, end]
     if state == ContactState.CORNER_AND_EDGE:
         same = "same" in variant
-        return [v(wall, sgn), v(side, sgn if same else -sgn)]
+        return [wall * sgn, side * (sgn if same else -sgn)]
     return []
 
 
@@ -145,7 +145,7 @@ def configure_state(state: ContactState, geom: InsertionGeometry, *, variant: st
     """
     o, s = geom.obj, geom.site
     w, W, h = o.width, s.width, 0.5 * o.width
-    R = _rot(tilt)
+    R = rotation(tilt)
 
     def place(point_o: np.ndarray, target_s: np.ndarray) -> Pose:
         p = target_s - R @ point_o
@@ -186,7 +186,7 @@ def configure_state(state: ContactState, geom: InsertionGeometry, *, variant: st
         sg = 1.0 if wall == "left" else -1.0
         if same:
             tilt = 0.0
-            R = _rot(0.0)
+            R = rotation(0.0)
             depth = param * min(o.length, s.depth)
             pose = place(o.corner(cn), np.array([-sg * 0.5 * W, -depth]))
         else:

@@ -25,8 +25,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from linmodel.frames import cross2, rotation
+
 from .errors import ContactError, _check
-from .geometry import ObjectGeometry, Pose, _cross, _rot
+from .geometry import ObjectGeometry, Pose
 
 __all__ = ["Contact", "WrenchReading", "NoiseModel", "forward_wrench", "equilibrium_residual",
            "wrench_to_object", "combine_wrenches"]
@@ -64,7 +66,7 @@ def forward_wrench(contacts: Iterable[Contact], obj: ObjectGeometry) -> np.ndarr
     for c in contacts:
         f = c.force
         w[:2] += f
-        w[2] += _cross(np.asarray(c.point) - s, f)
+        w[2] += cross2(np.asarray(c.point) - s, f)
     return w
 
 
@@ -89,7 +91,7 @@ class WrenchReading:
 
 def wrench_to_object(force_world: Sequence[float], moment: float, theta: float) -> np.ndarray:
     """A world-axis reading (force, moment about the sensor point) in object axes."""
-    f = _rot(-theta) @ np.asarray(force_world, dtype=float)
+    f = rotation(-theta) @ np.asarray(force_world, dtype=float)
     return np.array([f[0], f[1], float(moment)])
 
 
@@ -102,14 +104,14 @@ def combine_wrenches(readings: Sequence[WrenchReading], pose: Pose, obj: ObjectG
     ``pose`` (world) places the sensor point and turns the axes."""
     if not readings:
         raise ContactError("combine_wrenches needs at least one reading")
-    R = _rot(pose.theta)
+    R = rotation(pose.theta)
     s_w = np.array([pose.x, pose.y]) + R @ obj.sensor
     F = np.zeros(2)
     M = 0.0
     for r in readings:
         f = np.asarray(r.force, dtype=float)
         F += f
-        M += float(r.moment) + _cross(np.asarray(r.point, dtype=float) - s_w, f)
+        M += float(r.moment) + cross2(np.asarray(r.point, dtype=float) - s_w, f)
     if weight:
         if weight < 0:
             raise ContactError(f"combine_wrenches: weight must be >= 0 (got {weight!r})")
@@ -118,7 +120,7 @@ def combine_wrenches(readings: Sequence[WrenchReading], pose: Pose, obj: ObjectG
         g_pt = np.array([pose.x, pose.y]) + R @ np.array([0.0, h])
         fw = np.array([0.0, -weight])
         F -= fw
-        M -= _cross(g_pt - s_w, fw)
+        M -= cross2(g_pt - s_w, fw)
     return wrench_to_object(F, M, pose.theta)
 
 
