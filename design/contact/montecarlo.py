@@ -26,10 +26,10 @@ import numpy as np
 
 from .detection import detect_contacts
 from .errors import ContactError
-from .estimator import estimate_contact
-from .geometry import InsertionGeometry
+from .estimator import ContactEstimate, estimate_contact
+from .geometry import InsertionGeometry, Pose
 from .states import ContactState, configure_state
-from .wrench import NoiseModel, forward_wrench
+from .wrench import Contact, NoiseModel, forward_wrench
 
 __all__ = ["LocationStudy", "location_error_study", "location_error", "draw_single_contact", "DEFAULT_NOISE_LEVELS"]
 
@@ -61,7 +61,8 @@ class LocationStudy:
 
 
 def draw_single_contact(geom: InsertionGeometry, rng: np.random.Generator,
-                        force_range: tuple[float, float] = (5.0, 20.0)):
+                        force_range: tuple[float, float] = (5.0, 20.0)
+                        ) -> tuple[ContactState, Pose, Contact, np.ndarray]:
     """One random single-point contact: ``(state, pose, contact, wrench)``."""
     states = list(_VARIANTS)
     for _ in range(100):
@@ -79,7 +80,7 @@ def draw_single_contact(geom: InsertionGeometry, rng: np.random.Generator,
     raise ContactError("could not draw a realisable single contact in this geometry")  # pragma: no cover
 
 
-def location_error(est, true_point: np.ndarray) -> float:
+def location_error(est: ContactEstimate, true_point: np.ndarray) -> float:
     """Distance (m, object frame) from ``true_point`` to the estimate's location: its
     point (single-point states), else the nearest point of its admissible segments
     (two-point states), else (no contact) the distance to the sensor-frame origin's

@@ -2,7 +2,7 @@
 "Cooperative Task Execution": contact-state estimation lets the controller "feel"
 its way to the target; motions are planned in the direction of least resistance).
 
-Conventions are those of :mod:`design.contact`: planar, world y up, the object
+Conventions are those of :mod:`design.contact.geometry`: planar, world y up, the object
 pose is its end-face centre and axis angle from vertical; increments
 ``(dx, dy, dtheta)`` are of that pose, in the world, rotation about the end-face
 centre.
@@ -271,7 +271,7 @@ def quasi_static_step(pose: Pose, command: Pose, geom: InsertionGeometry,
     """The object's equilibrium pose when the compliance's rest pose moves to
     ``command`` (world), with rigid Coulomb contact; returns ``(pose, contacts,
     wrench)``, the wrench in object axes about the sensor point (what the wrist
-    sensor reads, :mod:`design.contact`)."""
+    sensor reads, :mod:`design.contact.wrench`)."""
     K = np.diag([stiffness[0], stiffness[0], stiffness[1]])
     X = pose.array
     d0 = command.array - X

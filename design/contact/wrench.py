@@ -124,7 +124,7 @@ def combine_wrenches(readings: Sequence[WrenchReading], pose: Pose, obj: ObjectG
     return wrench_to_object(F, M, pose.theta)
 
 
-# -- the estimator ------------------------------------------------------------
+# -- sensor noise ---------------------------------------------------------------
 @dataclass(frozen=True)
 class NoiseModel:
     """Sensor noise: force standard deviation ``force_sigma`` (N, each axis) and the
