@@ -34,7 +34,6 @@ class GeometricContact:
         return Contact(self.point, self.normal, fn, ft, self.object_feature, self.site_feature)
 
 
-
 def detect_contacts(pose: Pose, geom: InsertionGeometry, tol: float = 1e-7,
                     lookahead: float = 0.0, max_penetration: float | None = None) -> list[GeometricContact]:
     """Touching (``|gap| <= tol``) or nearly touching (``gap <= lookahead``) pairs at

@@ -27,7 +27,7 @@ from linmodel.frames import rotation
 
 from .errors import ContactError, InfeasibleWrenchError
 from .geometry import InsertionGeometry, Pose
-from .hypotheses import _frame, _Hyp, _hypotheses, _Hypotheses, _Frame, _scan_two
+from .hypotheses import _Frame, _Hyp, _Hypotheses, _frame, _hypotheses, _scan_two
 from .states import ContactState
 from .wrench import NoiseModel
 
@@ -82,7 +82,6 @@ def _gauss_costs(items: Sequence[tuple[np.ndarray, np.ndarray, Sequence[int]]], 
         for (idx, e, _), x in zip(grp, X):
             out[idx] = float(e @ x)
     return out
-
 
 
 def _validated(wrench: Sequence[float], noise: NoiseModel | None, pose_sigma: Sequence[float],

@@ -105,7 +105,6 @@ def state_normals_world(state: ContactState, theta: float, alpha: float,
     return []
 
 
-
 def classify_contacts(pairs: Sequence[GeometricContact]) -> tuple[ContactState | None, str]:
     """The state (and variant name) of a set of touching pairs; ``None`` for
     combinations outside the six states (a face flat on a face, three or more

@@ -56,7 +56,6 @@ class Contact:
         return self.normal_force * np.asarray(self.normal) + self.friction_force * self.tangent
 
 
-
 def forward_wrench(contacts: Iterable[Contact], obj: ObjectGeometry) -> np.ndarray:
     """Wrench ``(F_x, F_y, M)`` of the contact forces on the object, object-frame axes,
     moment about the sensor point (the forward model of Eqs. 21-25: ``F = sum f``,
@@ -76,7 +75,6 @@ def equilibrium_residual(applied: np.ndarray, contacts: Iterable[Contact], obj: 
     sensor wrench (the gripper's wrench *on* the object, about the sensor point,
     object axes; minus our measured wrench).  Zero at static equilibrium."""
     return np.asarray(applied, dtype=float) + forward_wrench(contacts, obj)
-
 
 
 @dataclass(frozen=True)
