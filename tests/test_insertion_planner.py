@@ -1,4 +1,4 @@
-"""Least-resistance planner and quasi-static insertion (design.insertion_planner)."""
+"""Least-resistance planner and quasi-static insertion (design.contact.planner)."""
 
 from __future__ import annotations
 
