@@ -2,5 +2,6 @@
 
 from .closed_loop import (Blocks, ClosedLoop, default_blocks, closed_loop, closed_loops, from_derivative_inputs, joint_loop, MOTION_INPUTS)
 from .frequency import (TABLE2_HZ, BodeData, bode_data, bode_json, continuous_joint_margins, frequency_gain)
+from .suppression import (SuppressionStudy, suppression_study)
 
-__all__ = ['Blocks', 'ClosedLoop', 'default_blocks', 'closed_loop', 'closed_loops', 'from_derivative_inputs', 'joint_loop', 'MOTION_INPUTS', 'TABLE2_HZ', 'BodeData', 'bode_data', 'bode_json', 'continuous_joint_margins', 'frequency_gain']
+__all__ = ['Blocks', 'ClosedLoop', 'default_blocks', 'closed_loop', 'closed_loops', 'from_derivative_inputs', 'joint_loop', 'MOTION_INPUTS', 'TABLE2_HZ', 'BodeData', 'bode_data', 'bode_json', 'continuous_joint_margins', 'frequency_gain', 'SuppressionStudy', 'suppression_study']

@@ -2,5 +2,6 @@
 
 from .simulator import (BaseMotion, SimulationOptions, SimulationResult, Simulator, simulator, simulate, steady_amplitude, step_halving_error, jit_available)
 from .table2 import (Table2Scenario, Amplitude, Table2Row, Table2Result, load_table2_scenario, table2_scenario_from_dict, scenario_robot, run_table2, run_case)
+from .sensitivity import (DdcSensitivity, ddc_sensitivity, HighFrequencyLimits, high_frequency_limits, sensor_phase_lag_deg)
 
-__all__ = ['BaseMotion', 'SimulationOptions', 'SimulationResult', 'Simulator', 'simulator', 'simulate', 'steady_amplitude', 'step_halving_error', 'jit_available', 'Table2Scenario', 'Amplitude', 'Table2Row', 'Table2Result', 'load_table2_scenario', 'table2_scenario_from_dict', 'scenario_robot', 'run_table2', 'run_case']
+__all__ = ['BaseMotion', 'SimulationOptions', 'SimulationResult', 'Simulator', 'simulator', 'simulate', 'steady_amplitude', 'step_halving_error', 'jit_available', 'Table2Scenario', 'Amplitude', 'Table2Row', 'Table2Result', 'load_table2_scenario', 'table2_scenario_from_dict', 'scenario_robot', 'run_table2', 'run_case', 'DdcSensitivity', 'ddc_sensitivity', 'HighFrequencyLimits', 'high_frequency_limits', 'sensor_phase_lag_deg']
