@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import linmodel
 from design.loops.frequency import TABLE2_HZ, bode_data, bode_json
 from reports.cli import main
-from reports.figures_bode import bode_figure
+from reports.figures.bode import bode_figure
 
 
 @pytest.fixture(scope="module")
@@ -83,12 +83,11 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, msg):
 
 
 def test_report_section_builds_and_states_the_numbers():
-    from reports.report import ReportContext
     from reports.sections import linear
 
-    ctx = ReportContext(linmodel.paper_robot())
-    html = linear.build(ctx)
+    result = linear.compute(linmodel.paper_robot())
+    html = linear.render(result)
     assert "data:image/png;base64" in html and "45.0, -45.0, -45.0" in html
-    data = ctx.cache["bode_default"]
+    data = result.bode
     k = data.marked[data.requested_hz.index(1.0)]
     assert f"{data.suppression('y_err_vehicle', 'theta_v')[k]:.4g}" in html

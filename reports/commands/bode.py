@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import sys
@@ -40,14 +39,10 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_arg(args.robot)
     data = bode_data(robot, freqs)
     if args.out is not None:
-        from ..figures_bode import bode_figure
+        from ..figures import figure_bytes
+        from ..figures.bode import bode_figure
         from ..output import write_bytes
-        import matplotlib.pyplot as plt
-        fig = bode_figure(data)
-        buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=120, bbox_inches="tight")
-        plt.close(fig)
-        write_bytes(args.out, buf.getvalue())
+        write_bytes(args.out, figure_bytes(bode_figure(data), fmt, dpi=120))
     if args.json:
         json.dump(bode_json(data), sys.stdout, indent=1)
         sys.stdout.write("\n")
