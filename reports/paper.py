@@ -29,3 +29,30 @@ TABLE2_OSCILLATION = {"roll_deg": 11.0, "pitch_deg": 2.0, "periods_s": [17.0, 10
 INSERTION = {"base_distance_m": 2.5, "segment_mass_kg": 2.0, "segment_inertia_kgm2": 0.21,
              "stage_slant_deg": 6.0, "insertion_angle_deg": 84.0, "target_height_m": 1.0,
              "load_per_robot_n": 10.0}
+
+
+def table2_reduction(frequency_hz: float, axis: str) -> float | None:
+    """Table 2's amplitude ratio without / with DDC at ``frequency_hz`` on ``axis`` ("x" or "y"),
+    None where the paper gives no number with DDC or no such row."""
+    ref = next((r for r in TABLE2 if abs(r["frequency_hz"] - frequency_hz) < 1e-9), None)
+    if ref is None or not ref["with_ddc"][f"{axis}_mm"]:
+        return None
+    return ref["without_ddc"][f"{axis}_mm"] / ref["with_ddc"][f"{axis}_mm"]
+
+
+def table2_reduction_range(frequencies_hz=(0.5, 1.0)) -> tuple[float, float]:
+    """Smallest and largest of Table 2's reductions at ``frequencies_hz`` on both axes (about 26-30x)."""
+    v = [table2_reduction(f, a) for f in frequencies_hz for a in ("x", "y")]
+    v = [x for x in v if x is not None]
+    return min(v), max(v)
+
+
+def table2_row(frequency_hz: float) -> dict | None:
+    """Table 2's row at ``frequency_hz`` (None: the paper has none there)."""
+    return next((r for r in TABLE2 if abs(r["frequency_hz"] - frequency_hz) < 1e-9), None)
+
+
+def table2_amplitude_mm(frequency_hz: float, key: str, axis: str) -> float | None:
+    """Table 2's amplitude [mm] (``key`` "without_ddc" or "with_ddc", ``axis`` "x" or "y"); None if not a number."""
+    ref = table2_row(frequency_hz)
+    return None if ref is None else ref[key][f"{axis}_mm"]

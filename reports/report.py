@@ -1,132 +1,116 @@
 """The HTML design report: one self-contained page built from ``reports.sections``.
 
-Each section module computes what it shows in this run, from the robot it is
-given; figures are embedded as PNG data URIs so the page stands alone.
+Each section computes a typed result from the robot (``compute``) and renders it from its
+template (``render``); the summary is computed last from the other sections' results and shown
+first. Figures are embedded as PNG data URIs so the page stands alone.
 """
 
 from __future__ import annotations
 
-import base64
 import datetime as _dt
-import functools
-import html
-import importlib
-import io
-import pkgutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from types import ModuleType
+from typing import Any, Callable
 
-import numpy as np
+from markupsafe import Markup
 
 import linmodel
 
-from . import sections
 from .output import atomic_dir
+from .sections import certify as certify_section
+from .sections import contact as contact_section
+from .sections import cooperative as cooperative_section
+from .sections import dynamics as dynamics_section
+from .sections import linear as linear_section
+from .sections import robot as robot_section
+from .sections import summary as summary_section
+from .sections import table2 as table2_section
+from .sections import zmp as zmp_section
+from .templating import render
 
-__all__ = ["ReportContext", "write_report", "render_report", "section_modules"]
-
-
-class ReportContext:
-    """What a section gets: the robot, its derived dynamics (built once), and HTML helpers."""
-
-    def __init__(self, robot: linmodel.Robot, robot_source: str = ""):
-        self.robot = robot
-        self.robot_source = robot_source
-        self.cache: dict[str, Any] = {}   # results shared between sections of one run
-
-    @functools.cached_property
-    def dynamics(self) -> linmodel.Dynamics:
-        return linmodel.derive(self.robot)
-
-    # -- HTML helpers --------------------------------------------------------
-    @staticmethod
-    def esc(text: Any) -> str:
-        return html.escape(str(text))
-
-    @staticmethod
-    def figure(fig: Any, alt: str = "") -> str:
-        """Embed a matplotlib figure as a PNG data URI (and close it)."""
-        import matplotlib.pyplot as plt
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        data = base64.b64encode(buf.getvalue()).decode("ascii")
-        return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></figure>'
-
-    @staticmethod
-    def table(header: Sequence[str], rows: Iterable[Sequence[Any]], caption: str = "") -> str:
-        head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
-        body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in r) + "</tr>" for r in rows)
-        cap = f"<caption>{html.escape(caption)}</caption>" if caption else ""
-        return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-    @staticmethod
-    def matrix(M: np.ndarray, labels: Sequence[str] | None = None, fmt: str = "{:.4g}",
-               col_labels: Sequence[str] | None = None) -> str:
-        M = np.atleast_2d(np.asarray(M, dtype=float))
-        cols = col_labels or labels or [str(j) for j in range(M.shape[1])]
-        head = "<th></th>" + "".join(f"<th>{html.escape(c)}</th>" for c in cols)
-        rows = []
-        for i, row in enumerate(M):
-            name = labels[i] if labels else str(i)
-            rows.append(f"<tr><th>{html.escape(name)}</th>" + "".join(
-                f"<td>{fmt.format(v)}</td>" for v in row) + "</tr>")
-        return f'<table class="matrix"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
+__all__ = ["ReportResults", "compute_report", "render_report", "write_report", "section_modules"]
 
 
-def _cell(c: Any) -> str:
-    if isinstance(c, float):
-        return f"{c:.4g}"
-    return "" if c is None else str(c)
+@dataclass(frozen=True)
+class ReportResults:
+    """Every section's result for one robot, and the seconds each took to compute."""
+
+    robot: linmodel.Robot
+    source: str
+    summary: summary_section.SummarySection
+    parameters: robot_section.RobotSection
+    dynamics: dynamics_section.DynamicsSection
+    linear: linear_section.LinearSection
+    table2: table2_section.Table2Section
+    certify: certify_section.CertifySection
+    zmp: zmp_section.ZmpSection
+    contact: contact_section.ContactSection
+    cooperative: cooperative_section.CooperativeSection
+    seconds: dict[str, float]           # by section module name
+
+    def by_section(self) -> list[tuple[ModuleType, Any]]:
+        """``(section module, its result)`` in the page's order."""
+        pairs = [(summary_section, self.summary), (robot_section, self.parameters),
+                 (dynamics_section, self.dynamics), (linear_section, self.linear), (table2_section, self.table2),
+                 (certify_section, self.certify), (zmp_section, self.zmp), (contact_section, self.contact),
+                 (cooperative_section, self.cooperative)]
+        return sorted(pairs, key=lambda p: p[0].ORDER)
 
 
-def section_modules() -> list[Any]:
-    mods = [importlib.import_module(f"{sections.__name__}.{m.name}")
-            for m in pkgutil.iter_modules(sections.__path__)]
+def section_modules() -> list[ModuleType]:
+    """The section modules in the page's order (``ORDER``)."""
+    mods = [summary_section, robot_section, dynamics_section, linear_section, table2_section,
+            certify_section, zmp_section, contact_section, cooperative_section]
     return sorted(mods, key=lambda m: m.ORDER)
 
 
-_CSS = """
-body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
-h1{border-bottom:2px solid #345}h2{border-bottom:1px solid #ccc;margin-top:2em}
-table{border-collapse:collapse;margin:1em 0;font-size:0.92em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}
-th{background:#f2f4f7}caption{caption-side:top;text-align:left;font-weight:600;padding-bottom:4px}
-table.matrix td{font-family:monospace}figure{margin:1em 0}img{max-width:100%}
-.how{color:#555;font-size:0.92em;border-left:3px solid #9ab;padding-left:0.8em}
-.pass{color:#176317;font-weight:600}.fail{color:#a11;font-weight:600}nav li{margin:2px 0}
-"""
+class _Timer:
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
 
-
-def render_report(robot: linmodel.Robot, robot_source: str = "") -> str:
-    """The report's HTML (every section computed now, from ``robot``)."""
-    ctx = ReportContext(robot, robot_source)
-    mods = section_modules()
-    bodies: dict[str, tuple[str, float]] = {}
-    # A section with BUILD_LAST (the summary) is built after the others, from their results.
-    for mod in sorted(mods, key=lambda m: (getattr(m, "BUILD_LAST", False), m.ORDER)):
+    def run(self, module: ModuleType, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         t0 = time.perf_counter()
-        body = mod.build(ctx)
-        bodies[mod.__name__] = (body, time.perf_counter() - t0)
-    parts, toc = [], []
-    for i, mod in enumerate(mods, start=1):
-        body, dt = bodies[mod.__name__]
-        anchor = f"s{i}"
-        toc.append(f'<li><a href="#{anchor}">{html.escape(mod.TITLE)}</a></li>')
-        parts.append(f'<section id="{anchor}"><h2>{i}. {html.escape(mod.TITLE)}</h2>{body}'
-                     f'<p class="how">Section computed in {dt:.2f} s by this run.</p></section>')
+        out = fn(*args, **kwargs)
+        self.seconds[module.__name__] = self.seconds.get(module.__name__, 0.0) + time.perf_counter() - t0
+        return out
+
+
+def compute_report(robot: linmodel.Robot, robot_source: str = "") -> ReportResults:
+    """Every section's result, computed now from ``robot`` (the dynamics derived once)."""
+    tm = _Timer()
+    params = tm.run(robot_section, robot_section.compute, robot, robot_source)
+    dyn = tm.run(dynamics_section, linmodel.derive, robot)
+    dynamics = tm.run(dynamics_section, dynamics_section.compute, robot, dyn)
+    linear = tm.run(linear_section, linear_section.compute, robot)
+    table2 = tm.run(table2_section, table2_section.compute, robot)
+    certify = tm.run(certify_section, certify_section.compute, robot)
+    zmp = tm.run(zmp_section, zmp_section.compute, robot, dyn)
+    contact = tm.run(contact_section, contact_section.compute, robot)
+    coop = tm.run(cooperative_section, cooperative_section.compute, robot)
+    summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
+                     zmp=zmp, contact=contact, cooperative=coop)
+    return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,
+                         coop, tm.seconds)
+
+
+def render_report(robot: linmodel.Robot, robot_source: str = "", results: ReportResults | None = None) -> str:
+    """The report's HTML (every section computed now from ``robot``, unless ``results`` are given)."""
+    results = results or compute_report(robot, robot_source)
+    sections = []
+    for mod, result in results.by_section():
+        t0 = time.perf_counter()
+        body = Markup(mod.render(result))   # rendered (escaped) by the section's own template
+        sections.append({"title": mod.TITLE, "body": body,
+                         "seconds": results.seconds.get(mod.__name__, 0.0) + time.perf_counter() - t0})
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>ddc report: {html.escape(robot.name)}</title>"
-            f"<style>{_CSS}</style></head><body><h1>Design report: {html.escape(robot.name)}</h1>"
-            f"<p>mobile-ddc {linmodel.__version__}; robot: {html.escape(robot_source or robot.name)}; "
-            f"generated {stamp}. Every number and figure below was computed by this run.</p>"
-            f"<nav><ol>{''.join(toc)}</ol></nav>{''.join(parts)}</body></html>")
+    return render("base.html.j2", robot_name=robot.name, version=linmodel.__version__,
+                  source=robot_source or robot.name, stamp=stamp, sections=sections)
 
 
 def write_report(robot: linmodel.Robot, out_dir: str | Path, robot_source: str = "") -> Path:
     """Write ``out_dir/index.html`` atomically; returns its path."""
-    import matplotlib
-    matplotlib.use("Agg")
     page = render_report(robot, robot_source)
     out_dir = Path(out_dir)
     with atomic_dir(out_dir) as tmp:

@@ -90,14 +90,10 @@ def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch):
     out.mkdir()
     (out / "index.html").write_text("previous")
 
-    class Boom:
-        ORDER, TITLE = 99, "boom"
+    def boom(*args, **kwargs):
+        raise RuntimeError("section failed")
 
-        @staticmethod
-        def build(ctx):
-            raise RuntimeError("section failed")
-
-    monkeypatch.setattr(report, "section_modules", lambda: [Boom])
+    monkeypatch.setattr(report.robot_section, "compute", boom)
     with pytest.raises(RuntimeError):
         main(["report", "--out", str(out)])
     assert (out / "index.html").read_text() == "previous"

@@ -96,11 +96,10 @@ def test_report_section_builds(monkeypatch):
     import matplotlib
     matplotlib.use("Agg")
     import linmodel
-    from reports.report import ReportContext
     from reports.sections import contact as sec
     monkeypatch.setattr(sec, "REPORT_TRIALS", 5)
     monkeypatch.setattr(sec, "REPORT_RUNS", 1)
-    html = sec.build(ReportContext(linmodel.paper_robot()))
+    html = sec.render(sec.compute(linmodel.paper_robot()))
     assert "Fig. 11" in html and "<img" in html and "success rate" in html
 
 

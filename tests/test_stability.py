@@ -191,7 +191,6 @@ def test_cli_json_certificate(tmp_path):
 def test_report_section_builds(robot):
     import matplotlib
     matplotlib.use("Agg")
-    from reports.report import ReportContext
     from reports.sections import certify as section
-    html = section.build(ReportContext(robot))
+    html = section.render(section.compute(robot))
     assert "Verdict" in html and "<img" in html and "coupled_eigenvalues" in html

@@ -107,10 +107,8 @@ def test_report_section_builds():
     import matplotlib
     matplotlib.use("Agg")
     from design.simulation.table2 import run_table2
-    from reports.report import ReportContext
     from reports.sections import table2 as section
-    ctx = ReportContext(ROBOT)
-    ctx.cache["table2"] = run_table2(ROBOT, Table2Scenario(frequencies_hz=(0.06, 0.5, 1.0)), keep=True)
-    html = section.build(ctx)
+    table2 = run_table2(ROBOT, Table2Scenario(frequencies_hz=(0.06, 0.5, 1.0)), keep=True)
+    html = section.render(section.compute(ROBOT, table2=table2))
     assert "Table 2" in html and html.count("<img") == 2 and "Honest limits at 100 Hz" in html
     assert "class='pass'" in html

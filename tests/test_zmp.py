@@ -313,9 +313,8 @@ def test_cli_bad_robot_exits_2(tmp_path, capsys):
 def test_report_section_builds():
     import matplotlib
     matplotlib.use("Agg")
-    from reports.report import ReportContext
     from reports.sections import zmp as section
     robot = linmodel.paper_robot()
-    ctx = ReportContext(robot)
-    html = section.build(ctx)
-    assert "<img" in html and "with filter" in html and "zmp_scenario" in ctx.cache
+    result = section.compute(robot)
+    html = section.render(result)
+    assert "<img" in html and "with filter" in html and isinstance(result, section.ZmpSection)

@@ -17,12 +17,18 @@ NAME = "contact"
 HELP = ("contact-state estimation (Eqs. 21-25): Fig. 11 Monte Carlo of the contact-location error "
         "against sensor noise, and the success rate of quasi-static insertion")
 
+#: Monte Carlo trials per noise level, and insertion runs per planner (the report runs fewer).
+DEFAULT_TRIALS = 1000
+DEFAULT_RUNS = 20
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--trials", type=int, default=1000, help="Monte Carlo trials per noise level (default 1000)")
+    p.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
+                   help=f"Monte Carlo trials per noise level (default {DEFAULT_TRIALS})")
     p.add_argument("--seed", type=int, default=11, help="seed of the numpy Generator (default 11)")
-    p.add_argument("--runs", type=int, default=20, help="insertion runs from random offsets/tilts (default 20; 0 skips)")
+    p.add_argument("--runs", type=int, default=DEFAULT_RUNS,
+                   help=f"insertion runs from random offsets/tilts (default {DEFAULT_RUNS}; 0 skips)")
     p.add_argument("--noise", type=float, nargs="+", metavar="N", default=list(DEFAULT_NOISE_LEVELS),
                    help="force-noise standard deviations, N (default 0 0.05 0.1 0.2 0.5 1)")
 

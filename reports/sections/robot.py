@@ -2,45 +2,68 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
+
+import linmodel
+
 from .. import paper
+from ..templating import render as _render
 
 ORDER = 10
 TITLE = "Robot parameters (paper Table 1)"
 
+#: Table 1's columns: the robot's value, and the key of the paper's.
+_KEYS = ("length", "mass", "inertia", "kp", "kd", "ki", "kfp", "kfi")
 
-def build(ctx) -> str:
-    r = ctx.robot
-    rows = []
-    for i, link in enumerate(r.links):
-        ref = paper.TABLE1[i] if i < len(paper.TABLE1) else {}
-        c = r.controller
-        ours = [link.length, link.mass, link.inertia, c.kp[i], c.kd[i], c.ki[i], c.kfp[i], c.kfi[i]]
-        keys = ["length", "mass", "inertia", "kp", "kd", "ki", "kfp", "kfi"]
-        cells = [f"{v:.4g}" + ("" if not ref or abs(v - ref[k]) < 1e-12 else f" (paper {ref[k]:.4g})")
-                 for v, k in zip(ours, keys)]
-        rows.append([i + 1, *cells, f"{link.com:.3g}"])
-    links = ctx.table(["link", "length l (m)", "mass m (kg)", "inertia I (kg m^2)", "Kp", "Kd", "Ki",
-                       "Kfp", "Kfi", "com (fraction of l)"], rows,
-                      "Links and gains; a value that differs from Table 1 shows the paper's in brackets")
-    v = r.vehicle
-    K, D = v.planar_matrices()
-    pv = paper.VEHICLE
-    veh = ctx.table(["quantity", "ours", "paper"], [
-        ["vehicle mass (kg)", v.mass, pv["mass"]],
-        ["vehicle inertia (kg m^2)", v.inertia, pv["inertia"]],
-        ["stiffness x, y (N/m), theta (N m/rad)", ", ".join(f"{k:.4g}" for k in K.diagonal()), "2e5 all directions"],
-        ["damping x, y (N s/m), theta (N m s/rad)", ", ".join(f"{d:.4g}" for d in D.diagonal()), "1e3 all directions"],
-        ["suspension from", f"{len(v.wheels)} wheel elements (Eq. 1)" if v.wheels else "stiffness/damping at the CG",
-         "CG values"],
-        ["joint 1 mount in vehicle frame (m)", f"{v.mount[0]:.3g}, {v.mount[1]:.3g}", "not given"],
-        ["CG height, footprint (m)", f"{v.cg_height:.3g}; [{v.footprint[0]:.3g}, {v.footprint[1]:.3g}]", "not given"],
-        ["payload (kg)", r.payload.mass, pv["payload"]],
-        ["gravity (m/s^2)", r.world.gravity, pv["gravity"]],
-        ["control rate (Hz)", r.controller.sample_rate_hz, "not given"],
-        ["nominal joints (deg)", ", ".join(f"{x:.1f}" for x in r.nominal_joints * 180 / 3.141592653589793),
-         "not given"],
-    ], "Vehicle, payload and choices the paper leaves open")
-    return (f"<p>Robot <b>{ctx.esc(r.name)}</b> from {ctx.esc(ctx.robot_source or 'the built-in file')}: "
-            f"{r.n} links on a {v.mass:g} kg vehicle, total mass {r.total_mass:g} kg.</p>{links}{veh}"
-            "<p class='how'>Values are read from the robot file as loaded and validated by "
-            "<code>linmodel.load_robot</code>; the paper's values are those printed in its Table 1 and text.</p>")
+
+@dataclass(frozen=True)
+class ParameterCell:
+    """One value of the robot; ``paper`` is Table 1's value where it differs (else None)."""
+
+    value: float
+    paper: float | None
+
+
+@dataclass(frozen=True)
+class LinkRow:
+    number: int
+    cells: tuple[ParameterCell, ...]    # in the order of _KEYS
+    com: float                          # fraction of the link length
+
+
+@dataclass(frozen=True)
+class RobotSection:
+    """The robot as loaded, with Table 1's values where they differ, and its suspension's diagonals."""
+
+    robot: linmodel.Robot
+    source: str
+    links: tuple[LinkRow, ...]
+    stiffness: tuple[float, ...]        # x, y [N/m], theta [N m/rad]
+    damping: tuple[float, ...]          # x, y [N s/m], theta [N m s/rad]
+    nominal_joints_rad: tuple[float, ...]
+    paper_vehicle: dict
+
+
+def _link_row(robot: linmodel.Robot, i: int) -> LinkRow:
+    link, c = robot.links[i], robot.controller
+    ref = paper.TABLE1[i] if i < len(paper.TABLE1) else {}
+    ours = [link.length, link.mass, link.inertia, c.kp[i], c.kd[i], c.ki[i], c.kfp[i], c.kfi[i]]
+    cells = tuple(ParameterCell(float(v), None if not ref or abs(v - ref[k]) < 1e-12 else float(ref[k]))
+                  for v, k in zip(ours, _KEYS))
+    return LinkRow(i + 1, cells, float(link.com))
+
+
+def compute(robot: linmodel.Robot, robot_source: str = "") -> RobotSection:
+    K, D = robot.vehicle.planar_matrices()
+    return RobotSection(robot=robot, source=robot_source or "the built-in file",
+                        links=tuple(_link_row(robot, i) for i in range(robot.n)),
+                        stiffness=tuple(float(k) for k in np.diagonal(K)),
+                        damping=tuple(float(d) for d in np.diagonal(D)),
+                        nominal_joints_rad=tuple(float(x) for x in robot.nominal_joints),
+                        paper_vehicle=dict(paper.VEHICLE))
+
+
+def render(result: RobotSection) -> str:
+    return _render("robot.html.j2", r=result, robot=result.robot, v=result.robot.vehicle, pv=result.paper_vehicle)

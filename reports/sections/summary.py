@@ -1,84 +1,92 @@
 """Report section: the headline results, ours beside the paper's, gathered from the other sections.
 
-Built last (``BUILD_LAST``) from what the other sections computed in this run (``ctx.cache``),
-shown first. A result whose section is absent is left out, never invented.
+Computed last, from the other sections' results (passed explicitly), shown first. A result whose
+section is absent is left out, never invented.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
 from .. import paper
+from ..templating import render as _render
+from .certify import CertifySection
+from .contact import ContactSection
+from .cooperative import CooperativeSection
+from .linear import LinearSection
+from .table2 import Table2Section
+from .zmp import ZmpSection
 
 ORDER = 1
-BUILD_LAST = True
 TITLE = "Summary of results"
 
-
-def _fmt(x: Any, spec: str = ".3g") -> str:
-    return "n/a" if x is None else format(x, spec)
-
-
-def _rows(ctx) -> list[list[str]]:
-    c = ctx.cache
-    rows: list[list[str]] = []
-    bode = c.get("bode_default")
-    if bode is not None:
-        for f in (0.5, 1.0):
-            if f in bode.requested_hz:
-                k = bode.marked[bode.requested_hz.index(f)]
-                sx = bode.suppression("x_err_vehicle", "theta_v")[k]
-                sy = bode.suppression("y_err_vehicle", "theta_v")[k]
-                rows.append([f"DDC suppression, linear model, theta_v at {f:g} Hz (x / y)",
-                             f"{sx:.0f}x / {sy:.0f}x", "about 26-30x (Table 2)", "Linear model"])
-    t2 = c.get("table2")
-    if t2 is not None:
-        for r in t2.to_dict()["rows"]:
-            ref = next((p for p in paper.TABLE2 if p["frequency_hz"] == r["frequency_hz"]), None)
-            if r["frequency_hz"] in (0.5, 1.0) and ref is not None:
-                w, d, p = r["without_ddc"], r["with_ddc"], ref
-                rows.append([f"Table 2 at {r['frequency_hz']:g} Hz, without -> with DDC, x / y (mm)",
-                             f"{_fmt(w['x_mm'])} -> {_fmt(d['x_mm'])} / {_fmt(w['y_mm'])} -> {_fmt(d['y_mm'])}",
-                             f"{_fmt(p['without_ddc']['x_mm'])} -> {_fmt(p['with_ddc']['x_mm'])} / "
-                             f"{_fmt(p['without_ddc']['y_mm'])} -> {_fmt(p['with_ddc']['y_mm'])}",
-                             "Time-domain simulation"])
-    cert = c.get("certificate")
-    if cert is not None:
-        rows.append(["Stability certificate (report's reduced grid)",
-                     f"{'certified' if cert.passed else 'NOT certified'}"
-                     + ("" if cert.passed else f" (failed: {', '.join(ch.name for ch in cert.failed)})"),
-                     "Lyapunov argument for prescribed base motion (Eqs. 17-19)", "Stability certificate"])
-    z = c.get("zmp_scenario")
-    if z is not None:
-        s = z.summary()
-        rows.append(["ZMP range in the fast swing, without -> with filter (m)",
-                     f"[{s['without_filter']['zmp_min']:.3f}, {s['without_filter']['zmp_max']:.3f}] -> "
-                     f"[{s['with_filter']['zmp_min']:.3f}, {s['with_filter']['zmp_max']:.3f}] "
-                     f"(footprint [{s['footprint'][0]:g}, {s['footprint'][1]:g}])", "not given", "Tip-over"])
-    st = c.get("contact_fig11")
-    if st is not None:
-        rows.append([f"Contact location RMS error at {st.noise_n[-1]:g} N F/T noise",
-                     f"{st.rms_error_m[-1] * 1e3:.1f} mm, state identified {st.state_accuracy[-1]:.0%}",
-                     "Fig. 11 (no numbers printed)", "Contact-state estimation"])
-    coop = c.get("cooperative")
-    if coop is not None:
-        s = coop.summary()
-        for key, label in (("with_ddc", "with DDC"), ("without_ddc", "without DDC")):
-            r = s[key]
-            rows.append([f"Cooperative insertion, {label}",
-                         f"{'inserted' if r['success'] else 'FAILED'}: y {r['final_y_m']:.3f} m, "
-                         f"{r['final_angle_deg']:.2f} deg, loads {r['load_n']['master']:.1f} / "
-                         f"{r['load_n']['slave']:.1f} N",
-                         "inserted at 1.0 m, 84 deg, 10 N each" if key == "with_ddc" else "fails",
-                         "Cooperative insertion"])
-    return rows
+#: The frequencies of the headline rows [Hz].
+HEADLINE_HZ = (0.5, 1.0)
 
 
-def build(ctx) -> str:
-    rows = _rows(ctx)
-    if not rows:
-        return "<p>No results to summarise.</p>"
-    return (ctx.table(["result", "ours (this run)", "paper", "section"], rows,
-                      "Headline results, computed by the sections below in this run")
-            + "<p class='how'>Each row is read from the section named on its right, which explains "
-              "how it was computed and why it differs from the paper where it does.</p>")
+@dataclass(frozen=True)
+class SuppressionRow:
+    """DDC's suppression of the vehicle-frame error from theta_v, linear model."""
+
+    frequency_hz: float
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class Table2Headline:
+    """One Table 2 row, ours [mm] beside the paper's (None: the paper's "sensor resolution")."""
+
+    frequency_hz: float
+    ours: dict          # Table2Result.to_dict()'s row
+    paper: dict         # paper.TABLE2's row
+
+
+@dataclass(frozen=True)
+class SummarySection:
+    suppression: tuple[SuppressionRow, ...]
+    table2: tuple[Table2Headline, ...]
+    certify: CertifySection | None
+    zmp: dict | None                    # ``ddc zmp --json``'s structure
+    contact: ContactSection | None
+    cooperative: dict | None            # ``InsertionComparison.summary()``
+    paper_range: tuple[float, float]
+    insertion_paper: dict
+
+    @property
+    def empty(self) -> bool:
+        return not (self.suppression or self.table2 or self.certify or self.zmp or self.contact
+                    or self.cooperative)
+
+
+def _suppression(linear: LinearSection | None) -> tuple[SuppressionRow, ...]:
+    if linear is None:
+        return ()
+    b = linear.bode
+    return tuple(SuppressionRow(f, float(b.suppression("x_err_vehicle", "theta_v")[k]),
+                                float(b.suppression("y_err_vehicle", "theta_v")[k]))
+                 for f in HEADLINE_HZ if f in b.requested_hz for k in (b.marked[b.requested_hz.index(f)],))
+
+
+def _table2(table2: Table2Section | None) -> tuple[Table2Headline, ...]:
+    if table2 is None:
+        return ()
+    rows = []
+    for r in table2.table2.to_dict()["rows"]:
+        ref = paper.table2_row(r["frequency_hz"])
+        if r["frequency_hz"] in HEADLINE_HZ and ref is not None:
+            rows.append(Table2Headline(r["frequency_hz"], r, ref))
+    return tuple(rows)
+
+
+def compute(linear: LinearSection | None = None, table2: Table2Section | None = None,
+            certify: CertifySection | None = None, zmp: ZmpSection | None = None,
+            contact: ContactSection | None = None, cooperative: CooperativeSection | None = None) -> SummarySection:
+    coop = cooperative.runs.summary() if cooperative is not None and cooperative.runs is not None else None
+    return SummarySection(suppression=_suppression(linear), table2=_table2(table2), certify=certify,
+                          zmp=zmp.summary if zmp is not None else None, contact=contact, cooperative=coop,
+                          paper_range=paper.table2_reduction_range(HEADLINE_HZ), insertion_paper=dict(paper.INSERTION))
+
+
+def render(result: SummarySection) -> str:
+    return _render("summary.html.j2", r=result, p=result.insertion_paper)

@@ -1,0 +1,71 @@
+"""The report's Jinja2 environment: templates in ``reports/templates``, number filters registered once.
+
+Templates hold the prose; every number in them is a field of a section's result, formatted by
+one of the filters below (SI values in, the unit of the report's text out).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jinja2
+
+__all__ = ["environment", "render"]
+
+
+def _num(x: Any, spec: str = ".4g") -> str:
+    """``format(x, spec)``; ``None`` -> ``""`` (a table cell left empty)."""
+    return "" if x is None else format(x, spec)
+
+
+def _mm(x_m: float | None, spec: str = ".3g") -> str:
+    """Metres shown in millimetres."""
+    return "" if x_m is None else format(1e3 * x_m, spec)
+
+
+def _deg(x_rad: float | None, spec: str = ".1f") -> str:
+    """Radians shown in degrees."""
+    return "" if x_rad is None else format(math.degrees(x_rad), spec)
+
+
+def _cell(c: Any) -> str:
+    """A table cell as the old report wrote it: floats to 4 significant digits, None empty."""
+    if isinstance(c, float):
+        return f"{c:.4g}"
+    return "" if c is None else str(c)
+
+
+def _join(values, spec: str = ".4g", sep: str = ", ") -> str:
+    """Numbers formatted one by one and joined."""
+    return sep.join(format(v, spec) for v in values)
+
+
+def _pct(x: float, spec: str = ".0f") -> str:
+    """A fraction shown in percent (without the sign)."""
+    return format(100 * x, spec)
+
+
+_FILTERS = {"num": _num, "mm": _mm, "deg": _deg, "cell": _cell, "nums": _join, "pct": _pct,
+            "sig3": lambda x: _num(x, ".3g")}
+
+_ENV: jinja2.Environment | None = None
+
+
+def environment() -> jinja2.Environment:
+    """The one environment (package templates, autoescaped HTML, undefined names are errors)."""
+    global _ENV
+    if _ENV is None:
+        # ``*.html.j2`` named: select_autoescape's default ("html", ...) would not match the ".j2".
+        env = jinja2.Environment(loader=jinja2.PackageLoader("reports", "templates"),
+                                 autoescape=jinja2.select_autoescape(("html", "htm", "xml", "html.j2")),
+                                 undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+        env.filters.update(_FILTERS)
+        env.globals["nan"] = float("nan")
+        _ENV = env
+    return _ENV
+
+
+def render(template: str, **context: Any) -> str:
+    """Render ``reports/templates/<template>`` with ``context``."""
+    return environment().get_template(template).render(**context)
