@@ -1,4 +1,4 @@
-"""The Bode figure of ``ddc bode`` and the report, drawn from a :class:`design.frequency.BodeData`.
+"""The Bode figure of ``ddc bode`` and the report, drawn from a :class:`design.loops.BodeData`.
 
 No physics here: every number plotted is read from the ``BodeData`` that also gives the
 JSON rows (one code path); the requested (Table 2) frequencies are marked on the curves.
@@ -10,6 +10,8 @@ from typing import Sequence
 
 from design.loops.frequency import BodeData
 
+from . import axes_or_new
+
 __all__ = ["bode_figure", "UNITS"]
 
 #: Gain units by input.
@@ -17,7 +19,7 @@ UNITS = {"x_v": "m/m", "y_v": "m/m", "theta_v": "m/rad"}
 
 
 def bode_figure(data: BodeData, inputs: Sequence[str] | None = None,
-                outputs: Sequence[str] = ("x_err_vehicle", "y_err_vehicle")):
+                outputs: Sequence[str] = ("x_err_vehicle", "y_err_vehicle"), axes=None):
     """Magnitude and phase, with and without DDC, one column per input; returns the figure.
 
     Markers (``o`` without DDC, ``s`` with) sit at ``data.requested_hz`` and carry the
