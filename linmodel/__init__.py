@@ -13,7 +13,7 @@ from .suspension import cg_matrices, planar_suspension, series_element
 from .linearise import Linearisation, linearise
 from . import compile, discrete, frames, latency, layout, reaction
 from .reaction import reaction_matrix
-from .compile import compile_function, compiler_available
+from .compile import CompileError, compile_function, compiler_available
 from .layout import Layout
 
 __all__ = [
@@ -23,7 +23,7 @@ __all__ = [
     "cg_matrices", "planar_suspension", "series_element",
     "FastHCG", "BatchHCG", "fast_hcg", "batch_hcg",
     "Linearisation", "linearise",
-    "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "Layout",
+    "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "CompileError", "Layout",
 ]
 
 __version__ = "0.1.0"

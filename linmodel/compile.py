@@ -1,30 +1,244 @@
 """The package's one path from a ``casadi.Function`` to compiled code.
 
-``compile_function(fn)`` returns a Function with the same signature that runs compiled C
-when a C compiler works here, and ``fn`` itself (CasADi's SX virtual machine: same results,
-slower) otherwise, with the reason in :func:`compile_status`.
+1. CasADi's code generator writes C for the functions (``casadi_int`` = ``long long``);
+2. the system C compiler (``compiler`` argument, else ``$CC``, ``gcc``, ``cc``) builds a
+   shared library once; it is cached under ``$MOBILE_DDC_CACHE``, else
+   ``$XDG_CACHE_HOME/mobile-ddc``, else ``~/.cache/mobile-ddc``, named by a hash of the
+   generated source and the compiler flags, and moved into place by an atomic rename (so
+   concurrent processes never load a half-written library). Scratch files are written in
+   the cache folder, never in the current directory;
+3. the library is loaded either as a ``casadi.Function`` (:func:`compile_function`, through
+   ``casadi.external``: same signature, usable in ``map``/``mapaccum``) or through
+   :mod:`ctypes` (:class:`NativeCall`, entry point ``f(const double** arg, double** res,
+   long long* iw, double* w, int mem)`` bound to preallocated NumPy buffers: the fast path
+   of :mod:`linmodel.compiled` and the ZMP filter).
+
+Where no compiler works (or compiling or loading fails) callers keep the Function itself,
+evaluated by CasADi's SX virtual machine: same results, slower; the reason is a string
+(``build_library``'s second result, :func:`compile_status`).
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
 import casadi as ca
+import numpy as np
 
-from .jit import compiler_available, jit_options
+__all__ = ["compile_function", "compiler_available", "compile_status", "CompileError", "cache_dir",
+           "find_compiler", "build_library", "SharedLibrary", "NativeCall"]
 
-__all__ = ["compile_function", "compiler_available", "compile_status"]
+#: Flags always passed to the compiler after the caller's (part of the cache key).
+LIBRARY_FLAGS: tuple[str, ...] = ("-fPIC", "-shared")
+#: Seconds allowed for one compilation before falling back to the SX virtual machine.
+COMPILE_TIMEOUT_S = 300.0
+
+_CG_OPTS = {"casadi_int": "long long int", "casadi_real": "double", "with_header": False}
+_LAST_FALLBACK: list[str] = []
+
+
+class CompileError(RuntimeError):
+    """Compilation was requested explicitly (``enabled=True``) and could not be done."""
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept: ``$MOBILE_DDC_CACHE``, ``$XDG_CACHE_HOME/mobile-ddc``
+    or ``~/.cache/mobile-ddc`` (created on first use)."""
+    env = os.environ.get("MOBILE_DDC_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg else Path.home() / ".cache"
+    return base / "mobile-ddc"
+
+
+def find_compiler(compiler: str | None = None) -> str | None:
+    """The compiler executable: ``compiler`` if given, else ``$CC``, ``gcc``, ``cc``; None if absent."""
+    names = [compiler] if compiler else [os.environ.get("CC") or "", "gcc", "cc"]
+    for name in names:
+        if name:
+            path = shutil.which(name)
+            if path:
+                return path
+    return None
+
+
+class SharedLibrary:
+    """A compiled shared library holding generated CasADi functions, loaded with ctypes."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.dll = ctypes.CDLL(str(path))
+
+    def entry(self, name: str):
+        """(ctypes function, (sz_arg, sz_res, sz_iw, sz_w)) of the generated function ``name``."""
+        f = getattr(self.dll, name)
+        f.restype = ctypes.c_int
+        f.argtypes = None
+        work = getattr(self.dll, f"{name}_work")
+        work.restype = ctypes.c_int
+        sz = [ctypes.c_longlong(0) for _ in range(4)]
+        if work(*[ctypes.byref(s) for s in sz]) != 0:
+            raise RuntimeError(f"{name}_work failed in {self.path}")
+        return f, tuple(int(s.value) for s in sz)
+
+
+def _folder() -> Path:
+    """The cache folder, created; a per-user temporary folder when the cache is not writable."""
+    try:
+        folder = cache_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        folder = Path(tempfile.gettempdir()) / f"mobile-ddc-{os.getuid() if hasattr(os, 'getuid') else 0}"
+        folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def _unlink(*paths: str) -> None:
+    for p in paths:
+        try:
+            os.unlink(p)
+        except OSError:
+            pass
+
+
+def _compile_source(source: str, target: Path, key: str, flags: Sequence[str], compiler: str | None) -> str:
+    """Compile ``source`` into ``target`` through a temporary name and an atomic rename; "" or why not."""
+    cc = find_compiler(compiler)
+    if cc is None:
+        return f"no C compiler found ({compiler or os.environ.get('CC') or 'gcc/cc'} not on PATH)"
+    fd, src = tempfile.mkstemp(suffix=".c", prefix=f".{key}-", dir=target.parent)
+    tmp_so = src[:-2] + ".so"
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(source)
+        run = subprocess.run([cc, *flags, "-o", tmp_so, src, "-lm"], capture_output=True, text=True,
+                             timeout=COMPILE_TIMEOUT_S)
+        if run.returncode != 0:
+            first = (run.stderr.strip().splitlines() or ["?"])[0]
+            return f"{cc} failed (exit {run.returncode}): {first}"
+        os.replace(tmp_so, target)
+        return ""
+    except (OSError, subprocess.SubprocessError) as e:
+        return f"compiling with {cc} failed: {e}"
+    finally:
+        _unlink(src, tmp_so)
+
+
+def build_library(functions: Sequence[ca.Function], flags: Sequence[str] = ("-O1",),
+                  compiler: str | bool | None = None) -> tuple[SharedLibrary | None, str]:
+    """Generate C for ``functions``, compile it (or reuse the cached library) and load it.
+
+    ``flags`` are the optimisation flags (``-fPIC -shared`` are added); ``compiler`` as
+    :func:`find_compiler`, ``False`` to refuse. A library already in the cache loads without
+    a compiler. Returns ``(library, "")``, or ``(None, reason)`` when it cannot be done.
+    """
+    if compiler is False:
+        return None, "compilation disabled (compiler=False)"
+    all_flags = (*flags, *LIBRARY_FLAGS)
+    try:
+        cg = ca.CodeGenerator("mddc_lib", _CG_OPTS)
+        for f in functions:
+            cg.add(f)
+        source = cg.dump()
+    except Exception as e:  # a function CasADi cannot generate C for
+        return None, f"code generation failed: {e}"
+    key = hashlib.sha256("\0".join([source, " ".join(all_flags), platform.machine(),
+                                    platform.system()]).encode()).hexdigest()[:24]
+    folder = _folder()
+    target = folder / f"{functions[0].name()}_{key}.so"
+    if not target.exists():
+        reason = _compile_source(source, target, key, all_flags, compiler or None)
+        if reason:
+            return None, reason
+    try:
+        return SharedLibrary(target), ""
+    except OSError as e:
+        return None, f"loading {target} failed: {e}"
+
+
+def _pointer_table(size: int, buffers: Sequence[np.ndarray]) -> ctypes.Array:
+    table = (ctypes.c_void_p * max(size, len(buffers), 1))()
+    for i, b in enumerate(buffers):
+        table[i] = b.ctypes.data
+    return table
+
+
+class NativeCall:
+    """One generated entry point of ``lib`` bound to fixed NumPy buffers (C-contiguous float64).
+
+    ``inputs`` and ``outputs`` are one buffer per argument and result of the function, in
+    CasADi's column-major dense layout; calling the object reads the inputs and overwrites
+    the outputs in place.
+    """
+
+    def __init__(self, lib: SharedLibrary, name: str, inputs: Sequence[np.ndarray],
+                 outputs: Sequence[np.ndarray]):
+        self._fn, (sz_arg, sz_res, sz_iw, sz_w) = lib.entry(name)
+        self.name = name
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(sz_w, 1), dtype=np.float64)
+        self._keep = (inputs, outputs)           # the buffers must outlive the pointer tables
+        self._args = (_pointer_table(sz_arg, inputs), _pointer_table(sz_res, outputs),
+                      ctypes.c_void_p(self._iw.ctypes.data), ctypes.c_void_p(self._w.ctypes.data),
+                      ctypes.c_int(0))
+
+    def __call__(self) -> None:
+        if self._fn(*self._args) != 0:
+            raise RuntimeError(f"generated function {self.name} reported a failure")
+
+
+@functools.lru_cache(maxsize=1)
+def compiler_available() -> bool:
+    """True when a C compiler is found and builds (or the cache holds) a probe function."""
+    x = ca.SX.sym("x")
+    lib, _ = build_library([ca.Function("mddc_probe", [x], [2 * x])])
+    if lib is None:
+        return False
+    out = np.zeros(1)
+    NativeCall(lib, "mddc_probe", [np.ones(1)], [out])()
+    return float(out[0]) == 2.0
 
 
 def compile_status() -> str:
     """One sentence: how :func:`compile_function` builds code on this machine."""
-    return ("C compiler found: CasADi functions are compiled" if compiler_available()
-            else "no working C compiler (gcc or cc on PATH): CasADi functions run in the SX virtual machine")
+    if not compiler_available():
+        return ("no working C compiler (gcc or cc on PATH): CasADi functions run in the SX "
+                "virtual machine")
+    if _LAST_FALLBACK:
+        return f"C compiler found, but the last fallback to the SX virtual machine was: {_LAST_FALLBACK[-1]}"
+    return "C compiler found: CasADi functions are compiled"
 
 
-def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O1",), enabled: bool | None = None) -> ca.Function:
-    """``fn`` compiled to C (``enabled`` None: when a compiler works), else ``fn`` unchanged."""
-    use = compiler_available() if enabled is None else enabled
-    if not use:
+def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O1",),
+                     enabled: bool | None = None) -> ca.Function:
+    """``fn`` compiled to C and loaded with ``casadi.external`` (same name and signature).
+
+    ``enabled`` None: compiled when :func:`compiler_available`, else ``fn`` itself (the SX
+    virtual machine) with the reason in :func:`compile_status`; False: ``fn`` unchanged;
+    True: compiled or :class:`CompileError`. The result has no derivatives: differentiate
+    ``fn``.
+    """
+    if enabled is False:
         return fn
-    return ca.Function(fn.name(), fn.sx_in() if fn.is_a("SXFunction") else fn.mx_in(),
-                       fn.call(fn.sx_in() if fn.is_a("SXFunction") else fn.mx_in()),
-                       fn.name_in(), fn.name_out(), jit_options(flags))
+    if enabled is None and not compiler_available():
+        return fn
+    lib, reason = build_library([fn], flags)
+    if lib is not None:
+        try:
+            return ca.external(fn.name(), str(lib.path))
+        except Exception as e:  # CasADi could not load the library it generated
+            reason = f"casadi.external could not load {lib.path}: {e}"
+    if enabled:
+        raise CompileError(f"compiling {fn.name()} failed: {reason}")
+    _LAST_FALLBACK[:] = [reason]
+    return fn

@@ -6,14 +6,12 @@ result conversion, not arithmetic. This module evaluates :attr:`Dynamics.HCG_fn
 
 1. the symbolic outputs of ``HCG_fn`` are made dense and passed through CasADi's common
    subexpression elimination (``casadi.cse``: the same arithmetic, shared once);
-2. CasADi's code generator writes C for it (and, for a batch, for ``Function.map(N)``);
-3. ``gcc`` (or ``$CC``) compiles a shared library once; it is cached under
-   ``$MOBILE_DDC_CACHE``, else ``$XDG_CACHE_HOME/mobile-ddc``, else ``~/.cache/mobile-ddc``,
-   named by a hash of the generated source and the compiler flags, and moved into place by
-   an atomic rename (so concurrent processes never load a half-written library);
-4. the library's generated entry point ``f(const double** arg, double** res, long long* iw,
-   double* w, int mem)`` is called through :mod:`ctypes` with pointer tables built once to
-   preallocated NumPy buffers: a call copies q and qd in and returns views of the buffers.
+2. :func:`linmodel.compile.build_library` generates C for it (and, for a batch, for
+   ``Function.map(N)``), compiles it once with the system compiler and caches the shared
+   library by content hash (see :mod:`linmodel.compile` for the cache folder);
+3. the library's entry point is called through :class:`linmodel.compile.NativeCall`, with
+   pointer tables built once to preallocated NumPy buffers: a call copies q and qd in and
+   returns views of the buffers.
 
 Where no compiler is present (or compiling or loading fails) the same optimised function is
 evaluated by CasADi's SX virtual machine instead: same results, slower. The object says
@@ -27,53 +25,21 @@ which path it took in ``compiled`` (bool), ``backend`` and ``reason``.
 
 from __future__ import annotations
 
-import ctypes
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
-from pathlib import Path
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
+from .compile import NativeCall, build_library
 from .dynamics import Dynamics
 
-__all__ = ["FastHCG", "BatchHCG", "fast_hcg", "batch_hcg", "cache_dir", "hcg_function"]
+__all__ = ["FastHCG", "BatchHCG", "fast_hcg", "batch_hcg", "hcg_function"]
 
-#: Flags passed to the compiler (part of the cache key). -O1 compiles the long straight-line
-#: generated code several times faster than -O2/-O3 and ran as fast here (see README, Performance).
-CFLAGS: tuple[str, ...] = ("-O1", "-fPIC", "-shared")
-#: Seconds allowed for one compilation before falling back to the SX virtual machine.
-COMPILE_TIMEOUT_S = 300.0
+#: Optimisation flags (part of the cache key). -O1 compiles the long straight-line generated
+#: code several times faster than -O2/-O3 and ran as fast here (see README, Performance).
+FLAGS: tuple[str, ...] = ("-O1",)
 
 _PREFIX = "mddc"
-_CG_OPTS = {"casadi_int": "long long int", "casadi_real": "double", "with_header": False}
-
-
-def cache_dir() -> Path:
-    """Where compiled libraries are kept: ``$MOBILE_DDC_CACHE``, ``$XDG_CACHE_HOME/mobile-ddc``
-    or ``~/.cache/mobile-ddc`` (created on first use)."""
-    env = os.environ.get("MOBILE_DDC_CACHE")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg) if xdg else Path.home() / ".cache"
-    return base / "mobile-ddc"
-
-
-def _find_compiler(compiler: str | None) -> str | None:
-    """The compiler executable: ``compiler`` if given, else ``$CC``, ``gcc``, ``cc``; None if absent."""
-    names = [compiler] if compiler else [os.environ.get("CC") or "", "gcc", "cc"]
-    for name in names:
-        if name:
-            path = shutil.which(name)
-            if path:
-                return path
-    return None
 
 
 def hcg_function(dynamics: Dynamics) -> ca.Function:
@@ -87,100 +53,6 @@ def hcg_function(dynamics: Dynamics) -> ca.Function:
     outs = [ca.densify(e) for e in dynamics.HCG_fn(q, qd)]
     outs = ca.cse(outs)
     return ca.Function(f"{_PREFIX}_hcg", [q, qd], outs, ["q", "qd"], ["H", "Cqd", "G"])
-
-
-class _Library:
-    """A compiled shared library holding generated CasADi functions, loaded with ctypes."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.dll = ctypes.CDLL(str(path))
-
-    def entry(self, name: str):
-        """(ctypes function, (sz_arg, sz_res, sz_iw, sz_w)) of the generated function ``name``."""
-        f = getattr(self.dll, name)
-        f.restype = ctypes.c_int
-        f.argtypes = None
-        work = getattr(self.dll, f"{name}_work")
-        work.restype = ctypes.c_int
-        sz = [ctypes.c_longlong(0) for _ in range(4)]
-        if work(*[ctypes.byref(s) for s in sz]) != 0:
-            raise RuntimeError(f"{name}_work failed in {self.path}")
-        return f, tuple(int(s.value) for s in sz)
-
-
-def _compile(functions: Sequence[ca.Function], compiler: str | bool | None) -> tuple[_Library | None, str]:
-    """Generate C for ``functions``, compile (or reuse the cached library) and load it.
-
-    Returns (library, "") or (None, reason) when it cannot be done (or ``compiler`` is False).
-    """
-    if compiler is False:
-        return None, "compilation disabled (compiler=False)"
-    compiler = compiler or None
-    cg = ca.CodeGenerator(f"{_PREFIX}_lib", _CG_OPTS)
-    for f in functions:
-        cg.add(f)
-    source = cg.dump()
-    key = hashlib.sha256("\0".join([source, " ".join(CFLAGS), platform.machine(),
-                                    platform.system()]).encode()).hexdigest()[:24]
-    try:
-        folder = cache_dir()
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        folder = Path(tempfile.gettempdir()) / f"mobile-ddc-{os.getuid() if hasattr(os, 'getuid') else 0}"
-        folder.mkdir(parents=True, exist_ok=True)
-    target = folder / f"{functions[0].name()}_{key}.so"
-    if not target.exists():
-        cc = _find_compiler(compiler)
-        if cc is None:
-            return None, f"no C compiler found ({compiler or os.environ.get('CC') or 'gcc/cc'} not on PATH)"
-        fd, src = tempfile.mkstemp(suffix=".c", prefix=f".{key}-", dir=folder)
-        tmp_so = src[:-2] + ".so"
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(source)
-            run = subprocess.run([cc, *CFLAGS, "-o", tmp_so, src], capture_output=True, text=True,
-                                 timeout=COMPILE_TIMEOUT_S)
-            if run.returncode != 0:
-                first = (run.stderr.strip().splitlines() or ["?"])[0]
-                return None, f"{cc} failed (exit {run.returncode}): {first}"
-            os.replace(tmp_so, target)
-        except (OSError, subprocess.SubprocessError) as e:
-            return None, f"compiling with {cc} failed: {e}"
-        finally:
-            for p in (src, tmp_so):
-                try:
-                    os.unlink(p)
-                except OSError:
-                    pass
-    try:
-        return _Library(target), ""
-    except OSError as e:
-        return None, f"loading {target} failed: {e}"
-
-
-def _pointer_table(size: int, buffers: Sequence[np.ndarray]) -> ctypes.Array:
-    table = (ctypes.c_void_p * max(size, len(buffers), 1))()
-    for i, b in enumerate(buffers):
-        table[i] = b.ctypes.data
-    return table
-
-
-class _Native:
-    """Pointer tables and work arrays for one generated entry point, bound to fixed buffers."""
-
-    def __init__(self, lib: _Library, name: str, inputs: Sequence[np.ndarray], outputs: Sequence[np.ndarray]):
-        self._fn, (sz_arg, sz_res, sz_iw, sz_w) = lib.entry(name)
-        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
-        self._w = np.zeros(max(sz_w, 1), dtype=np.float64)
-        self._keep = (inputs, outputs)           # the buffers must outlive the pointer tables
-        self._args = (_pointer_table(sz_arg, inputs), _pointer_table(sz_res, outputs),
-                      ctypes.c_void_p(self._iw.ctypes.data), ctypes.c_void_p(self._w.ctypes.data),
-                      ctypes.c_int(0))
-
-    def __call__(self) -> None:
-        if self._fn(*self._args) != 0:
-            raise RuntimeError("generated HCG function reported a failure")
 
 
 class FastHCG:
@@ -211,12 +83,12 @@ class FastHCG:
         self._H = self._out[:nq * nq].reshape(nq, nq).T      # CasADi stores column-major
         self._Cqd, self._G = self._out[nq * nq:nq * nq + nq], self._out[nq * nq + nq:]
         self._result = (self._H, self._Cqd, self._G)
-        lib, self.reason = _compile([self.function], compiler)
+        lib, self.reason = build_library([self.function], FLAGS, compiler)
         self.compiled = lib is not None
         self.backend = "ctypes" if self.compiled else "casadi-sx"
         self.library = lib.path if lib else None
         if lib is not None:
-            self._native = _Native(lib, self.name, [self._q, self._qd],
+            self._native = NativeCall(lib, self.name, [self._q, self._qd],
                                    [self._out[:nq * nq], self._Cqd, self._G])
 
     def __call__(self, q: Sequence[float], qd: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -264,12 +136,12 @@ class BatchHCG:
         self._Cqd = np.zeros((N, nq))
         self._G = np.zeros((N, nq))
         self._result = (self._H, self._Cqd, self._G)
-        lib, self.reason = _compile([self.function], compiler)
+        lib, self.reason = build_library([self.function], FLAGS, compiler)
         self.compiled = lib is not None
         self.backend = "ctypes" if self.compiled else "casadi-sx"
         self.library = lib.path if lib else None
         if lib is not None:
-            self._native = _Native(lib, self.name, [self._q, self._qd], [self._Hraw, self._Cqd, self._G])
+            self._native = NativeCall(lib, self.name, [self._q, self._qd], [self._Hraw, self._Cqd, self._G])
 
     def __call__(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """H, C qd and G at the N states given as rows of ``q`` and ``qd`` (N x nq each)."""

@@ -13,7 +13,7 @@ import pinocchio_model
 from linmodel import compiled
 from strategies import states
 
-HAVE_CC = compiled._find_compiler(None) is not None
+HAVE_CC = linmodel.compile.find_compiler(None) is not None
 needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
 
 

@@ -38,7 +38,7 @@ import numpy as np
 
 import linmodel
 from linmodel import N_VEHICLE
-from linmodel.jit import compiler_available, jit_options
+from linmodel import CompileError, compile_function, compiler_available
 
 from ..blocks.sensors import thv_ddot_filter
 from ..simulation.simulator import split_state
@@ -340,9 +340,8 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     use_jit = compiler_available() if jit is None else jit
     if use_jit:
         try:
-            opts = jit_options(("-O1",))  # compiles in a private temp dir, not the cwd
-            step = ca.Function("coop_step_c", args, [X_next, Y], *names, opts)
-        except Exception:  # noqa: BLE001  no working compiler: the SX virtual machine
+            step = compile_function(step, ("-O1",), enabled=True)  # cached library, not in the cwd
+        except CompileError:  # no working compiler: the SX virtual machine
             use_jit = False
     return ChainModel(step=step, nX=X.numel(), nplant=nplant, nY=Y.numel(), dt=T, jit=use_jit,
                       cstate=sizes, maps={}, est_filter=est_np)

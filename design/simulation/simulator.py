@@ -100,7 +100,7 @@ import numpy as np
 
 import linmodel
 from linmodel import N_VEHICLE
-from linmodel.jit import compiler_available, jit_options
+from linmodel import CompileError, compile_function, compiler_available
 
 from ..blocks.controllers import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 from ..blocks.sensors import attitude_latency_s, estimator_latency_s, thv_ddot_filter, tracking_filter
@@ -631,9 +631,8 @@ class Simulator:
         self.init_fn = ca.Function("ddc_init", [x, xc, t, P], [ca.vertcat(x_fix, xc0)])
         if self.jit:
             try:
-                opts = jit_options(("-O1",))
-                self.step_fn_c = ca.Function("ddc_step_c", [X, t, noise, F3, P], [X_next, y_out], opts)
-            except Exception:  # noqa: BLE001  no working compiler: the SX virtual machine
+                self.step_fn_c = compile_function(self.step_fn, ("-O1",), enabled=True)
+            except CompileError:  # no working compiler: the SX virtual machine
                 self.jit = False
                 self.step_fn_c = self.step_fn
         else:

@@ -62,13 +62,8 @@ the benchmark's peer).
 
 from __future__ import annotations
 
-import ctypes
 import io
-import os
-import shutil
-import subprocess
 import sys
-import tempfile
 import weakref
 from dataclasses import dataclass
 from typing import Sequence
@@ -79,6 +74,7 @@ import osqp
 import scipy.sparse as sp
 
 import linmodel
+from linmodel.compile import NativeCall, build_library
 from linmodel.dynamics import tip_wrench
 
 from .point import footprint_world, zmp_functions
@@ -174,35 +170,19 @@ def _per_joint(value, n: int, name: str) -> np.ndarray:
 
 
 class _Compiled:
-    """A casadi.Function with one dense input and one dense output, compiled to C and called via ctypes."""
+    """A casadi.Function with one dense input and one dense output, compiled to C (cached
+    shared library, :func:`linmodel.compile.build_library`) and called via ctypes."""
 
     def __init__(self, fn: ca.Function):
-        name = fn.name()
-        self.nin, self.nout = fn.size1_in(0), fn.size1_out(0)
-        gcc = shutil.which("gcc") or shutil.which("cc")
-        if gcc is None:
-            raise RuntimeError("no C compiler")
-        with tempfile.TemporaryDirectory(prefix="ddc-zmp-") as tmp:
-            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cg.add(fn)
-            cg.generate(tmp + os.sep)
-            lib = os.path.join(tmp, f"{name}.so")
-            subprocess.run([gcc, "-O2", "-shared", "-fPIC", "-o", lib, os.path.join(tmp, f"{name}.c"), "-lm"],
-                           check=True, capture_output=True)
-            self._lib = ctypes.CDLL(lib)   # mapped: the file may go
-        self._f = getattr(self._lib, name)
-        self._f.restype = ctypes.c_int
-        self.inp = np.zeros(self.nin)
-        self.out = np.zeros(self.nout)
-        dp = ctypes.POINTER(ctypes.c_double)
-        self._iw = (ctypes.c_longlong * max(fn.sz_iw(), 1))()
-        self._w = (ctypes.c_double * max(fn.sz_w(), 1))()
-        self._arg = (dp * max(fn.sz_arg(), 1))(self.inp.ctypes.data_as(dp))
-        self._res = (dp * max(fn.sz_res(), 1))(self.out.ctypes.data_as(dp))
-        self._args = (self._arg, self._res, self._iw, self._w, 0)
+        lib, reason = build_library([fn], ("-O2",))
+        if lib is None:
+            raise RuntimeError(reason)
+        self.inp = np.zeros(fn.size1_in(0))
+        self.out = np.zeros(fn.size1_out(0))
+        self._call = NativeCall(lib, fn.name(), [self.inp], [self.out])
 
     def __call__(self) -> np.ndarray:
-        self._f(*self._args)
+        self._call()
         return self.out
 
 
@@ -316,7 +296,7 @@ class ZmpFilter:
         out = ca.vertcat(ca.vec(A), l, u, viol, zmp_a, den, tau, qdd, ca.vec(T), t0)
         inp = ca.vertcat(q, qd, F, av, a)
         # Dense output: generated C writes only structural nonzeros, so fill the pattern.
-        fn = ca.Function(f"ddc_zmp_filter_data_{id(self):x}", [inp], [ca.densify(out)])
+        fn = ca.Function("ddc_zmp_filter_data", [inp], [ca.densify(out)])
         o = 0
         self._sl = {}
         for key, size in (("A", m * n), ("l", m), ("u", m), ("viol", 1), ("zmp", 1), ("den", 1),
