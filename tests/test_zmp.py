@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 import linmodel
 import pinocchio_model
 from design.zmp.point import footprint_world, zero_moment_point, zmp_affine
-from design.zmp.filter import ZmpFilter, ZmpFilterReference, ZmpFilterSettings, zmp_filter
+from design.zmp.filter import ZmpFilter, ZmpFilterSettings, zmp_filter
+from design.zmp.reference import ZmpFilterReference
 from strategies import robots, states
 
 

@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.zmp.filter import ZmpFilter, ZmpFilterReference, ZmpFilterSettings
+from design.zmp.filter import ZmpFilter, ZmpFilterSettings
+from design.zmp.reference import ZmpFilterReference
 from design.zmp.scenario import ZmpScenario, simulate_zmp
 
 RESULTS: dict[str, float] = {}

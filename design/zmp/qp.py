@@ -1,0 +1,157 @@
+"""The tip-over filter's two OSQP problems, each set up once and updated in place every step.
+
+- :class:`NearestCommandQp`: ``min 1/2 (a - a_cmd)^T W (a - a_cmd)`` s.t. ``l <= A a <= u``,
+  warm-started from the previous solution, polished for accuracy at 1e-6. Near the edge of
+  the admissible set the rows are badly scaled (ZMP rows of ~5e-3 m per rad/s^2 against
+  bounds of ~1) and OSQP may stop at its iteration limit or short of ``tol`` from a warm
+  start that the previous state left; :meth:`NearestCommandQp.solve_cold` solves the same
+  data again from zero with a 20 times larger iteration budget.
+- :class:`LeastViolatingQp`: when no admissible command exists, the least-violating one:
+  torque limits hard (physics), slacks on the ZMP and acceleration rows with a dominant
+  penalty.
+
+OSQP 1.x may print "Polishing not needed" (and its C-level errors) on stdout despite
+``verbose=False``: every solve runs with ``sys.stdout`` swapped for a null stream.
+Internal to :mod:`design.zmp.filter`.
+"""
+
+from __future__ import annotations
+
+import io
+import sys
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from .constraints import INF
+
+__all__: list[str] = []
+
+#: OSQP's iteration limit of a warm-started solve, and of the cold-started second attempt.
+MAX_ITER = 2000
+RETRY_MAX_ITER = 20 * MAX_ITER
+
+
+class _Null(io.TextIOBase):
+    def write(self, s: str) -> int:
+        return len(s)
+
+
+NULL = _Null()
+
+
+def osqp_settings() -> dict:
+    """The settings of both problems (OSQP 1.x names: PITFALLS)."""
+    return dict(verbose=False, warm_starting=True, polishing=True, eps_abs=1e-5, eps_rel=1e-5,
+                polish_refine_iter=5, max_iter=MAX_ITER, check_termination=5)
+
+
+class NearestCommandQp:
+    """The filter's QP; ``A`` enters as its column-major dense data (a dense CSC pattern)."""
+
+    def __init__(self, weights: np.ndarray, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray):
+        n, m = weights.size, l.size
+        self.n, self.m = n, m
+        pattern = sp.csc_matrix((np.ones(m * n), np.tile(np.arange(m), n), np.arange(0, m * n + 1, m)),
+                                shape=(m, n))
+        A = pattern.copy()
+        A.data = A_colmajor.copy()
+        self._qp = osqp.OSQP()
+        self._qp.setup(sp.csc_matrix(np.diag(weights)), np.zeros(n), A, l, u, **osqp_settings())
+        self._neg_w = -weights
+
+    def solve(self, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray,
+              a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
+        """Update OSQP's data in place and solve (warm-started): ``(a, OSQP status_val)``.
+
+        OSQP 1.x's Python ``update``/``solve`` wrappers cost ~20 us per call in bookkeeping
+        (constant look-ups, a results namespace, a derivative cache); the compiled solver
+        object they wrap is called directly when it is there, the public API otherwise.
+        """
+        q = self._neg_w * a_cmd
+        old = sys.stdout
+        sys.stdout = NULL
+        try:
+            solver = getattr(self._qp, "_solver", None)
+            if solver is not None and hasattr(solver, "update_data_vec"):
+                solver.update_data_vec(q=q, l=l, u=u)
+                solver.update_data_mat(P_x=None, P_i=None, A_x=A_colmajor, A_i=None)
+                solver.solve()
+                return np.array(solver.solution.x), int(solver.info.status_val)
+            self._qp.update(q=q, l=l, u=u, Ax=A_colmajor)
+            res = self._qp.solve(raise_error=False)
+            return np.array(res.x), int(res.info.status_val)
+        finally:
+            sys.stdout = old
+
+    def solve_cold(self, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray,
+                   a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
+        """As :meth:`solve` from a zero start with ``RETRY_MAX_ITER`` iterations: the second
+        attempt when the warm-started one ends short of the tolerance or unsolved."""
+        self._qp.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+        self._qp.update_settings(max_iter=RETRY_MAX_ITER)
+        try:
+            return self.solve(A_colmajor, l, u, a_cmd)
+        finally:
+            self._qp.update_settings(max_iter=MAX_ITER)
+
+
+class LeastViolatingQp:
+    """The least-violating problem: x = [a, s_z, s_acc]; torque rows hard, the rest softened.
+
+    Rows: the 3 ZMP rows with the slack s_z (metres), the torque rows unchanged, the
+    acceleration rows twice (``a/a_max + s_acc >= -1``, ``a/a_max - s_acc <= 1``), and
+    ``s >= 0``. This problem is always feasible (T is invertible, so any torque in the box is
+    reachable). Cost: ``|s|^2`` plus a tracking term 1e-6 times smaller (normalised by the
+    limits), which only breaks ties.
+    """
+
+    def __init__(self, n: int, m: int, weights: np.ndarray, accel_limit: np.ndarray):
+        self.n, self.m = n, m
+        nt = m - 3 - n
+        self._m2 = 3 + nt + 3 * n + 1
+        self._ptrack = 1e-6 * weights / (weights.max() * accel_limit ** 2)
+        P2 = sp.csc_matrix(np.diag(np.concatenate([self._ptrack, np.ones(n + 1)])))
+        mask = self._matrix(np.ones((m, n))) != 0
+        self._mask_T = mask.T
+        rows, cols = np.nonzero(mask.T)          # column-major order of the pattern
+        pattern = sp.csc_matrix((np.ones(cols.size), (cols, rows)), shape=mask.shape)
+        pattern.sort_indices()
+        self._qp = osqp.OSQP()
+        self._qp.setup(P2, np.zeros(2 * n + 1), pattern, np.full(self._m2, -INF), np.full(self._m2, INF),
+                       **osqp_settings())
+
+    def _matrix(self, A: np.ndarray) -> np.ndarray:
+        n, m = self.n, self.m
+        r = m - n                                # the 3 ZMP rows and the torque rows
+        acc = A[r:]
+        A2 = np.zeros((r + 3 * n + 1, 2 * n + 1))
+        A2[:r, :n] = A[:r]
+        A2[0, n], A2[1, n], A2[2, n] = 1.0, -1.0, 1.0
+        A2[r:r + n, :n] = acc
+        A2[r:r + n, n + 1:] = np.eye(n)
+        A2[r + n:r + 2 * n, :n] = acc
+        A2[r + n:r + 2 * n, n + 1:] = -np.eye(n)
+        A2[r + 2 * n:, n:] = np.eye(n + 1)
+        return A2
+
+    def solve(self, A: np.ndarray, l: np.ndarray, u: np.ndarray, a_cmd: np.ndarray) -> np.ndarray:
+        """The least-violating joint accelerations for the rows ``l <= A a <= u`` (A dense m x n)."""
+        n, m = self.n, self.m
+        r = m - n
+        A2 = self._matrix(A)
+        l2 = np.concatenate([l[:r], l[r:], np.full(n, -INF), np.zeros(n + 1)])
+        u2 = np.concatenate([u[:r], np.full(n, INF), u[r:], np.full(n + 1, INF)])
+        q2 = np.concatenate([-self._ptrack * a_cmd, np.zeros(n + 1)])
+        self._qp.update(q=q2, l=l2, u=u2, Ax=A2.T[self._mask_T])
+        old = sys.stdout
+        sys.stdout = NULL
+        try:
+            res = self._qp.solve(raise_error=False)
+        finally:
+            sys.stdout = old
+        x = res.x[:n]
+        if not np.all(np.isfinite(x)):
+            raise RuntimeError(f"relaxed QP failed ({res.info.status})")
+        return x.copy()
