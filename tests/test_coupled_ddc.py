@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.blocks.controllers import reaction_aware_gains, reaction_matrix
+from design.blocks.ddc import reaction_aware_gains, reaction_matrix
 from design.simulation.simulator import BaseMotion, SimulationOptions, simulator
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid

@@ -15,7 +15,8 @@ import pytest
 
 import linmodel
 from design.loops.closed_loop import default_blocks, closed_loop
-from design.blocks.controllers import PIDGains, ddc_block, pid_block
+from design.blocks.ddc import ddc_block
+from design.blocks.pid import PIDGains, pid_block
 from design.blocks.sensors import SensorModel, sensor_block
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid

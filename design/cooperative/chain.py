@@ -42,7 +42,7 @@ from linmodel import CompileError, compile_function, compiler_available
 
 from ..blocks.sensors import thv_ddot_filter
 from ..simulation.simulator import split_state
-from ..blocks.controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
+from ..blocks.ddc import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
 

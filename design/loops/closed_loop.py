@@ -6,9 +6,9 @@ connected by signal name, so any block can be swapped for one with the same sign
 - ``plant``: :attr:`linmodel.Linearisation.arm`, the arm rows of Eq. 2 linearised with the
   vehicle motion prescribed. Inputs ``tau1..n``, ``x_v, y_v, theta_v``, ``xv_dot, ...``,
   ``xv_ddot, ...``; outputs ``theta1..n`` and the end-effector errors.
-- ``sensors``: :func:`design.sensors.sensor_block` (vehicle motion -> ``*_meas``).
-- ``controller``: :func:`design.controllers.pid_block` (``theta*``, ``theta_v_meas`` -> ``tau_fb*``).
-- ``ddc``: :func:`design.controllers.ddc_block` (measured motion -> ``tau_ff*``).
+- ``sensors``: :func:`design.blocks.sensors.sensor_block` (vehicle motion -> ``*_meas``).
+- ``controller``: :func:`design.blocks.pid.pid_block` (``theta*``, ``theta_v_meas`` -> ``tau_fb*``).
+- ``ddc``: :func:`design.blocks.ddc.ddc_block` (measured motion -> ``tau_ff*``).
 - ``torque_sum``: ``tau = tau_fb + tau_ff`` (without DDC: ``tau = tau_fb``).
 
 Vehicle position inputs. The plant needs the vehicle's acceleration, so the response to
@@ -32,7 +32,8 @@ import linmodel
 from linmodel.linearise import (ERRORS, VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, Linearisation,
                                 joint_names, linearise, torque_names)
 
-from ..blocks.controllers import GravityMode, PIDGains, ddc_block, pid_block
+from ..blocks.ddc import ddc_block
+from ..blocks.pid import GravityMode, PIDGains, pid_block
 from ..blocks.sensors import SensorModel, sensor_block
 
 __all__ = ["Blocks", "ClosedLoop", "default_blocks", "closed_loop", "closed_loops",

@@ -102,7 +102,7 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel import CompileError, compile_function, compiler_available
 
-from ..blocks.controllers import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
+from ..blocks.ddc import ddc_mode, ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 from ..blocks.sensors import attitude_latency_s, estimator_latency_s, thv_ddot_filter, tracking_filter
 
 __all__ = ["BaseMotion", "SimulationOptions", "SimulationResult", "Simulator", "simulator", "simulate",

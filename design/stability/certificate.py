@@ -42,7 +42,7 @@ import numpy as np
 
 import linmodel
 
-from ..blocks.controllers import ddc_mode
+from ..blocks.ddc import ddc_mode
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .sampled_loop import (LoopOptions, SampledLoop, broken_loop, coupled_loop, ddc_loop_gain,

@@ -57,7 +57,7 @@ from linmodel.dynamics import N_VEHICLE
 
 from linmodel.linearise import VEHICLE_DDOT
 
-from ..blocks.controllers import ddc_mode, external_acceleration, reaction_aware_gains, reaction_latency_s
+from ..blocks.ddc import ddc_mode, external_acceleration, reaction_aware_gains, reaction_latency_s
 from ..blocks.sensors import attitude_latency_s, thv_ddot_filter
 from .grid import GridData
 

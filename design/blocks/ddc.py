@@ -1,26 +1,11 @@
-"""The joint controller of Eq. 16 (plus Table 1's integral action) and the DDC feed-forward.
+"""Dynamic disturbance compensation (DDC, Eqs. 15-16): the feed-forward of the measured vehicle motion.
 
-Per joint i (``notes/controller_spec.md``):
-
-    tau_i = Kp_i e_i + Ki_i int(e_i) - Kd_i w_i + G_arm,i(qhat) [+ (F_v(qhat) dd_meas + f_v d_meas)_i]
-    e_i = theta_d,i - theta_meas,i,   w_i = s / (tau_f s + 1) theta_meas,i
-
-(derivative on the measurement with a first-order roll-off ``tau_f =
-robot.controller.derivative_filter_s``), ``qhat = [0, 0, thv_hat, theta_meas]`` with
-``thv_hat`` the *measured* vehicle attitude (``gravity="measured"``, Eq. 16's G) or
-zero (``gravity="nominal"``: compensation at the nominal attitude).
-
-Linear blocks (deviations about the operating point of a
-:class:`linmodel.Linearisation`, for :mod:`design.closed_loop`):
-
-- :func:`pid_block`: inputs ``theta1..n`` (encoders ideal) and ``theta_v_meas``; output
-  ``tau_fb1..n``. Gravity compensation linearised: ``dG/dtheta dtheta + dG/dtheta_v thv_hat``.
-- :func:`ddc_block`: inputs the measured vehicle accelerations and rates; output
-  ``tau_ff1..n = F_v dd_meas + f_v' d_meas``. About rest (``qd_e = 0``) the velocity
-  coupling is zero, so the linear DDC is ``F_v(q_e) dd_meas``.
-
-Nonlinear evaluations of the same laws (CasADi functions of ``linmodel.derive``) for
-time-domain work: :func:`gravity_compensation`, :func:`ddc_feedforward`.
+Eq. 16's feed-forward is ``tau_ff = F_v(qhat) dd_meas + f_v(qhat, qdhat) d_meas`` with
+``F_v = H[3:, :3]`` and ``f_v = C[3:, :3]`` of the DDC's internal model at the measured pose.
+:func:`ddc_block` is its linear form (about rest the velocity coupling is zero, so the
+linear DDC is ``F_v(q_e) dd_meas``); :func:`ddc_torque`, :func:`predicted_reaction` and
+:func:`external_acceleration` are the CasADi pieces of the sampled law that the simulator,
+the cooperative chain and the coupled certificate share.
 
 DDC on a free vehicle: the reaction-aware law
 ---------------------------------------------
@@ -44,7 +29,7 @@ velocity terms, tip force). :func:`ddc_torque` implements two laws:
     ``lambda`` those of ``H_M^-1 F_v H_vv^-1 F_v^T`` (in [0, 1) since H > 0): the share of
     the arm's inertia that the vehicle's inertia cannot hold. For the paper's 10 kg vehicle
     carrying the arm and an 8 kg payload ``lambda`` reaches 0.90-0.97, the gain 9-35
-    (:func:`design.stability_linear.ddc_loop_gain`), so the torque is multiplied by about
+    (:func:`design.stability.sampled_loop.ddc_loop_gain`), so the torque is multiplied by about
     -10 to -35 every sample: the loop diverges at the highest frequencies the sampling can
     carry (period-map eigenvalue 2.81 near 237 Hz at the nominal pose with 8 kg, in the
     nonlinear simulation and its linearisation alike; 1.77 to 3.07 over the 1,296 points of
@@ -89,79 +74,28 @@ velocity terms, tip force). :func:`ddc_torque` implements two laws:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Literal
 
+import casadi as ca
 import control as ct
 import numpy as np
 
-import linmodel
 from linmodel.dynamics import N_VEHICLE
-from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT, Linearisation, joint_names, torque_names
 from linmodel.latency import reaction_latency_s
+from linmodel.linearise import VEHICLE_DDOT, VEHICLE_DOT, Linearisation, torque_names
 from linmodel.reaction import reaction_matrix
 
 from .sensors import measured
 
-__all__ = ["PIDGains", "pid_block", "ddc_block", "gravity_compensation", "ddc_feedforward",
-           "GravityMode", "DDCMode", "ddc_mode", "reaction_matrix", "reaction_aware_gains", "ddc_torque",
+__all__ = ["ddc_block", "DDCMode", "ddc_mode", "reaction_matrix", "reaction_aware_gains", "ddc_torque",
            "predicted_reaction", "external_acceleration", "reaction_latency_s"]
 
-GravityMode = Literal["measured", "nominal", "none"]
 #: The DDC law: ``"reaction"`` (reaction-aware, the package's DDC), ``"naive"`` (Eq. 16 with the
 #: measured acceleration as it is; diverges on a free vehicle), ``"reaction_lagged"`` (reaction-aware
 #: without the latency predictor: for the record, it destabilises the paper's lightly damped arm
 #: modes) or ``"off"``.
 DDCMode = Literal["reaction", "naive", "reaction_lagged", "off"]
 _DDC_MODES = ("reaction", "naive", "reaction_lagged", "off")
-
-
-@dataclass(frozen=True)
-class PIDGains:
-    """Per-joint gains (Table 1) and the derivative roll-off time constant [s]."""
-
-    kp: np.ndarray
-    ki: np.ndarray
-    kd: np.ndarray
-    tau_f: float
-
-    @classmethod
-    def from_robot(cls, robot: linmodel.Robot) -> "PIDGains":
-        c = robot.controller
-        return cls(np.array(c.kp, float), np.array(c.ki, float), np.array(c.kd, float),
-                   float(c.derivative_filter_s))
-
-
-def pid_block(gains: PIDGains, lin: Linearisation, gravity: GravityMode = "measured",
-              name: str = "controller") -> ct.StateSpace:
-    """Linear PID with derivative on the measurement and gravity compensation (Eq. 16).
-
-    States per joint: ``theta{i}_int`` (the integral of the error, rad s) and
-    ``theta{i}_filt`` (the derivative filter's low-passed angle, rad). With the set
-    point at the operating point, ``e = -dtheta``:
-
-        tau_fb = -Kp dtheta + Ki z - Kd (dtheta - p) / tau_f + Gg,   zdot = -dtheta,
-        pdot = (dtheta - p) / tau_f,
-        Gg = dG_arm/dtheta dtheta + dG_arm/dtheta_v theta_v_meas   ("measured")
-           = dG_arm/dtheta dtheta                                  ("nominal")
-           = 0                                                     ("none")
-    """
-    if gravity not in ("measured", "nominal", "none"):
-        raise ValueError(f"gravity must be 'measured', 'nominal' or 'none' (got {gravity!r})")
-    n = lin.n
-    kp, ki, kd, tf = np.diag(gains.kp), np.diag(gains.ki), np.diag(gains.kd), gains.tau_f
-    I, Z = np.eye(n), np.zeros((n, n))
-    Gth = lin.gravity_joints if gravity != "none" else Z
-    Gv = lin.gravity_vehicle[:, 2:3] if gravity == "measured" else np.zeros((n, 1))
-    # x = [z, p]; u = [dtheta, theta_v_meas]
-    A = np.block([[Z, Z], [Z, -I / tf]])
-    B = np.block([[-I, np.zeros((n, 1))], [I / tf, np.zeros((n, 1))]])
-    C = np.hstack([ki, kd / tf])
-    D = np.hstack([-kp - kd / tf + Gth, Gv])
-    joints = joint_names(n)
-    return ct.ss(A, B, C, D, name=name, inputs=joints + [measured("theta_v")],
-                 outputs=torque_names(n, "tau_fb"),
-                 states=[f"{j}_int" for j in joints] + [f"{j}_filt" for j in joints])
 
 
 def ddc_block(model: Linearisation, name: str = "ddc") -> ct.StateSpace:
@@ -177,39 +111,6 @@ def ddc_block(model: Linearisation, name: str = "ddc") -> ct.StateSpace:
     return ct.ss(np.zeros((0, 0)), np.zeros((0, 2 * N_VEHICLE)), np.zeros((n, 0)), D, name=name,
                  inputs=[measured(s) for s in VEHICLE_DDOT + VEHICLE_DOT],
                  outputs=torque_names(n, "tau_ff"))
-
-
-def _qhat(theta_meas: Sequence[float], thv_hat: float) -> np.ndarray:
-    return np.concatenate([[0.0, 0.0, float(thv_hat)], np.asarray(theta_meas, float).ravel()])
-
-
-def gravity_compensation(dyn: linmodel.Dynamics, theta_meas: Sequence[float],
-                         thv_hat: float = 0.0) -> np.ndarray:
-    """Eq. 16's G: ``G_arm(qhat)``, ``qhat = [0, 0, thv_hat, theta_meas]`` [N m] (n,).
-
-    ``thv_hat`` the measured vehicle attitude; pass 0 for compensation at the nominal attitude.
-    """
-    return dyn.G(_qhat(theta_meas, thv_hat))[N_VEHICLE:]
-
-
-def ddc_feedforward(dyn: linmodel.Dynamics, theta_meas: Sequence[float], dd_meas: Sequence[float],
-                    d_meas: Sequence[float] | None = None, thv_hat: float = 0.0,
-                    theta_dot_meas: Sequence[float] | None = None) -> np.ndarray:
-    """DDC torque ``F_v(qhat) dd_meas + f_v(qhat, qdhat) d_meas`` (Eqs. 15-16) [N m] (n,).
-
-    ``F_v = H[3:, :3]`` and ``f_v = C[3:, :3]`` (Christoffel C) of ``dyn`` (the DDC's
-    internal model), evaluated at the measured pose ``qhat`` and velocity
-    ``qdhat = [d_meas, theta_dot_meas]``. ``dd_meas``, ``d_meas``: measured vehicle
-    accelerations and rates ``[x, y, theta]`` [m/s^2, rad/s^2; m/s, rad/s].
-    """
-    n = dyn.n
-    qhat = _qhat(theta_meas, thv_hat)
-    tau = dyn.H(qhat)[N_VEHICLE:, :N_VEHICLE] @ np.asarray(dd_meas, float).ravel()
-    if d_meas is not None:
-        dv = np.asarray(d_meas, float).ravel()
-        thd = np.zeros(n) if theta_dot_meas is None else np.asarray(theta_dot_meas, float).ravel()
-        tau = tau + dyn.C(qhat, np.concatenate([dv, thd]))[N_VEHICLE:, :N_VEHICLE] @ dv
-    return tau
 
 
 # --- DDC on a free vehicle: the reaction-aware law (module docstring) ---------------------------
@@ -247,8 +148,9 @@ def external_acceleration(dd_meas, reaction_seen, a_prev, lead):
 
     ``a_m = dd_meas - reaction_seen`` (the measurement without the model's filtered own-torque
     reaction), ``a_hat = a_m + lead (a_m - a_prev)`` with ``lead = latency / T`` per channel
-    (:func:`reaction_latency_s`): the first-order predictor of the attitude (controller_spec.md),
-    applied to the external acceleration. Returns ``(a_m, a_hat)``; store ``a_m`` as the next
+    (:func:`reaction_latency_s`): the first-order predictor that advances the measured attitude
+    by its chain's latency (:func:`linmodel.latency.attitude_latency_s`), applied to the
+    external acceleration. Returns ``(a_m, a_hat)``; store ``a_m`` as the next
     ``a_prev``. Works on NumPy arrays and CasADi expressions alike.
     """
     a_m = dd_meas - reaction_seen
@@ -273,7 +175,6 @@ def ddc_torque(tau_rest, F_v, accel, fv_d=0.0, *, B=None, on=1.0, aware=1.0):
     With ``B``: ``(I - on aware F_v B)^-1 (tau_rest + on (F_v accel + fv_d))``, the algebraic loop
     of the current torque's reaction solved exactly; without: ``tau_rest + on (F_v accel + fv_d)``.
     """
-    import casadi as ca
     if B is None:
         return tau_rest + on * (F_v @ accel + fv_d)
     n = F_v.shape[0]
@@ -293,7 +194,6 @@ def predicted_reaction(B, tau_prev, lp_y, lp_u, buffer, a_lp, b_lp):
     ``seen`` is the delayed filtered prediction to subtract from the measurement (use ``u``
     instead with ideal sensors).
     """
-    import casadi as ca
     u = B @ tau_prev
     y = a_lp * lp_y + b_lp * (u + lp_u)
     if buffer.numel() > 0:
