@@ -16,7 +16,8 @@ from design.blocks.ddc import reaction_aware_gains, reaction_matrix
 from design.simulation.simulator import BaseMotion, SimulationOptions, simulator
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions, coupled_loop, ddc_loop_gain
+from design.stability.sampled_loop import LoopOptions, ddc_loop_gain
+from design.stability.coupled_loop import coupled_loop
 
 warnings.filterwarnings("ignore", category=UserWarning)
 

@@ -16,8 +16,9 @@ import linmodel
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
 from design.stability.sampled_loop import prescribed_loop
-from design.stability.lmi import (a_posteriori, balance, check_common_lyapunov, modal_coordinates,
-                                  robust_lmi, tustin)
+from design.stability.lmi import a_posteriori, check_common_lyapunov, robust_lmi
+from design.stability.lmi_coordinates import balance, modal_coordinates
+from linmodel.discrete import bilinear_to_continuous
 
 warnings.filterwarnings("ignore", category=UserWarning)
 
@@ -64,7 +65,7 @@ def test_no_common_P_when_a_convex_combination_is_unstable():
     res = robust_lmi(A, TS)
     assert not res.certified and res.P is None
     # verified bracket on the best common rate: lower bound from a P found, upper from the dual
-    T = tustin(A, TS)
+    T = bilinear_to_continuous(A, TS)
     combo_bound = -np.linalg.eigvals(T.mean(axis=0)).real.max()       # any common P's rate <= this
     assert res.margin < 0 and res.margin <= combo_bound
     assert res.upper_source.startswith("dual certificate") and res.decay_upper < 0

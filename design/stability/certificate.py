@@ -5,24 +5,24 @@ numbers, a verdict and a signed margin: > 0 passed by that much, < 0 failed by t
 
 ``paper``
     The paper's argument for PD + gravity compensation + exact DDC with prescribed base
-    motion (:mod:`design.stability_lyapunov`): premises over the grid, and ``V`` of Eq. 17
+    motion (:mod:`design.stability.lyapunov`): premises over the grid, and ``V`` of Eq. 17
     along nonlinear simulations (non-increasing, Eq. 18's energy balance, LaSalle's
     convergence).
 ``sampled``
     The loop actually used, PID with integral action sampled at
-    ``controller.sample_rate_hz`` (:mod:`design.stability_linear`, prescribed base motion):
+    ``controller.sample_rate_hz`` (:mod:`design.stability.sampled_loop`, prescribed base motion):
     eigenvalues ``|z| < 1`` at every grid point, a Lyapunov matrix ``P > 0`` from
     ``control.dlyap`` at every grid point, gain and phase margins per joint loop (at the
     vertices and the nominal pose), and a robust certificate: one quadratic Lyapunov
-    function for all vertices (:mod:`design.stability_lmi`), checked a posteriori on the
+    function for all vertices (:mod:`design.stability.lmi`), checked a posteriori on the
     whole grid. Frozen-parameter stability (the eigenvalues) is what the exit status
     requires by default; the common Lyapunov function (stability under arbitrarily fast
     pose and payload changes) is reported, and required with ``require_robust=True``.
 ``coupled``
     The free compliant vehicle with the sensors and the package's DDC in the loop (the
-    reaction-aware law of :mod:`design.controllers`, ``options.ddc``; the linearisation of
-    :mod:`design.simulation`'s sampled controller): eigenvalues and ``dlyap`` at every grid
-    point (required). For information, not counted in the verdict: the per-sample gain of the
+    reaction-aware law of :mod:`design.blocks.ddc`, ``options.ddc``; the linearisation of
+    :mod:`design.simulation`'s sampled controller, :mod:`design.stability.coupled_loop`):
+    eigenvalues and ``dlyap`` at every grid point (required). For information, not counted in the verdict: the per-sample gain of the
     *naive* DDC's reaction loop (:func:`ddc_loop_gain`) and the eigenvalues of the coupled loop
     with the naive law (Eq. 16 with the measured acceleration as it is) and with the
     reaction-aware law without its latency predictor, which show why the package does not
@@ -45,8 +45,8 @@ import linmodel
 from ..blocks.ddc import ddc_mode
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
-from .sampled_loop import (LoopOptions, SampledLoop, broken_loop, coupled_loop, ddc_loop_gain,
-                               prescribed_loop)
+from .coupled_loop import coupled_loop
+from .sampled_loop import LoopOptions, SampledLoop, _model_pieces, broken_loop, ddc_loop_gain, prescribed_loop
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
 
@@ -231,6 +231,141 @@ def _lyap_check(name: str, part: str, A: np.ndarray, grid: CertificationGrid) ->
                   note="P solves A^T P A - P = -I (control.dlyap(A.T, I))")
 
 
+def _paper_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, rng: np.random.Generator,
+                  kp: np.ndarray, kd: np.ndarray, simulations: int, extras: dict) -> list[Check]:
+    """The paper's argument (Eqs. 17-18): premises over the grid, V along nonlinear simulations."""
+    checks = []
+    pr = check_premises(robot, data, rng, kp=kp, kd=kd)
+    w = f"all {grid.size} grid points"
+    checks.append(_check("kp_positive_definite", "paper", "K_P", pr.kp_symmetric and pr.kp_min_eig > 0,
+                         pr.kp_min_eig, {"min_eig": pr.kp_min_eig, "symmetric": pr.kp_symmetric,
+                                         "margin_unit": "N m/rad"}))
+    checks.append(_check("kd_positive_definite", "paper", "K_D", pr.kd_symmetric and pr.kd_min_eig > 0,
+                         pr.kd_min_eig, {"min_eig": pr.kd_min_eig, "symmetric": pr.kd_symmetric,
+                                         "margin_unit": "N m s/rad"},
+                         note="Eq. 18 needs K_D > 0 for Vdot = -e_dot^T K_D e_dot <= 0"))
+    checks.append(_check("inertia_positive_definite", "paper", w, pr.hm_min_eig > 0, pr.hm_min_eig,
+                         {"min_eig_kgm2": pr.hm_min_eig, "max_eig_kgm2": pr.hm_max_eig,
+                          "min_at": _point(grid, pr.hm_argmin), "max_at": _point(grid, pr.hm_argmax),
+                          "margin_unit": "kg m^2"}))
+    checks.append(_check("skew_symmetry", "paper", w + " at random joint and vehicle velocities",
+                         pr.skew_residual < SKEW_TOL, SKEW_TOL - pr.skew_residual,
+                         {"relative_residual": pr.skew_residual, "tolerance": SKEW_TOL,
+                          "max_abs_Hdot_M": pr.skew_scale, "margin_unit": "relative"},
+                         note="Hdot_M - 2 h_M with h_M = C[3:, 3:](q, qd), full qd"))
+    runs = lyapunov_runs(robot, grid, rng, count=simulations, kp=kp, kd=kd)
+    extras["lyapunov_runs"] = runs
+    return checks + _simulation_checks(runs)
+
+
+def _simulation_checks(runs: list) -> list[Check]:
+    """Eq. 17's V along the nonlinear Lyapunov simulations: non-increasing, Eq. 18's balance, LaSalle."""
+    where = f"{len(runs)} nonlinear simulations, base oscillating 0.5 Hz, 11 deg roll"
+    inc = max(r.max_increase for r in runs)
+    bal = max(r.balance_error for r in runs)
+    ratio = max(r.final_ratio for r in runs)
+    div = [i for i, r in enumerate(runs) if r.diverged]
+    sims = [{"payload_kg": r.payload, "theta_d_deg": np.rad2deg(r.theta_d).round(3).tolist(),
+             "e0_deg": np.rad2deg(r.e0).round(3).tolist(), "duration_s": float(r.t[-1]),
+             "max_increase": r.max_increase, "balance_error": r.balance_error,
+             "final_ratio": r.final_ratio, "final_error_rad": r.final_error,
+             "diverged": r.diverged, "message": r.message} for r in runs]
+    return [
+        _check("lyapunov_nonincreasing", "paper", where, not div and inc <= INCREASE_TOL,
+               INCREASE_TOL - inc, {"max_relative_increase": inc, "tolerance": INCREASE_TOL,
+                                    "simulations": sims, "margin_unit": "relative to V(0)"}),
+        _check("energy_balance", "paper", where, not div and bal <= BALANCE_TOL,
+               BALANCE_TOL - bal, {"max_relative_error": bal, "tolerance": BALANCE_TOL,
+                                   "margin_unit": "relative to V(0)"},
+               note="V(t) - V(0) = -int e_dot^T K_D e_dot dt (Eq. 18 integrated)"),
+        _check("lasalle_convergence", "paper", where, not div and ratio <= CONVERGENCE_RATIO,
+               CONVERGENCE_RATIO - ratio,
+               {"max_final_ratio": ratio, "threshold": CONVERGENCE_RATIO,
+                "max_final_error_rad": max(r.final_error for r in runs),
+                "margin_unit": "V(T)/V(0) below the threshold"}),
+    ]
+
+
+def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
+                    require_robust: bool, extras: dict) -> list[Check]:
+    """The sampled PID loop with prescribed base motion: eigenvalues, dlyap, margins, robust LMI."""
+    loop = prescribed_loop(robot, data, options)
+    A = loop.A
+    extras["sampled_A"] = A
+    checks = [_eig_check("sampled_eigenvalues", "sampled", A, grid, loop.Ts, extras, "sampled_eigs"),
+              _lyap_check("sampled_lyapunov_matrix", "sampled", A, grid)]
+    near = np.flatnonzero(grid.nominal_mask())
+    pts = np.array([near[grid.masses[near] == m][0] for m in grid.payloads])
+    mg = sampled_joint_margins(loop, pts)
+    gm_db = min(x["gain_margin_db"] for x in mg)
+    pm = min(x["phase_margin_deg"] for x in mg)
+    checks.append(_check("joint_margins", "sampled",
+                         f"{len(pts)} points (nominal pose, every payload), each joint loop",
+                         gm_db > 0 and pm > 0, min(gm_db, pm),
+                         {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
+                          "min_phase_margin_deg": pm, "loops": mg,
+                          "margin_unit": "min(dB, deg) above 0"}))
+    return checks + [_robust_check(robot, grid, loop, require_robust, extras)]
+
+
+def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledLoop, require_robust: bool,
+                  extras: dict) -> Check:
+    """One quadratic Lyapunov function for the box vertices (LMI), checked on the whole grid."""
+    A = extras["sampled_A"]
+    vidx = np.flatnonzero(grid.vertex_mask())
+    centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
+    lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
+    extras["lmi"] = lmi
+    nums = {**lmi.summary(), "lmi_margin_1_per_s": lmi.margin,
+            "margin_unit": "1/s (checked common decay rate)"}
+    ok = lmi.certified
+    if lmi.P is not None:
+        post = check_common_lyapunov(lmi.P, A, loop.Ts)
+        nums["a_posteriori_max_eig"] = float(post.max())
+        nums["a_posteriori_points"] = grid.size
+        ok = ok and bool(post.max() < 0)
+    return _check("robust_common_lyapunov", "sampled", f"{len(vidx)} box vertices (LMI), "
+                  f"then all {grid.size} grid points", ok, lmi.margin if np.isfinite(lmi.margin) else -1.0,
+                  nums, required=require_robust,
+                  note="" if ok else (lmi.reason or "the common P fails at some grid point"))
+
+
+def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
+                    extras: dict) -> list[Check]:
+    """The free vehicle with sensors and the package's DDC (required), and for information the
+    naive DDC's self-loop gain and the loops with the naive and the lagged reaction-aware laws."""
+    mode = ddc_mode(options.ddc)
+    cl = coupled_loop(robot, data, options)
+    Ac = cl.A
+    c = _eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs")
+    c.numbers["ddc"] = mode
+    c.note = f"free vehicle, sensors and the {mode} DDC in the loop"
+    checks = [c, _lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid)]
+    if mode == "off":
+        return checks
+    model_H = None if options.model_payload is None else _model_pieces(robot, data, options, "eq")[0]
+    g = ddc_loop_gain(data, model_H)
+    checks.append(_check("naive_ddc_self_loop_gain", "coupled", f"all {grid.size} grid points",
+                         g.max() < 1, 1 - float(g.max()),
+                         {"max_gain": float(g.max()), "min_gain": float(g.min()),
+                          "margin_unit": "1 - gain"}, required=False,
+                         note="information: per-sample gain of the naive DDC (Eq. 16 with the measured "
+                              "acceleration) through the vehicle's reaction to the arm's own torque; above 1 "
+                              "a delayed measurement makes it diverge. The reaction-aware DDC removes this loop."))
+    for variant, key in (("naive", "coupled_naive_eigs"), ("reaction_lagged", "coupled_lagged_eigs")):
+        if variant == mode:
+            continue
+        alt = coupled_loop(robot, data, replace(options, ddc=variant))
+        ci = _eig_check(f"coupled_eigenvalues_{variant}_ddc", "coupled", alt.A, grid, alt.Ts, extras, key)
+        ci.required = False
+        ci.numbers["ddc"] = variant
+        ci.note = ("information, not the package's DDC: " +
+                   ("Eq. 16 with the measured acceleration as it is" if variant == "naive" else
+                    "the reaction-aware DDC without its latency predictor"))
+        checks.append(ci)
+    return checks
+
+
 def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             payload_range: Sequence[float] | None = None,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
@@ -257,128 +392,20 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     rng = np.random.default_rng(seed)
     grid = certification_grid(robot, n_per_axis, payload_range, pose_halfwidth)
     data = evaluate_grid(robot, grid)
-    checks: list[Check] = []
     extras: dict = {"grid_data": data}
     kp = np.asarray(options.kp if options.kp is not None else robot.controller.kp, float)
     kd = np.asarray(options.kd if options.kd is not None else robot.controller.kd, float)
     lo, hi = grid.payload_range
     m = robot.payload.mass
-    checks.append(_check("operating_point_covered", "set", "robot file", lo <= m <= hi,
-                         min(m - lo, hi - m),
-                         {"payload_kg": m, "payload_range_kg": [lo, hi], "margin_unit": "kg"},
-                         note="the robot's own payload must lie in the certified payload range"))
-
+    checks = [_check("operating_point_covered", "set", "robot file", lo <= m <= hi, min(m - lo, hi - m),
+                     {"payload_kg": m, "payload_range_kg": [lo, hi], "margin_unit": "kg"},
+                     note="the robot's own payload must lie in the certified payload range")]
     if "paper" in scope:
-        pr = check_premises(robot, data, rng, kp=kp, kd=kd)
-        w = f"all {grid.size} grid points"
-        checks.append(_check("kp_positive_definite", "paper", "K_P", pr.kp_symmetric and pr.kp_min_eig > 0,
-                             pr.kp_min_eig, {"min_eig": pr.kp_min_eig, "symmetric": pr.kp_symmetric,
-                                             "margin_unit": "N m/rad"}))
-        checks.append(_check("kd_positive_definite", "paper", "K_D", pr.kd_symmetric and pr.kd_min_eig > 0,
-                             pr.kd_min_eig, {"min_eig": pr.kd_min_eig, "symmetric": pr.kd_symmetric,
-                                             "margin_unit": "N m s/rad"},
-                             note="Eq. 18 needs K_D > 0 for Vdot = -e_dot^T K_D e_dot <= 0"))
-        checks.append(_check("inertia_positive_definite", "paper", w, pr.hm_min_eig > 0, pr.hm_min_eig,
-                             {"min_eig_kgm2": pr.hm_min_eig, "max_eig_kgm2": pr.hm_max_eig,
-                              "min_at": _point(grid, pr.hm_argmin), "max_at": _point(grid, pr.hm_argmax),
-                              "margin_unit": "kg m^2"}))
-        checks.append(_check("skew_symmetry", "paper", w + " at random joint and vehicle velocities",
-                             pr.skew_residual < SKEW_TOL, SKEW_TOL - pr.skew_residual,
-                             {"relative_residual": pr.skew_residual, "tolerance": SKEW_TOL,
-                              "max_abs_Hdot_M": pr.skew_scale, "margin_unit": "relative"},
-                             note="Hdot_M - 2 h_M with h_M = C[3:, 3:](q, qd), full qd"))
-        runs = lyapunov_runs(robot, grid, rng, count=simulations, kp=kp, kd=kd)
-        extras["lyapunov_runs"] = runs
-        where = f"{len(runs)} nonlinear simulations, base oscillating 0.5 Hz, 11 deg roll"
-        inc = max(r.max_increase for r in runs)
-        bal = max(r.balance_error for r in runs)
-        ratio = max(r.final_ratio for r in runs)
-        div = [i for i, r in enumerate(runs) if r.diverged]
-        sims = [{"payload_kg": r.payload, "theta_d_deg": np.rad2deg(r.theta_d).round(3).tolist(),
-                 "e0_deg": np.rad2deg(r.e0).round(3).tolist(), "duration_s": float(r.t[-1]),
-                 "max_increase": r.max_increase, "balance_error": r.balance_error,
-                 "final_ratio": r.final_ratio, "final_error_rad": r.final_error,
-                 "diverged": r.diverged, "message": r.message} for r in runs]
-        checks.append(_check("lyapunov_nonincreasing", "paper", where, not div and inc <= INCREASE_TOL,
-                             INCREASE_TOL - inc, {"max_relative_increase": inc, "tolerance": INCREASE_TOL,
-                                                  "simulations": sims, "margin_unit": "relative to V(0)"}))
-        checks.append(_check("energy_balance", "paper", where, not div and bal <= BALANCE_TOL,
-                             BALANCE_TOL - bal, {"max_relative_error": bal, "tolerance": BALANCE_TOL,
-                                                 "margin_unit": "relative to V(0)"},
-                             note="V(t) - V(0) = -int e_dot^T K_D e_dot dt (Eq. 18 integrated)"))
-        checks.append(_check("lasalle_convergence", "paper", where, not div and ratio <= CONVERGENCE_RATIO,
-                             CONVERGENCE_RATIO - ratio,
-                             {"max_final_ratio": ratio, "threshold": CONVERGENCE_RATIO,
-                              "max_final_error_rad": max(r.final_error for r in runs),
-                              "margin_unit": "V(T)/V(0) below the threshold"}))
-
+        checks += _paper_checks(robot, grid, data, rng, kp, kd, simulations, extras)
     if "sampled" in scope:
-        loop = prescribed_loop(robot, data, options)
-        A = loop.A
-        extras["sampled_A"] = A
-        checks.append(_eig_check("sampled_eigenvalues", "sampled", A, grid, loop.Ts, extras, "sampled_eigs"))
-        checks.append(_lyap_check("sampled_lyapunov_matrix", "sampled", A, grid))
-        near = np.flatnonzero(grid.nominal_mask())
-        pts = np.array([near[grid.masses[near] == m][0] for m in grid.payloads])
-        mg = sampled_joint_margins(loop, pts)
-        gm_db = min(x["gain_margin_db"] for x in mg)
-        pm = min(x["phase_margin_deg"] for x in mg)
-        checks.append(_check("joint_margins", "sampled",
-                             f"{len(pts)} points (nominal pose, every payload), each joint loop",
-                             gm_db > 0 and pm > 0, min(gm_db, pm),
-                             {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
-                              "min_phase_margin_deg": pm, "loops": mg,
-                              "margin_unit": "min(dB, deg) above 0"}))
-        vidx = np.flatnonzero(grid.vertex_mask())
-        centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
-        lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
-        extras["lmi"] = lmi
-        nums = {**lmi.summary(), "lmi_margin_1_per_s": lmi.margin,
-                "margin_unit": "1/s (checked common decay rate)"}
-        ok = lmi.certified
-        if lmi.P is not None:
-            post = check_common_lyapunov(lmi.P, A, loop.Ts)
-            nums["a_posteriori_max_eig"] = float(post.max())
-            nums["a_posteriori_points"] = grid.size
-            ok = ok and bool(post.max() < 0)
-        checks.append(_check("robust_common_lyapunov", "sampled", f"{len(vidx)} box vertices (LMI), "
-                             f"then all {grid.size} grid points", ok, lmi.margin if np.isfinite(lmi.margin) else -1.0,
-                             nums, required=require_robust,
-                             note="" if ok else (lmi.reason or "the common P fails at some grid point")))
-
+        checks += _sampled_checks(robot, grid, data, options, require_robust, extras)
     if "coupled" in scope:
-        mode = ddc_mode(options.ddc)
-        cl = coupled_loop(robot, data, options)
-        Ac = cl.A
-        c = _eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs")
-        c.numbers["ddc"] = mode
-        c.note = f"free vehicle, sensors and the {mode} DDC in the loop"
-        checks.append(c)
-        checks.append(_lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid))
-        if mode != "off":
-            model_H = None
-            if options.model_payload is not None:
-                from .sampled_loop import _model_pieces
-                model_H = _model_pieces(robot, data, options, "eq")[0]
-            g = ddc_loop_gain(data, model_H)
-            checks.append(_check("naive_ddc_self_loop_gain", "coupled", f"all {grid.size} grid points",
-                                 g.max() < 1, 1 - float(g.max()),
-                                 {"max_gain": float(g.max()), "min_gain": float(g.min()),
-                                  "margin_unit": "1 - gain"}, required=False,
-                                 note="information: per-sample gain of the naive DDC (Eq. 16 with the measured "
-                                      "acceleration) through the vehicle's reaction to the arm's own torque; above 1 "
-                                      "a delayed measurement makes it diverge. The reaction-aware DDC removes this loop."))
-            for variant, key in (("naive", "coupled_naive_eigs"), ("reaction_lagged", "coupled_lagged_eigs")):
-                if variant == mode:
-                    continue
-                alt = coupled_loop(robot, data, replace(options, ddc=variant))
-                ci = _eig_check(f"coupled_eigenvalues_{variant}_ddc", "coupled", alt.A, grid, alt.Ts, extras, key)
-                ci.required = False
-                ci.numbers["ddc"] = variant
-                ci.note = ("information, not the package's DDC: " +
-                           ("Eq. 16 with the measured acceleration as it is" if variant == "naive" else
-                            "the reaction-aware DDC without its latency predictor"))
-                checks.append(ci)
+        checks += _coupled_checks(robot, grid, data, options, extras)
     opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
     opts.update({"seed": seed, "simulations": simulations, "require_robust": require_robust,
                  "sample_rate_hz": robot.controller.sample_rate_hz})

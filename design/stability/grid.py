@@ -6,7 +6,7 @@ A certificate (:mod:`design.stability`) holds on a *box*: every joint angle with
 ``n_per_axis`` points on each joint axis and on the payload axis (linspace, end points
 included; one point = the centre, for the payload the upper end), so the grid has
 ``n_per_axis ** n_joints * n_payloads`` points; its corners are the box's vertices
-(used by the robust LMI of :mod:`design.stability_lmi`).
+(used by the robust LMI of :mod:`design.stability.lmi`).
 
 :func:`evaluate_grid` evaluates, at every grid point and in batches
 (``casadi.Function.map`` over the poses, one derivation of the robot per payload value:

@@ -1,7 +1,7 @@
 """Robust certificate: one quadratic Lyapunov function for a set of sampled closed loops (LMI).
 
 For the discrete closed-loop matrices ``A_k`` of the vertices of the pose x payload box
-(:mod:`design.stability_linear`, sampled PID loop) we look for one ``P = P^T > 0`` with
+(:mod:`design.stability.sampled_loop`, sampled PID loop) we look for one ``P = P^T > 0`` with
 ``A_k^T P A_k - P < 0`` for every k, and for the best common *decay rate* it certifies.
 
 Why the naive LMI fails here. The loops have poles within 3e-6 of the unit circle (the
@@ -11,7 +11,8 @@ Posed directly (``A^T P A - P``, original coordinates) the margin sought is ~1e-
 data, at the solver's tolerance: solvers report "optimal_inaccurate" or "infeasible" for
 loop sets that do have a common P (the 7.5 and 8 kg loops at the nominal pose, say). So:
 
-1. **Tustin form.** ``T_k = (2/Ts)(A_k - I)(A_k + I)^-1``. Since
+1. **Tustin form.** ``T_k = (2/Ts)(A_k - I)(A_k + I)^-1``
+   (:func:`linmodel.discrete.bilinear_to_continuous`). Since
    ``A^T P A - P = 2 (I - A_c)^-T (A_c^T P + P A_c)(I - A_c)^-1`` with ``A_c = (Ts/2) T``,
    ``A_k^T P A_k - P < 0`` iff ``T_k^T P + P T_k < 0`` for the same P (a congruence): an
    exactly equivalent problem without the ``1 - 3e-6`` cancellation; ``T_k`` has the
@@ -49,10 +50,13 @@ import time
 import warnings
 from dataclasses import dataclass, field
 
-import control as ct
 import numpy as np
 
-__all__ = ["LMIResult", "tustin", "modal_coordinates", "balance", "robust_lmi", "check_common_lyapunov",
+from linmodel.discrete import bilinear_to_continuous
+
+from .lmi_coordinates import lmi_coordinates
+
+__all__ = ["LMIResult", "robust_lmi", "check_common_lyapunov",
            "a_posteriori", "decay_rate", "dual_bound"]
 
 #: Solvers tried in order (cvxpy names).
@@ -117,79 +121,6 @@ class LMIResult:
                 "rho_vertices": self.rho, "P_condition_modal": self.condition,
                 "coords_condition": self.coords_condition, "vertices": self.vertices,
                 "solves": self.solves, "seconds": round(self.seconds, 3), "reason": self.reason}
-
-
-def tustin(A: np.ndarray, Ts: float) -> np.ndarray:
-    """``(2/Ts)(A - I)(A + I)^-1`` for stacked (N, n, n) discrete matrices."""
-    n = A.shape[-1]
-    I = np.eye(n)
-    # (A - I)(A + I)^-1 = ((A + I)^-T (A - I)^T)^T
-    X = np.linalg.solve(np.swapaxes(A + I, -1, -2), np.swapaxes(A - I, -1, -2))
-    return (2.0 / Ts) * np.swapaxes(X, -1, -2)
-
-
-def _scaling(Tc: np.ndarray) -> np.ndarray:
-    """S = P0^-1/2 with ``Tc^T P0 + P0 Tc = -I`` (``control.lyap(Tc.T, I)``: python-control's
-    ``lyap(A, Q)`` solves ``A X + X A^T + Q = 0``); identity if Tc is not Hurwitz."""
-    n = Tc.shape[0]
-    if np.linalg.eigvals(Tc).real.max() >= 0:
-        return np.eye(n)
-    P0 = ct.lyap(Tc.T, np.eye(n))
-    P0 = 0.5 * (P0 + P0.T)
-    w, V = np.linalg.eigh(P0)
-    if w.min() <= 0:
-        return np.eye(n)
-    return V @ np.diag(w ** -0.5) @ V.T
-
-
-def modal_coordinates(T: np.ndarray, max_condition: float = 1e8) -> np.ndarray:
-    """Real modal basis ``W`` of ``T`` (n, n): ``W^-1 T W`` block diagonal (1x1 real, 2x2
-    ``[[a, b], [-b, a]]`` complex pairs), columns of unit length, slowest modes first.
-    Falls back to :func:`_scaling` when ``T`` is (nearly) defective (``cond W > max_condition``)."""
-    return _modal(T, max_condition)[0]
-
-
-def _modal(T: np.ndarray, max_condition: float = 1e8) -> tuple[np.ndarray, list[int]]:
-    """:func:`modal_coordinates` and the sizes of its diagonal blocks (1 or 2; ``[n]`` for the
-    fallback)."""
-    n = T.shape[0]
-    lam, V = np.linalg.eig(T)
-    order = np.lexsort((lam.imag, -lam.real))
-    lam, V = lam[order], V[:, order]
-    cols, blocks, i = [], [], 0
-    scale = max(1.0, float(np.abs(lam).max()))
-    while i < lam.size:
-        if abs(lam[i].imag) > 1e-12 * scale and i + 1 < lam.size:
-            cols += [V[:, i].real, V[:, i].imag]
-            blocks.append(2)
-            i += 2                                   # its conjugate is next (lexsort on imag)
-        else:
-            cols.append(V[:, i].real)
-            blocks.append(1)
-            i += 1
-    W = np.column_stack(cols)
-    W = W / np.linalg.norm(W, axis=0)
-    if not np.all(np.isfinite(W)) or np.linalg.cond(W) > max_condition:
-        return _scaling(T), [n]
-    return W, blocks
-
-
-def balance(T: np.ndarray, blocks: list[int] | None = None) -> np.ndarray:
-    """Diagonal scaling ``d`` (powers of 2, so exact) that balances the stack ``T`` (N, n, n):
-    ``D^-1 T_k D`` with ``D = diag(d)`` has rows and columns of similar size
-    (``scipy.linalg.matrix_balance`` of ``sum_k |T_k|``). Within each diagonal block of
-    ``blocks`` one common scale (geometric mean), so a block-diagonal matrix stays so and
-    its 2x2 rotation blocks stay normal."""
-    import scipy.linalg as sla
-    n = T.shape[-1]
-    M = np.abs(T).sum(axis=0)
-    _, (d, _) = sla.matrix_balance(M, permute=False, separate=True)
-    e = np.log2(d)
-    i = 0
-    for b in (blocks or [1] * n):
-        e[i:i + b] = np.round(e[i:i + b].mean())
-        i += b
-    return 2.0 ** e
 
 
 def _sym(M):
@@ -318,6 +249,100 @@ def _dual(Tz: np.ndarray, alpha: float):
     return status, [np.asarray(z.value) for z in Z]
 
 
+def _verified_rate(Pz: np.ndarray | None, Tn: np.ndarray, r: float) -> float:
+    """The exact common decay rate [1/s] that ``Pz`` certifies for ``Tn`` (rates in units of r);
+    -inf when there is no usable P."""
+    if Pz is None or not np.all(np.isfinite(Pz)):
+        return -np.inf
+    try:
+        return float(decay_rate(Pz, Tn).min() * r)
+    except np.linalg.LinAlgError:
+        return -np.inf
+
+
+@dataclass
+class _Bracket:
+    """The bisection's state: verified ``lo <= best rate <= hi`` and the best P found.
+
+    ``Tn`` the vertex matrices in z coordinates scaled by ``1/r``; ``best`` is
+    ``(alpha verified, P_z, status, solver)``; ``log`` as :attr:`LMIResult.log`.
+    """
+
+    Tn: np.ndarray
+    r: float
+    cap: float
+    hi: float
+    lo: float = -np.inf
+    source: str = "slowest vertex pole"
+    best: tuple | None = None
+    log: list = field(default_factory=list)
+
+    def offer(self, kind: str, alpha: float, status: str, solver: str, Pz) -> float:
+        """Score a P the solver returned; keep it when it raises ``lo``. Returns its rate."""
+        a_P = _verified_rate(Pz, self.Tn, self.r)
+        self.log.append((kind, alpha, status, a_P))
+        if a_P > self.lo:
+            self.lo, self.best = a_P, (a_P, Pz, status, solver)
+        return a_P
+
+    def probe(self, alpha: float, with_dual: bool = True) -> bool | None:
+        """True: a P was found (lo raised to its verified rate); False: a verified dual
+        certificate lowered hi; None: neither."""
+        status, solver, Pz = _primal(self.Tn, alpha / self.r, self.cap)
+        a_P = self.offer("primal", alpha, status, solver, Pz)
+        if a_P >= alpha - 1e-3 * max(self.hi - alpha, 1e-3 * abs(alpha)):
+            return True
+        if not with_dual:
+            return None
+        dstatus, Z = _dual(self.Tn, alpha / self.r)
+        ub, kind = float("inf"), ""
+        if Z is not None and all(np.all(np.isfinite(z)) for z in Z):
+            ub, kind = _dual_upper(Z, self.Tn, alpha / self.r, self.cap)
+            ub *= self.r
+        self.log.append(("dual", alpha, dstatus, ub))
+        if ub < self.hi:
+            self.hi, self.source = ub, kind
+            return False
+        return None
+
+    def start(self, alpha_max: float) -> None:
+        """First bracket: half the slowest pole's rate; failing that, one margin-maximising solve
+        (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound;
+        failing that, the trivial bound of P = I (z coordinates)."""
+        if not self.probe(0.5 * alpha_max):
+            status, solver, Pz = _margin_lmi(self.Tn, self.cap)
+            a_P = _verified_rate(Pz, self.Tn, self.r)
+            self.log.append(("margin", float("nan"), status, a_P))
+            if a_P > self.lo:
+                self.lo, self.best = a_P, (a_P, Pz, status, solver)
+        if self.best is None:
+            lam = float(np.linalg.eigvalsh(_sym(self.Tn)).max())
+            self.lo, self.best = -lam * self.r, (-lam * self.r, np.eye(self.Tn.shape[-1]), "P = I", "")
+
+    def bisect(self, steps: int) -> None:
+        for _ in range(steps):
+            if self.hi - self.lo <= 1e-3 * max(abs(self.lo), abs(self.hi), 1e-12):
+                break
+            if self.probe(0.5 * (self.lo + self.hi)) is None:
+                break
+
+
+def _failure_reason(br: _Bracket, N: int) -> str:
+    """In words, why the best P found does not certify (empty when it does)."""
+    a_best, hi, source, cap = br.best[0], br.hi, br.source, br.cap
+    if a_best > 0:
+        return ""
+    reason = (f"no common quadratic Lyapunov function found over the {N} vertex loops: the best one "
+              f"found has a verified rate of {a_best:.4g} 1/s (< 0: V may grow), and ")
+    if source.startswith("dual certificate") and hi <= 0:
+        scope = ("no P" if source == "dual certificate"
+                 else f"no P with condition number <= {cap:g} (balanced modal coordinates)")
+        return reason + (f"a verified dual certificate shows that {scope} certifies a rate above "
+                         f"{hi:.4g} 1/s, so none exists")
+    return reason + (f"the best rate lies below {hi:.4g} 1/s ({source}); existence is undecided "
+                     "by the solver")
+
+
 def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
                steps: int = 4, coordinates: str = "modal") -> LMIResult:
     """A common quadratic Lyapunov function for the discrete closed loops ``A`` (N, n, n),
@@ -344,104 +369,27 @@ def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
         return LMIResult("not attempted", "", float("nan"), None, N,
                          f"loop {k} is unstable (spectral radius {rho_eig[k]:.6g} >= 1): "
                          "no Lyapunov function can exist", seconds=time.perf_counter() - t0)
-    T = tustin(A, Ts)
-    if coordinates == "modal":
-        W, blocks = _modal(T[centre])
-        Tz = np.linalg.solve(W, T @ W)
-        W = W * balance(Tz, blocks)                          # W D
-    elif coordinates == "lyap":
-        W = _scaling(T[centre])
-    elif coordinates == "none":
-        W = np.eye(n)
-    else:
-        raise ValueError(f"coordinates must be 'modal', 'lyap' or 'none' (got {coordinates!r})")
-    if not np.all(np.isfinite(W)):
-        W = np.eye(n)
+    T = bilinear_to_continuous(A, Ts)
+    W = lmi_coordinates(T, centre, coordinates)
     Wi = np.linalg.inv(W)
     Tz = Wi @ T @ W
     r = max(1.0, float(np.linalg.norm(Tz, 2, axis=(1, 2)).max()))    # rates in units of r 1/s
-    Tn = Tz / r
     alpha_max = float(-np.linalg.eigvals(T).real.max(axis=1).max())
+    br = _Bracket(Tz / r, r, cap, alpha_max)
+    br.start(alpha_max)
+    br.bisect(steps)
 
-    lo, hi, source = -np.inf, alpha_max, "slowest vertex pole"
-    best = None                                   # (alpha verified, P_z, status, solver)
-    log: list = []
-
-    def probe(alpha: float, with_dual: bool = True) -> bool | None:
-        """True: a P was found (lo raised to its verified rate); False: a verified dual
-        certificate lowered hi; None: neither."""
-        nonlocal lo, hi, source, best
-        status, solver, Pz = _primal(Tn, alpha / r, cap)
-        a_P = -np.inf
-        if Pz is not None and np.all(np.isfinite(Pz)):
-            try:
-                a_P = float(decay_rate(Pz, Tn).min() * r)
-            except np.linalg.LinAlgError:
-                a_P = -np.inf
-        log.append(("primal", alpha, status, a_P))
-        if a_P > lo:
-            lo, best = a_P, (a_P, Pz, status, solver)
-        if a_P >= alpha - 1e-3 * max(hi - alpha, 1e-3 * abs(alpha)):
-            return True
-        if not with_dual:
-            return None
-        dstatus, Z = _dual(Tn, alpha / r)
-        ub, kind = float("inf"), ""
-        if Z is not None and all(np.all(np.isfinite(z)) for z in Z):
-            ub, kind = _dual_upper(Z, Tn, alpha / r, cap)
-            ub *= r
-        log.append(("dual", alpha, dstatus, ub))
-        if ub < hi:
-            hi, source = ub, kind
-            return False
-        return None
-
-    # first bracket: half the slowest pole's rate; failing that, one margin-maximising solve
-    # (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound
-    if not probe(0.5 * alpha_max):
-        status, solver, Pz = _margin_lmi(Tn, cap)
-        a_P = -np.inf
-        if Pz is not None and np.all(np.isfinite(Pz)):
-            try:
-                a_P = float(decay_rate(Pz, Tn).min() * r)
-            except np.linalg.LinAlgError:
-                pass
-        log.append(("margin", float("nan"), status, a_P))
-        if a_P > lo:
-            lo, best = a_P, (a_P, Pz, status, solver)
-    if best is None:              # trivial bound: P = I (z coordinates)
-        lam = float(np.linalg.eigvalsh(_sym(Tn)).max())
-        lo, best = -lam * r, (-lam * r, np.eye(n), "P = I", "")
-    for _ in range(steps):
-        if hi - lo <= 1e-3 * max(abs(lo), abs(hi), 1e-12):
-            break
-        if probe(0.5 * (lo + hi)) is None:
-            break
-
-    a_best, Pz, status, solver = best
+    a_best, Pz, status, solver = br.best
     Px = Wi.T @ Pz @ Wi                                       # V = z^T Pz z = x^T Wi^T Pz Wi x
     Lz = np.linalg.cholesky(Pz)
     Aw = Lz.T @ (Wi @ A @ W) @ np.linalg.inv(Lz.T)
     rho = float(np.linalg.norm(Aw, 2, axis=(1, 2)).max())
     cert = a_best > 0
-    if cert:
-        reason = ""
-    else:
-        reason = (f"no common quadratic Lyapunov function found over the {N} vertex loops: the best one "
-                  f"found has a verified rate of {a_best:.4g} 1/s (< 0: V may grow), and ")
-        if source.startswith("dual certificate") and hi <= 0:
-            scope = ("no P" if source == "dual certificate"
-                     else f"no P with condition number <= {cap:g} (balanced modal coordinates)")
-            reason += (f"a verified dual certificate shows that {scope} certifies a rate above "
-                       f"{hi:.4g} 1/s, so none exists")
-        else:
-            reason += (f"the best rate lies below {hi:.4g} 1/s ({source}); existence is undecided "
-                       "by the solver")
-    return LMIResult(status, solver, float(a_best), Px if cert else None, N, reason,
-                     decay_upper=float(hi), upper_source=source, alpha_max=alpha_max, rho=rho,
+    return LMIResult(status, solver, float(a_best), Px if cert else None, N, _failure_reason(br, N),
+                     decay_upper=float(br.hi), upper_source=br.source, alpha_max=alpha_max, rho=rho,
                      condition=float(np.linalg.cond(Pz)), coords_condition=float(np.linalg.cond(W)),
-                     coords=W, P_scaled=Pz, candidate=Px, solves=len(log),
-                     seconds=time.perf_counter() - t0, log=tuple(log))
+                     coords=W, P_scaled=Pz, candidate=Px, solves=len(br.log),
+                     seconds=time.perf_counter() - t0, log=tuple(br.log))
 
 
 def _whitened(P: np.ndarray, A: np.ndarray, coords: np.ndarray | None) -> np.ndarray:

@@ -99,7 +99,7 @@ def check_premises(robot: linmodel.Robot, data: GridData, rng: np.random.Generat
 
     Parameters
     ----------
-    robot, data : the robot and :func:`design.stability_grid.evaluate_grid` on its grid.
+    robot, data : the robot and :func:`design.stability.grid.evaluate_grid` on its grid.
     rng : for the random velocities (uniform in ``+-velocity_scale`` [rad/s, m/s]).
     kp, kd : gain overrides (default ``robot.controller``).
     """
