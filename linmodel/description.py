@@ -122,13 +122,13 @@ class Sensors:
     gyro_bias: float = spec(0.0, unit="rad/s")
     delay_s: float = spec(1e-3, rule="nonnegative", doc="one control period", unit="s")
     attitude_prediction: bool = spec(True, doc="advance the measured attitude by the chain's latency "
-                                               "with the gyro rate (design.sensors.attitude_latency_s)")
+                                               "with the gyro rate (linmodel.latency.attitude_latency_s)")
     encoder_bits: int = spec(16, rule="positive", doc="joint encoder resolution per revolution")
     thv_ddot_estimator: str = spec("tracking", rule=lambda v: None if v in ("difference", "tracking")
                                    else "must be 'difference' or 'tracking'",
                                    doc="DDC's angular acceleration: 'difference' (the gyro rate differenced "
                                        "every sample) or 'tracking' (that difference through "
-                                       "design.sensors.tracking_filter: third-order low-pass with latency "
+                                       "design.blocks.sensors.tracking_filter: third-order low-pass with latency "
                                        "prediction)")
     estimator_bandwidth_hz: float = spec(20.0, rule="positive",
                                          doc="corner of the tracking filter's triple pole", unit="Hz")

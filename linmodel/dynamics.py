@@ -1,6 +1,6 @@
 """Lagrangian dynamics of an n-link planar arm on a compliant vehicle (paper Eqs. 2-7).
 
-Coordinates (``../shared/DESIGN.md``): ``q = [x_v, y_v, theta_v, theta_1..theta_n]``,
+Coordinates: ``q = [x_v, y_v, theta_v, theta_1..theta_n]`` (Eq. 7),
 the vehicle CG position and rotation (zero at rest, CG at the world origin), then
 the joint angles, ``theta_1`` from the vehicle x axis and ``theta_i`` relative to
 link i-1. World y is up, gravity ``-g`` along y.
@@ -11,7 +11,8 @@ link i-1. World y is up, gravity ``-g`` along y.
 - ``C_ij = sum_k Gamma_ijk qd_k``, Christoffel symbols of the first kind,
   ``Gamma_ijk = 1/2 (dH_ij/dq_k + dH_ik/dq_j - dH_jk/dq_i)``; computed as
   ``C = 1/2 (Hdot + d(H qd)/dq - d(H qd)/dq^T)`` so ``Hdot - 2C`` is skew-symmetric.
-  (The paper's printed Eq. 4 is not the Christoffel form: see DESIGN.md.)
+  (The paper's printed Eq. 4 is not the Christoffel form, and with it ``Hdot - 2C`` is not
+  skew-symmetric.)
 - ``G = dV_g/dq``, ``V_g = sum_j m_j g y_j``                          (Eq. 5)
 - ``S = -K q_v - D qd_v + [0, M g, 0]`` on the vehicle rows: suspension spring,
   damper, and the static preload that carries the whole weight ``M g`` at

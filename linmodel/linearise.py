@@ -22,7 +22,7 @@ second copy of the dynamics):
   ``tau_e``), ``x_v, y_v, theta_v``, their rates and accelerations; outputs the
   joint angles and the end-effector errors ``x_err_vehicle, y_err_vehicle``
   (tip relative to the vehicle, vehicle frame) and ``x_err_world, y_err_world``.
-  This is the plant block of ``design.closed_loop``.
+  This is the plant block of :mod:`design.loops.closed_loop`.
 - ``full``: Eq. 2 with the suspension (free vehicle), state ``[q, qd]``, inputs the
   joint torques and the tip force ``F_x, F_y, M_z``. The vehicle at rest with the
   arm posed is generally *not* an equilibrium of the free system (the arm's weight

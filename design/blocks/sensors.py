@@ -1,8 +1,8 @@
 """Linear sensor blocks for the vehicle-motion measurements that feed DDC and gravity compensation.
 
 One channel per measured signal: a first-order low-pass at the sensor bandwidth, then
-a pure delay as a Pade approximation (``controller_spec.md``; the sampled simulation
-of issue 4 uses an exact whole-sample delay instead). ``robot.sensors.ideal`` (or
+a pure delay as a Pade approximation (the sampled simulation, :mod:`design.simulation`,
+uses an exact whole-sample delay instead). ``robot.sensors.ideal`` (or
 ``ideal=True``) makes the block a static identity.
 
 Channels (input -> output, ``_meas`` suffix):
@@ -36,7 +36,7 @@ Channels (input -> output, ``_meas`` suffix):
   torque, which dominates DDC's residual at low frequency.
 
 Noise densities, biases and encoder quantisation are time-domain quantities
-(issue 4); joint encoders are ideal in the linear model.
+(:mod:`design.simulation` applies them); joint encoders are ideal in the linear model.
 """
 
 from __future__ import annotations

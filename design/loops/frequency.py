@@ -87,7 +87,7 @@ def continuous_joint_margins(blocks: Blocks) -> list[dict[str, Any]]:
     """Gain and phase margins of each joint loop (``control.stability_margins``, loop at a time).
 
     Each loop is broken at the plant's torque input with the other loops closed
-    (:func:`design.closed_loop.joint_loop`). Keys: ``joint``, ``gain_margin`` (ratio),
+    (:func:`design.loops.closed_loop.joint_loop`). Keys: ``joint``, ``gain_margin`` (ratio),
     ``gain_margin_db``, ``phase_margin_deg``, ``phase_crossover_hz`` (where the gain
     margin is read), ``gain_crossover_hz`` (where the phase margin is read),
     ``stability_margin`` (min |1 + L|), ``open_loop_unstable_poles``. ``None`` = infinite /
@@ -132,7 +132,7 @@ def bode_data(robot: linmodel.Robot, frequencies_hz: Sequence[float] | None = No
     ----------
     frequencies_hz : the frequencies to report (default :data:`TABLE2_HZ`), > 0.
     dense : points of the log grid over ``band_hz`` added for plotting (0: none).
-    blocks : the loop's blocks (default :func:`design.closed_loop.default_blocks`
+    blocks : the loop's blocks (default :func:`design.loops.closed_loop.default_blocks`
         with ``block_kwargs``, e.g. ``ideal_sensors=True``, ``model_payload=6.0``).
     """
     req = tuple(float(f) for f in (TABLE2_HZ if frequencies_hz is None else frequencies_hz))

@@ -1,6 +1,6 @@
 """The zero-moment point of the whole system in the planar model (paper Eq. 20).
 
-The ground is the line ``y = y_g = -vehicle.cg_height`` (world frame, DESIGN.md). The
+The ground is the line ``y = y_g = -vehicle.cg_height`` (world frame). The
 only external actions on the robot are gravity, the force ``F = [F_x, F_y]`` and moment
 ``M_z`` acting *on* the robot at the tip (the package's ``tip_force`` convention), and
 the ground's reaction through the suspension. The zero-moment point is the point
@@ -23,7 +23,7 @@ positive (``zmp`` returns ``nan`` otherwise).
 
 Both numerator and denominator are affine in the accelerations at a given state:
 ``num = a + b . qdd``, ``den = c + d . qdd`` (:func:`zmp_affine`), which is what makes
-the tip-over filter (:mod:`design.zmp_filter`) a QP.
+the tip-over filter (:mod:`design.zmp.filter`) a QP.
 
 The footprint: ``vehicle.footprint = [x_rear, x_front]`` is given in the vehicle frame,
 which coincides with the world frame at rest (CG at the world origin). The contact

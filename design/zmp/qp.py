@@ -42,7 +42,8 @@ NULL = _Null()
 
 
 def osqp_settings() -> dict:
-    """The settings of both problems (OSQP 1.x names: PITFALLS)."""
+    """The settings of both problems (OSQP 1.x names: ``warm_starting``, ``polishing``; 0.6 had
+    ``warm_start``, ``polish``)."""
     return dict(verbose=False, warm_starting=True, polishing=True, eps_abs=1e-5, eps_rel=1e-5,
                 polish_refine_iter=5, max_iter=MAX_ITER, check_termination=5)
 

@@ -8,7 +8,7 @@ of a rest-to-rest quintic from ``start`` to ``goal`` joint angles::
     a_cmd = a_ref + kd (qd_ref - qd_j) + kp (q_ref - q_j),     kp = w^2, kd = 2 zeta w,
 
 turned into torques with the full dynamics at the measured state (``tau = T a + t0``, see
-:mod:`design.zmp_filter`): the vehicle's reaction is part of the torque. Without the
+:mod:`design.zmp.filter`): the vehicle's reaction is part of the torque. Without the
 filter the torque is ``tau(a_cmd)`` clipped to the actuator limits; with it, the
 filter's admissible ``a`` (its torques meet the limits). The ZMP reported is the true
 one: Eq. 20 with the plant's own accelerations at each sample (:func:`design.zmp.zero_moment_point`).
@@ -18,7 +18,7 @@ arm leaning back (absolute link angles 120, 90, 60 deg) to its mirror image (60,
 120 deg) in 0.6 s: static ZMPs -0.148 and +0.148 m, well inside the footprint, but the
 payload's horizontal acceleration at 2 m height takes the ZMP to -0.86 and +1.02 m
 without the filter (paper robot, footprint [-0.8, 0.8]). The filter (default
-``"predicted"`` mode, :mod:`design.zmp_filter`) keeps the true ZMP within the shrunk
+``"predicted"`` mode, :mod:`design.zmp.filter`) keeps the true ZMP within the shrunk
 footprint to within a centimetre (the prediction is first order over 2 ms). The ZMP is
 sampled at the control instants.
 """
