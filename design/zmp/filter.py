@@ -51,10 +51,11 @@ the QP's constraint matrix and bounds, and ``tau``, ZMP and constraint violation
 set up once, is updated and warm-started, with polishing for accuracy at 1e-6
 (:mod:`design.zmp.qp`). A solution is accepted only when, evaluated again, it meets
 every row to ``tol``; if the warm-started solve does not (iteration limit, or stopped
-short of the tolerance on the badly scaled rows near the footprint's edge) the same QP
-is solved once more from a cold start with a larger iteration budget. When that fails
-too, no admissible command was found: a second OSQP problem, also set up once, returns
-the least-violating command (torque limits hard, slacks on the ZMP and acceleration
+short of the tolerance, or a false "primal infeasible", on the badly scaled rows near the
+footprint's edge) the same QP is solved once more in accelerations scaled by their limits,
+from a cold start with a larger iteration budget. When that fails too, no admissible
+command was found: a third OSQP problem, also set up once, returns the least-violating
+command (torque limits hard, slacks on the ZMP and acceleration
 rows with a dominant penalty), flagged ``"infeasible"``. ``step`` never raises: an
 unexpected error returns the command clipped to the limits, flagged ``"error: ..."``.
 
@@ -206,7 +207,8 @@ class ZmpFilter:
         inp = input_layout(n, nq).split(self._data.inp)          # views of the input buffer
         self._in_q, self._in_qd, self._in_F, self._in_av, self._in_a = (inp[k] for k in ("q", "qd", "F", "av", "a"))
         out = self._evaluate(dynamics.rest_state(), np.zeros(nq), np.zeros(3), np.zeros(3), np.zeros(n)).copy()
-        self._qp = NearestCommandQp(self.weights, out[self._sl["A"]], out[self._sl["l"]], out[self._sl["u"]])
+        self._qp = NearestCommandQp(self.weights, self.accel_limit, out[self._sl["A"]], out[self._sl["l"]],
+                                   out[self._sl["u"]])
         self._relaxed = LeastViolatingQp(n, m, self.weights, self.accel_limit)
 
     def _evaluate(self, q, qd, F, av, a) -> np.ndarray:

@@ -1,11 +1,14 @@
 """The tip-over filter's two OSQP problems, each set up once and updated in place every step.
 
 - :class:`NearestCommandQp`: ``min 1/2 (a - a_cmd)^T W (a - a_cmd)`` s.t. ``l <= A a <= u``,
-  warm-started from the previous solution, polished for accuracy at 1e-6. Near the edge of
-  the admissible set the rows are badly scaled (ZMP rows of ~5e-3 m per rad/s^2 against
-  bounds of ~1) and OSQP may stop at its iteration limit or short of ``tol`` from a warm
-  start that the previous state left; :meth:`NearestCommandQp.solve_cold` solves the same
-  data again from zero with a 20 times larger iteration budget.
+  warm-started from the previous solution, polished for accuracy at 1e-6. In joint
+  accelerations the problem is badly scaled (ZMP rows of ~5e-3 m per rad/s^2 against
+  bounds of ~1, accelerations up to the limit of ~200 rad/s^2): near the edge of the
+  admissible set OSQP may stop at its iteration limit, short of ``tol``, or even declare a
+  feasible problem primal infeasible. :meth:`NearestCommandQp.solve_cold` then solves the
+  same QP in the accelerations scaled by their limits, ``a = a_max x`` (every variable
+  within [-1, 1], the acceleration rows the identity), from a cold start with a 20 times
+  larger iteration budget: a second OSQP problem, set up once.
 - :class:`LeastViolatingQp`: when no admissible command exists, the least-violating one:
   torque limits hard (physics), slacks on the ZMP and acceleration rows with a dominant
   penalty.
@@ -51,7 +54,8 @@ def osqp_settings() -> dict:
 class NearestCommandQp:
     """The filter's QP; ``A`` enters as its column-major dense data (a dense CSC pattern)."""
 
-    def __init__(self, weights: np.ndarray, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray):
+    def __init__(self, weights: np.ndarray, accel_limit: np.ndarray, A_colmajor: np.ndarray,
+                 l: np.ndarray, u: np.ndarray):
         n, m = weights.size, l.size
         self.n, self.m = n, m
         pattern = sp.csc_matrix((np.ones(m * n), np.tile(np.arange(m), n), np.arange(0, m * n + 1, m)),
@@ -61,6 +65,16 @@ class NearestCommandQp:
         self._qp = osqp.OSQP()
         self._qp.setup(sp.csc_matrix(np.diag(weights)), np.zeros(n), A, l, u, **osqp_settings())
         self._neg_w = -weights
+        # The scaled problem in x = a / a_max: P = s diag(w a_max^2) (s normalises it to <= 1).
+        self._a_max = accel_limit
+        self._col_scale = accel_limit[:, None]             # column j of A times a_max_j
+        ws = weights * accel_limit ** 2
+        self._q_scale = -weights * accel_limit / ws.max()
+        A_s = pattern.copy()
+        A_s.data = (A_colmajor.reshape(n, m) * self._col_scale).ravel()
+        self._scaled = osqp.OSQP()
+        self._scaled.setup(sp.csc_matrix(np.diag(ws / ws.max())), np.zeros(n), A_s, l, u,
+                           **{**osqp_settings(), "warm_starting": False, "max_iter": RETRY_MAX_ITER})
 
     def solve(self, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray,
               a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
@@ -88,14 +102,18 @@ class NearestCommandQp:
 
     def solve_cold(self, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray,
                    a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
-        """As :meth:`solve` from a zero start with ``RETRY_MAX_ITER`` iterations: the second
-        attempt when the warm-started one ends short of the tolerance or unsolved."""
-        self._qp.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
-        self._qp.update_settings(max_iter=RETRY_MAX_ITER)
+        """The same QP in ``x = a / a_max`` from a cold start with ``RETRY_MAX_ITER`` iterations:
+        the second attempt when the warm-started one ends short of the tolerance or unsolved.
+        Returns ``(a, OSQP status_val)``."""
+        Ax = (A_colmajor.reshape(self.n, self.m) * self._col_scale).ravel()
+        old = sys.stdout
+        sys.stdout = NULL
         try:
-            return self.solve(A_colmajor, l, u, a_cmd)
+            self._scaled.update(q=self._q_scale * a_cmd, l=l, u=u, Ax=Ax)
+            res = self._scaled.solve(raise_error=False)
         finally:
-            self._qp.update_settings(max_iter=MAX_ITER)
+            sys.stdout = old
+        return np.asarray(res.x) * self._a_max, int(res.info.status_val)
 
 
 class LeastViolatingQp:
