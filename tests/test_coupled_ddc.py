@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.blocks.controllers import reaction_aware_gains, reaction_matrix
+from design.blocks.ddc import reaction_aware_gains, reaction_matrix
 from design.simulation.simulator import BaseMotion, SimulationOptions, simulator
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions, coupled_loop, ddc_loop_gain
+from design.stability.sampled_loop import LoopOptions, ddc_loop_gain
+from design.stability.coupled_loop import coupled_loop
 
 
 # The naive law's divergence is shown with the raw differenced gyro (thv_ddot_estimator =
