@@ -13,7 +13,7 @@ import pytest
 
 import linmodel
 from design.blocks.controllers import reaction_aware_gains, reaction_matrix
-from design.simulation.simulator import BaseMotion, SimulationOptions, simulator
+from design.simulation import BaseMotion, SimulationOptions, simulator
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
 from design.stability.sampled_loop import LoopOptions, coupled_loop, ddc_loop_gain

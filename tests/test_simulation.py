@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation.simulator import (BaseMotion, SimulationOptions, simulate, simulator, steady_amplitude,
+from design.simulation import (BaseMotion, SimulationOptions, simulate, simulator, steady_amplitude,
                                step_halving_error)
 
 ROBOT = linmodel.paper_robot()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation.simulator import SimulationOptions
+from design.simulation import SimulationOptions
 from design.simulation.table2 import Table2Scenario, run_case, table2_scenario_from_dict, scenario_robot
 from reports.cli import main
 

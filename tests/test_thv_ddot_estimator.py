@@ -12,7 +12,7 @@ from scipy import signal
 
 import linmodel
 from design.loops.closed_loop import closed_loop, default_blocks
-from design.simulation.simulator import BaseMotion, SimulationOptions, simulate
+from design.simulation import BaseMotion, SimulationOptions, simulate
 
 BASE = linmodel.paper_robot()
 

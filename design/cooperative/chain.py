@@ -41,7 +41,7 @@ from linmodel import N_VEHICLE
 from linmodel.jit import compiler_available, jit_options
 
 from ..blocks.sensors import thv_ddot_filter
-from ..simulation.simulator import split_state
+split_state = lambda v, sizes: linmodel.Layout(sizes).split(v)  # noqa: E731  named slices of a stacked state
 from ..blocks.controllers import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]

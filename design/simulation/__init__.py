@@ -1,6 +1,9 @@
 """Time-domain simulation: prescribed base motion, the sampled nonlinear simulator, accuracy checks, Table 2."""
 
-from .simulator import (BaseMotion, SimulationOptions, SimulationResult, Simulator, simulator, simulate, steady_amplitude, step_halving_error, jit_available)
+from .motion import (BaseMotion,)
+from .options import (SimulationOptions, SimulationResult)
+from .simulator import (Simulator, simulator, simulate, jit_available)
+from .accuracy import (steady_amplitude, step_halving_error)
 from .table2 import (Table2Scenario, Amplitude, Table2Row, Table2Result, load_table2_scenario, table2_scenario_from_dict, scenario_robot, run_table2, run_case)
 
 __all__ = ['BaseMotion', 'SimulationOptions', 'SimulationResult', 'Simulator', 'simulator', 'simulate', 'steady_amplitude', 'step_halving_error', 'jit_available', 'Table2Scenario', 'Amplitude', 'Table2Row', 'Table2Result', 'load_table2_scenario', 'table2_scenario_from_dict', 'scenario_robot', 'run_table2', 'run_case']

@@ -38,7 +38,10 @@ import numpy as np
 import linmodel
 from linmodel.config import RobotConfigError, build, read_toml, spec
 
-from .simulator import BaseMotion, SimulationOptions, SimulationResult, simulator, steady_amplitude
+from .accuracy import steady_amplitude
+from .motion import BaseMotion
+from .options import SimulationOptions, SimulationResult
+from .simulator import simulator
 
 __all__ = ["Table2Scenario", "Amplitude", "Table2Row", "Table2Result", "load_table2_scenario",
            "table2_scenario_from_dict", "scenario_robot", "run_table2", "run_case"]
@@ -158,7 +161,7 @@ class Table2Result:
     notes: dict[str, str]
 
     def to_dict(self) -> dict[str, Any]:
-        """Rows in mm, as in the issue's JSON (without the paper's values, which reports add)."""
+        """Rows in mm, as ``ddc table2 --json`` prints them (without the paper's values, which reports add)."""
         def mm(a: Amplitude) -> dict[str, float]:
             return {"x_mm": 1e3 * a.x, "y_mm": 1e3 * a.y}
         return {"rows": [{"frequency_hz": r.frequency_hz, "without_ddc": mm(r.without_ddc),

@@ -30,7 +30,7 @@ def _table2(ctx):
 
 
 def _sensitivity(ctx, res):
-    from design.simulation.simulator import SimulationOptions
+    from design.simulation import SimulationOptions
     from design.simulation.table2 import run_case
     if "table2_sensitivity" in ctx.cache:
         return ctx.cache["table2_sensitivity"]

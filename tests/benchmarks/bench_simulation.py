@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation.simulator import BaseMotion, SimulationOptions, simulator, steady_amplitude
+from design.simulation import BaseMotion, SimulationOptions, simulator, steady_amplitude
 from design.simulation.table2 import Table2Scenario, run_table2, scenario_robot
 
 mujoco = pytest.importorskip("mujoco")

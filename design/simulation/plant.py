@@ -1,0 +1,178 @@
+"""The simulated plant: the nonlinear Eq. 2 of :func:`linmodel.derive`, on a prescribed or a free vehicle.
+
+- ``"prescribed"`` (Table 2): the vehicle coordinates ``d(t) = [x_v, y_v, theta_v](t)`` follow the
+  motion and the arm rows of Eq. 2 are integrated,
+  ``H_M thdd = tau - F_v(q) dd - (C(q, qd) qd)_arm - s(t) G_arm(q) + (J^T F)_arm``;
+- ``"free"``: the whole of Eq. 2 with the suspension ``S``.
+
+``s(t) = cos(roll(t))`` scales the in-plane gravity (:mod:`design.simulation.motion`). Along with
+the state derivative the plant returns the power entering ``E = T + s V_g`` (+ the suspension's
+spring energy on a free vehicle), so that an energy balance checks the integration: the work of the
+joint torques, the tip force, the vehicle drive (prescribed), the suspension damping (free) and the
+time-varying gravity. The torque is held over a control period and integrated by classical RK4
+sub-steps (:func:`linmodel.discrete.rk4_step`), the power by the same stages.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+import linmodel
+from linmodel import N_VEHICLE, Layout
+from linmodel.discrete import rk4_step
+from linmodel.frames import rotation
+
+#: The vehicle's coordinates (and their rates, accelerations, generalised forces): planar
+#: position of the CG [m] and rotation [rad].
+VEHICLE = Layout([("xy", 2), ("theta", 1)])
+
+
+@dataclass
+class VehicleSignals:
+    """The true vehicle motion that the vehicle-motion sensors see, at one instant (SX).
+
+    ``accel`` [m/s^2] (2,), ``rate`` [rad/s], ``pitch`` and ``roll`` [rad], ``ang_accel``
+    [rad/s^2], ``velocity`` [m/s] (2,), world axes.
+    """
+
+    accel: ca.SX
+    rate: ca.SX
+    pitch: ca.SX
+    roll: ca.SX
+    ang_accel: ca.SX
+    velocity: ca.SX
+
+
+class Plant:
+    """Eq. 2 of one robot as CasADi expressions; ``free`` selects the vehicle mode.
+
+    The state ``x`` is laid out as :attr:`state` (``q``, ``qd``), the coordinates as
+    :attr:`coords` (``vehicle``, ``arm``). ``motion_fn`` is the prescribed motion's Function
+    (:func:`design.simulation.motion.motion_function`), ``pm`` its parameters.
+    """
+
+    def __init__(self, robot: linmodel.Robot, dyn: linmodel.Dynamics, free: bool, motion_fn: ca.Function):
+        self.dyn, self.free, self.motion_fn = dyn, free, motion_fn
+        n, nq = robot.n, robot.n + N_VEHICLE
+        self.n, self.nq = n, nq
+        self.state = Layout([("q", nq), ("qd", nq)])
+        self.coords = Layout([("vehicle", N_VEHICLE), ("arm", n)])
+        self.Mg = robot.total_mass * robot.world.gravity
+        self.K, self.Dm = (ca.DM(m) for m in robot.vehicle.planar_matrices())
+
+    def split(self, x) -> tuple:
+        """``(q_vehicle, theta, qd_vehicle, theta_dot)`` of a plant state ``x``."""
+        s = self.state.split(x)
+        q, qd = self.coords.split(s["q"]), self.coords.split(s["qd"])
+        return q["vehicle"], q["arm"], qd["vehicle"], qd["arm"]
+
+    def joints(self, x) -> ca.SX:
+        """The joint angles ``theta`` [rad] of a plant state."""
+        return self.split(x)[1]
+
+    def coordinates(self, t, x, pm) -> tuple[ca.SX, ca.SX]:
+        """``(q, qd)``; on a prescribed vehicle its coordinates are the motion's at ``t``."""
+        return self._coordinates(x, self.motion_fn(t, pm))
+
+    def _coordinates(self, x, motion: list) -> tuple[ca.SX, ca.SX]:
+        """:meth:`coordinates` with the motion's outputs at ``t`` already evaluated."""
+        qv, th, qdv, thd = self.split(x)
+        if not self.free:
+            qv, qdv = motion[0], motion[1]
+        return ca.vertcat(qv, th), ca.vertcat(qdv, thd)
+
+    def pin(self, t, x, pm) -> ca.SX:
+        """``x`` with a prescribed vehicle's part set to the motion at ``t`` (free: ``x``)."""
+        if self.free:
+            return x
+        q, qd = self.coordinates(t, x, pm)
+        return self.state.join(q=q, qd=qd)
+
+    def _gravity_potential(self, q, V):
+        """``V_g`` [J]: the potential ``V`` without the suspension spring, plus ``M g y_v`` (zero at rest)."""
+        qv = self.coords.split(q)["vehicle"]
+        spring = 0.5 * ca.dot(qv, self.K @ qv)
+        return V - spring + self.Mg * VEHICLE.split(qv)["xy"][1], spring
+
+    def rhs(self, t, x, tau, F3, pm) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``(xdot, power, qdd)``: Eq. 2 under the joint torque ``tau`` [N m] and the tip force
+        ``F3`` (world, on the robot) [N, N m]; ``power`` [W] enters ``E`` (module docstring)."""
+        dyn, K, Dm, Mg = self.dyn, self.K, self.Dm, self.Mg
+        arm = self.coords.slices["arm"]
+        motion = self.motion_fn(t, pm)
+        q, qd = self._coordinates(x, motion)
+        _, qdv, qddv, r, rd = motion
+        s, sdot = ca.cos(r), -ca.sin(r) * rd
+        H, Cqd, G = dyn.HCG_fn(q, qd)
+        JF = dyn.J_fn(q).T @ F3
+        T_kin, V = dyn.energy_fn(q, qd)
+        Vg, _ = self._gravity_potential(q, V)
+        qv, qdv_x = self.coords.split(q)["vehicle"], self.coords.split(qd)["vehicle"]
+        if not self.free:
+            rhs = tau - H[arm, :N_VEHICLE] @ qddv - Cqd[arm] - s * G[arm] + JF[arm]
+            qdd = ca.vertcat(qddv, ca.solve(H[arm, arm], rhs))
+            Qv = self.coords.split(H @ qdd + Cqd + s * G)["vehicle"]
+            power = ca.dot(qd[arm], tau + JF[arm]) + ca.dot(qdv, Qv) + sdot * Vg
+        else:
+            S = -K @ qv - Dm @ qdv_x + s * ca.DM([0.0, Mg, 0.0])
+            Q = ca.vertcat(S, tau) + JF - Cqd - s * G
+            qdd = ca.solve(H, Q)
+            y_v = VEHICLE.split(qv)["xy"][1]
+            power = (ca.dot(qd[arm], tau) + ca.dot(qd, JF) - ca.dot(qdv_x, Dm @ qdv_x)
+                     + sdot * (Vg - Mg * y_v))
+        return ca.vertcat(qd, qdd), power, qdd
+
+    def energy(self, t, x, pm) -> ca.SX:
+        """``E = T + s V_g`` [J] (+ the suspension spring, with gravity's share of ``M g y_v``
+        taken back out, on a free vehicle)."""
+        q, qd = self.state.split(x)["q"], self.state.split(x)["qd"]
+        r = self.motion_fn(t, pm)[3]
+        s = ca.cos(r)
+        T_kin, V = self.dyn.energy_fn(q, qd)
+        Vg, spring = self._gravity_potential(q, V)
+        if not self.free:
+            return T_kin + s * Vg
+        return T_kin + s * Vg + spring - s * self.Mg * VEHICLE.split(self.coords.split(q)["vehicle"])["xy"][1]
+
+    def vehicle_signals(self, t, x, tau_prev, F3, pm) -> VehicleSignals:
+        """The true vehicle motion at ``t``: the prescribed motion, or a free vehicle's under the
+        torque ``tau_prev`` [N m] (the one held over the last period, or zero)."""
+        if not self.free:
+            qv, qdv, qddv, r, _ = self.motion_fn(t, pm)
+        else:
+            qv, _, qdv, _ = self.split(x)
+            r = self.motion_fn(t, pm)[3]
+            qddv = self.coords.split(self.rhs(t, x, tau_prev, F3, pm)[2])["vehicle"]
+        a, v, qs = VEHICLE.split(qddv), VEHICLE.split(qdv), VEHICLE.split(qv)
+        return VehicleSignals(accel=a["xy"], rate=v["theta"], pitch=qs["theta"], roll=r, ang_accel=a["theta"],
+                              velocity=v["xy"])
+
+    def hold(self, t, x, tau, F3, pm, h: float, substeps: int, W, absP) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The state after ``substeps`` RK4 steps of ``h`` [s] under the held ``tau``, and the work
+        ``W`` [J] and the integral of ``|power|`` [J] carried on by the same stages."""
+        xs = x
+        for i in range(substeps):
+            xs, outs = rk4_step(lambda ti, xi: self.rhs(ti, xi, tau, F3, pm), t + i * h, xs, h)
+            p1, p2, p3, p4 = (out[1] for out in outs)
+            W = W + h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
+            absP = absP + h / 6 * (ca.fabs(p1) + 2 * ca.fabs(p2) + 2 * ca.fabs(p3) + ca.fabs(p4))
+        return xs, W, absP
+
+    def outputs(self, t, x, pm, tau, sat, dE, W) -> ca.SX:
+        """One column of the run's outputs (:meth:`output_layout`)."""
+        q, qd = self.coordinates(t, x, pm)
+        qs = VEHICLE.split(self.coords.split(q)["vehicle"])
+        tip = self.dyn.tip_fn(q)
+        rel_v = rotation(qs["theta"]).T @ (tip - qs["xy"])
+        return self.output_layout().join(t=t, q=q, qd=qd, tau=tau, tip=tip, tip_rel=rel_v, tip_world=tip,
+                                         saturated=sat, dE=dE, W=W)
+
+    def output_layout(self) -> Layout:
+        """Outputs per control step: ``t``; ``q``, ``qd``; ``tau`` applied [N m]; the tip in the
+        world [m], relative to the CG in the vehicle frame [m], in the world again [m]; any joint at
+        its limit (0/1); ``dE = E - E0`` and the work ``W`` [J]."""
+        nq, n = self.nq, self.n
+        return Layout([("t", 1), ("q", nq), ("qd", nq), ("tau", n), ("tip", 2), ("tip_rel", 2),
+                       ("tip_world", 2), ("saturated", 1), ("dE", 1), ("W", 1)])
