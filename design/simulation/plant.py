@@ -107,34 +107,34 @@ class Plant:
         s, sdot = ca.cos(r), -ca.sin(r) * rd
         H, Cqd, G = dyn.HCG_fn(q, qd)
         JF = dyn.J_fn(q).T @ F3
-        T_kin, V = dyn.energy_fn(q, qd)
-        Vg, _ = self._gravity_potential(q, V)
-        qv, qdv_x = self.coords.split(q)["vehicle"], self.coords.split(qd)["vehicle"]
+        Vg, _ = self._gravity_potential(q, dyn.energy_fn(q, qd)[1])
         if not self.free:
             rhs = tau - H[arm, :N_VEHICLE] @ qddv - Cqd[arm] - s * G[arm] + JF[arm]
             qdd = ca.vertcat(qddv, ca.solve(H[arm, arm], rhs))
             Qv = self.coords.split(H @ qdd + Cqd + s * G)["vehicle"]
             power = ca.dot(qd[arm], tau + JF[arm]) + ca.dot(qdv, Qv) + sdot * Vg
         else:
-            S = -K @ qv - Dm @ qdv_x + s * ca.DM([0.0, Mg, 0.0])
+            qv, qdv = self.coords.split(q)["vehicle"], self.coords.split(qd)["vehicle"]
+            S = -K @ qv - Dm @ qdv + s * ca.DM([0.0, Mg, 0.0])
             Q = ca.vertcat(S, tau) + JF - Cqd - s * G
             qdd = ca.solve(H, Q)
             y_v = VEHICLE.split(qv)["xy"][1]
-            power = (ca.dot(qd[arm], tau) + ca.dot(qd, JF) - ca.dot(qdv_x, Dm @ qdv_x)
+            power = (ca.dot(qd[arm], tau) + ca.dot(qd, JF) - ca.dot(qdv, Dm @ qdv)
                      + sdot * (Vg - Mg * y_v))
         return ca.vertcat(qd, qdd), power, qdd
 
     def energy(self, t, x, pm) -> ca.SX:
         """``E = T + s V_g`` [J] (+ the suspension spring, with gravity's share of ``M g y_v``
         taken back out, on a free vehicle)."""
-        q, qd = self.state.split(x)["q"], self.state.split(x)["qd"]
-        r = self.motion_fn(t, pm)[3]
-        s = ca.cos(r)
+        parts = self.state.split(x)
+        q, qd = parts["q"], parts["qd"]
+        s = ca.cos(self.motion_fn(t, pm)[3])
         T_kin, V = self.dyn.energy_fn(q, qd)
         Vg, spring = self._gravity_potential(q, V)
         if not self.free:
             return T_kin + s * Vg
-        return T_kin + s * Vg + spring - s * self.Mg * VEHICLE.split(self.coords.split(q)["vehicle"])["xy"][1]
+        y_v = VEHICLE.split(self.coords.split(q)["vehicle"])["xy"][1]
+        return T_kin + s * Vg + spring - s * self.Mg * y_v
 
     def vehicle_signals(self, t, x, tau_prev, F3, pm) -> VehicleSignals:
         """The true vehicle motion at ``t``: the prescribed motion, or a free vehicle's under the
