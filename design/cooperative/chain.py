@@ -41,7 +41,7 @@ from linmodel import N_VEHICLE
 from linmodel import CompileError, compile_function, compiler_available
 
 from ..blocks.sensors import thv_ddot_filter
-from ..simulation.simulator import split_state
+split_state = lambda v, sizes: linmodel.Layout(sizes).split(v)  # noqa: E731  named slices of a stacked state
 from ..blocks.ddc import ddc_torque, external_acceleration, predicted_reaction, reaction_latency_s
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
@@ -282,7 +282,7 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
         qdhat = ca.vertcat(d_m, wv)
         Gc = dyn.G_fn(qhat)[arm]
         fv = dyn.C_fn(qhat, qdhat)[arm, :N_VEHICLE]
-        # The package's reaction-aware DDC on a free vehicle (design.controllers, "DDC on a free
+        # The package's reaction-aware DDC on a free vehicle (design.blocks.ddc, "DDC on a free
         # vehicle"): the own-torque reaction B tau_prev predicted through the sensor chain and removed,
         # the external acceleration predicted over the sensor latency, the current torque's reaction
         # added back algebraically.
