@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.cooperative import run as co
+from design import cooperative as co
 from reports import paper
 from reports.cli import main
 

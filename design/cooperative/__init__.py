@@ -1,6 +1,19 @@
-"""Cooperative insertion: the two-robot closed chain, its scenario and the insertion run."""
+"""Cooperative insertion: the two-robot closed chain, its scenario, scene, planner and the insertion run."""
 
 from .chain import (ChainModel, build_chain, PARAM_LAYOUT, Y_LAYOUT)
-from .run import (SceneConfig, SegmentConfig, GraspConfig, StageConfig, EstimateConfig, PlanConfig, LimitsConfig, RunConfig, CooperativeScenario, load_cooperative_scenario, cooperative_scenario_from_dict, CooperativeRun, InsertionComparison, run_insertion, compare_insertion, chain_model, arm_ik, Scene)
+from .scenario import (SceneConfig, SegmentConfig, GraspConfig, StageConfig, EstimateConfig, PlanConfig,
+                       LimitsConfig, RunConfig, CooperativeScenario, load_cooperative_scenario,
+                       cooperative_scenario_from_dict)
+from .scene import (arm_ik, Scene, segment_axis)
+from .wrist_sensing import (wrist_contact_wrench, segment_inertia_wrench)
+from .planner import (PHASES, IntervalReading, InsertionPlanner)
+from .run import (CooperativeRun, InsertionComparison, run_insertion, compare_insertion, chain_model)
 
-__all__ = ['ChainModel', 'build_chain', 'PARAM_LAYOUT', 'Y_LAYOUT', 'SceneConfig', 'SegmentConfig', 'GraspConfig', 'StageConfig', 'EstimateConfig', 'PlanConfig', 'LimitsConfig', 'RunConfig', 'CooperativeScenario', 'load_cooperative_scenario', 'cooperative_scenario_from_dict', 'CooperativeRun', 'InsertionComparison', 'run_insertion', 'compare_insertion', 'chain_model', 'arm_ik', 'Scene']
+__all__ = ['ChainModel', 'build_chain', 'PARAM_LAYOUT', 'Y_LAYOUT',
+           'SceneConfig', 'SegmentConfig', 'GraspConfig', 'StageConfig', 'EstimateConfig', 'PlanConfig',
+           'LimitsConfig', 'RunConfig', 'CooperativeScenario', 'load_cooperative_scenario',
+           'cooperative_scenario_from_dict',
+           'arm_ik', 'Scene', 'segment_axis',
+           'wrist_contact_wrench', 'segment_inertia_wrench',
+           'PHASES', 'IntervalReading', 'InsertionPlanner',
+           'CooperativeRun', 'InsertionComparison', 'run_insertion', 'compare_insertion', 'chain_model']

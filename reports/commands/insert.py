@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from design.cooperative.run import CooperativeScenario, compare_insertion, load_cooperative_scenario
+    from design.cooperative import CooperativeScenario, compare_insertion, load_cooperative_scenario
     sc = CooperativeScenario() if args.scenario is None else load_cooperative_scenario(args.scenario)
     res = compare_insertion(sc)
     out = res.summary()

@@ -12,7 +12,7 @@ TITLE = "Cooperative insertion of a truss segment (paper Figs. 12, 14-16)"
 
 def _runs(ctx):
     if "cooperative" not in ctx.cache:
-        from design.cooperative.run import compare_insertion
+        from design.cooperative import compare_insertion
         ctx.cache["cooperative"] = compare_insertion()
     return ctx.cache["cooperative"]
 
@@ -61,7 +61,7 @@ def _draw_scene(ax, plt, r, k, robot, scene, sc, zoom: bool = False) -> None:
 
 
 def _snapshots(res, plt):
-    from design.cooperative.run import PHASES, CooperativeScenario, Scene
+    from design.cooperative import PHASES, CooperativeScenario, Scene
     import linmodel
     r = res.with_ddc
     sc = CooperativeScenario()
@@ -90,7 +90,7 @@ def build(ctx) -> str:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from design.cooperative.run import PHASES, CooperativeScenario
+    from design.cooperative import PHASES, CooperativeScenario
     try:
         res = _runs(ctx)
     except Exception as e:  # noqa: BLE001  a section must never break the report

@@ -10,7 +10,7 @@ import dataclasses
 
 import pytest
 
-from design.cooperative import run as co
+from design import cooperative as co
 
 
 @pytest.mark.parametrize("jit", [True, False], ids=["jit", "sx-vm"])
