@@ -105,36 +105,28 @@ class InsertionComparison:
 
 def _initial_state(scene: Scene, model: ChainModel, dyn: linmodel.Dynamics, c0: np.ndarray,
                    FffA: np.ndarray, FdB: np.ndarray) -> np.ndarray:
-    """The chain at rest holding the segment at ``c0``: each controller's filters and delay lines at
-    the expected wrench (``FffA`` on the master, ``FdB`` on the slave, world) and torque."""
+    """The chain at rest holding the segment at ``c0`` (``model.state``): each controller's filters
+    and delay lines at the expected wrench (``FffA`` on the master, ``FdB`` on the slave, world) and
+    the torque that holds it; the other parts zero."""
     thA, thB = scene.joints(c0)
     qA = np.concatenate([np.zeros(3), thA])
     qB = np.concatenate([np.zeros(3), thB])
-    nq = dyn.nq
-    x = np.concatenate([qA, np.zeros(nq), qB, np.zeros(nq), c0, np.zeros(3)])
-    parts = []
-    for q, wr, mirrored in ((qA, FffA, False), (qB, FdB, True)):
+    ctrl = {}
+    for name, q, wr, mirrored in (("ctrlA", qA, FffA, False), ("ctrlB", qB, FdB, True)):
         own = np.array([-wr[0], wr[1], -wr[2]]) if mirrored else wr
         Jt = dyn.J_fn(q).full()[:, N_VEHICLE:].T
         tau = dyn.G(q)[N_VEHICLE:] - Jt @ own
-        vals = {"z": np.zeros(3), "w": np.zeros(3), "thp": q[N_VEHICLE:], "gyp": [0.0], "vel": np.zeros(2),
-                "taup": tau, "zf": np.zeros(3)}
-        for name, size in model.cstate:
-            if name in vals:
-                parts.append(np.asarray(vals[name], float))
-            elif name in ("lpy", "lpu", "buf"):
-                parts.append(np.zeros(size))
-            elif name == "est":   # the tracking filter at rest on the external acceleration -B tau
-                Hq = dyn.H(q)
-                B = np.linalg.solve(Hq, np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]
-                parts.append(filter_steady_state(model.est_filter, -(B @ tau)[2]))
-            elif name in ("tly", "tlu", "tbuf"):
-                Hq = dyn.H(q)
-                B = np.linalg.solve(Hq, np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]
-                parts.append(np.tile(B @ tau, size // 3))
-            else:  # F/T filter states at the expected wrench
-                parts.append(np.tile(own, size // 3))
-    return np.concatenate([x] + parts)
+        B = np.linalg.solve(dyn.H(q), np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]
+        size = model.cstate.sizes()
+        vals = {"thp": q[N_VEHICLE:], "taup": tau,
+                # the reaction prediction at rest: B tau in every slot (chain._controller_layout)
+                "tly": np.tile(B @ tau, size["tly"] // 3), "tlu": B @ tau, "tbuf": np.tile(B @ tau, size["tbuf"] // 3),
+                # F/T filter states at the expected wrench
+                "fty": own, "ftu": own, "ftbuf": np.tile(own, size["ftbuf"] // 3)}
+        if "est" in model.cstate:   # the tracking filter at rest on the external acceleration -B tau
+            vals["est"] = filter_steady_state(model.est_filter, -(B @ tau)[2])
+        ctrl[name] = model.cstate.join(**vals)
+    return model.state.join(plant=model.plant.join(qA=qA, qB=qB, seg=c0), **ctrl)
 
 
 class _ChainSimulation:
@@ -158,13 +150,13 @@ class _ChainSimulation:
         """Run ``Np`` steps from sample ``k`` under the planner's set points; the outputs by name."""
         k, Np, dt = self.k, self.Np, self.dt
         vals = dict(setpoints, t0=[k * dt], ddc=[1.0 if self.ddc else 0.0], ideal=[1.0 if self.ideal else 0.0])
-        P = np.concatenate([np.asarray(vals[n], float).ravel() for n, _ in PARAM_LAYOUT])
+        P = PARAM_LAYOUT.join(**vals)
         tk = (k + np.arange(Np)) * dt
         noise = self.rng.standard_normal((6, Np)) * self.ns[:, None]
         Xall, Y = self.fmap(self.X, tk[None, :], noise, P)
         self.X = Xall[:, -1].full().ravel()
         self.k += Np
-        return _split_y(Y.full())
+        return {name: v.T for name, v in Y_LAYOUT.split(Y.full()).items()}
 
     def reading(self, Yd: dict) -> IntervalReading:
         """What the planner reads of the interval: the wrist-sensed contact wrench (last samples and
@@ -176,14 +168,6 @@ class _ChainSimulation:
         return IntervalReading(q_master=Yd["qA"][-1], wrench=wrist_contact_wrench(scene, dyn, Yd),
                                block_wrench=wrist_contact_wrench(scene, dyn, Yd, self.Np), seg_vel=seg_vel,
                                segd_mean=np.mean(Yd["segd"][:, :2], axis=0))
-
-
-def _split_y(Y: np.ndarray) -> dict:
-    out, i = {}, 0
-    for name, size in Y_LAYOUT:
-        out[name] = Y[i:i + size].T
-        i += size
-    return out
 
 
 def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, ideal: bool = False,
