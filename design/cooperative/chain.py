@@ -90,20 +90,18 @@ def _controller_layout(Dn: int, n_est: int) -> Layout:
 class ChainModel:
     """The compiled step and what is needed to drive it (see :func:`build_chain`).
 
-    ``plant``: the plant state's layout; ``cstate``: one robot's controller state; the step state
-    ``X`` is ``state``: ``plant``, master's controller ``ctrlA``, slave's ``ctrlB``."""
+    ``state``: the step state ``X``'s layout (``plant``, the master's controller ``ctrlA``, the
+    slave's ``ctrlB``); ``plant``: the plant state's; ``cstate``: one robot's controller state's;
+    ``dt``: the control period [s]; ``jit``: whether the step runs compiled C."""
 
     step: ca.Function
-    nX: int
-    nplant: int
-    nY: int
     dt: float
     jit: bool
+    state: Layout
+    plant: Layout
     cstate: Layout
-    maps: dict
     est_filter: tuple | None = None   # design.blocks.sensors.thv_ddot_filter (NumPy), None: plain difference
-    plant: Layout | None = None
-    state: Layout | None = None
+    maps: dict = dataclasses.field(default_factory=dict)
 
     def mapaccum(self, N: int) -> ca.Function:
         """The step accumulated over ``N`` samples (cached)."""
@@ -395,8 +393,8 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
                       npen=aux0["nact"], segdd=aux0["segdd"], tipA=aux0["tipA"], tipB=aux0["tipB"])
     step, use_jit = _compile(ca.Function("coop_step", [X, t, noise, P], [X_next, Y],
                                          ["X", "t", "noise", "P"], ["X_next", "Y"]), jit)
-    return ChainModel(step=step, nX=X.numel(), nplant=plant.layout.size, nY=Y.numel(), dt=T, jit=use_jit,
-                      cstate=ctrl.layout, maps={}, est_filter=ctrl.est_np, plant=plant.layout, state=state)
+    return ChainModel(step=step, dt=T, jit=use_jit, state=state, plant=plant.layout, cstate=ctrl.layout,
+                      est_filter=ctrl.est_np)
 
 
 def _compile(step: ca.Function, jit: bool | None) -> tuple[ca.Function, bool]:

@@ -65,7 +65,7 @@ class Scene:
         self.rA = np.array([0.0, self.L / 2])                        # grasps, segment frame from the centre
         self.rB = np.array([0.0, -self.L / 2 + seg.slave_grasp])
         # home: end face centre on the slot floor
-        mouth_y = st.target_height - (self.L - st.slot_depth) * self.ys[1] - 0.0
+        mouth_y = st.target_height - (self.L - st.slot_depth) * self.ys[1]
         self.mouth = np.array([st.mouth_x, mouth_y])
         self.home = self.end_pose_to_centre(self.mouth - st.slot_depth * self.ys, self.alpha)
         psi = self.alpha + math.pi / 2
