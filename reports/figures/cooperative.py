@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from design.cooperative.run import CooperativeRun, CooperativeScenario, InsertionComparison, Scene
+from design.cooperative import CooperativeRun, CooperativeScenario, InsertionComparison, Scene
 from linmodel.frames import rotation
 
 from . import axes_or_new, plt

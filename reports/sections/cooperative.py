@@ -8,7 +8,7 @@ import numpy as np
 
 import linmodel
 from design.cooperative.kinematics import link_points
-from design.cooperative.run import PHASES, CooperativeScenario, InsertionComparison, Scene, compare_insertion
+from design.cooperative import PHASES, CooperativeScenario, InsertionComparison, Scene, compare_insertion
 
 from .. import paper
 from ..figures import png_data_uri
