@@ -18,7 +18,7 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel.frames import cross2, rotation, unit
 
-from ..contact import estimator as _contact
+from .. import contact as _contact
 from .scenario import CooperativeScenario
 
 __all__ = ["arm_ik", "Scene", "segment_axis"]

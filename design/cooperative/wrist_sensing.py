@@ -15,7 +15,7 @@ import linmodel
 from linmodel import N_VEHICLE
 from linmodel.frames import cross2, rotation
 
-from ..contact import estimator as _contact
+from .. import contact as _contact
 from .scene import Scene
 
 __all__ = ["wrist_contact_wrench", "segment_inertia_wrench"]
