@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["tustin_lowpass", "bilinear_to_continuous", "rk4_step"]
+__all__ = ["tustin_lowpass", "bilinear_to_continuous", "rk4_step", "rk4_weighted"]
 
 
 def tustin_lowpass(tau: float, T: float) -> tuple[float, float]:
@@ -49,4 +49,11 @@ def rk4_step(f: Callable, t, x, h):
     k2 = stage(t + h / 2, x + h / 2 * k1)
     k3 = stage(t + h / 2, x + h / 2 * k2)
     k4 = stage(t + h, x + h * k3)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), outs
+    return x + rk4_weighted((k1, k2, k3, k4), h), outs
+
+
+def rk4_weighted(stages, h):
+    """``h / 6 (v1 + 2 v2 + 2 v3 + v4)``: RK4's weighted sum of four stage values, for the state
+    and for any quantity (work, power) integrated by the same stages."""
+    v1, v2, v3, v4 = stages
+    return h / 6 * (v1 + 2 * v2 + 2 * v3 + v4)

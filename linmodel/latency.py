@@ -27,7 +27,7 @@ def attitude_latency_s(sensors) -> float:
     """
     if sensors.ideal or not sensors.attitude_prediction:
         return 0.0
-    return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz)
+    return sensors.delay_s + lowpass_lag_s(sensors.gyro_bandwidth_hz)
 
 
 def estimator_latency_s(sensors, sample_period_s: float = 0.0) -> float:
@@ -39,7 +39,7 @@ def estimator_latency_s(sensors, sample_period_s: float = 0.0) -> float:
     """
     if sensors.ideal:
         return 0.0
-    return sensors.delay_s + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
+    return sensors.delay_s + lowpass_lag_s(sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
 
 
 def reaction_latency_s(sensors, sample_period_s: float) -> np.ndarray:
@@ -51,8 +51,8 @@ def reaction_latency_s(sensors, sample_period_s: float) -> np.ndarray:
     if sensors.ideal:
         return np.zeros(3)
     d = sensors.delay_s
-    la = d + 1.0 / (2 * np.pi * sensors.accel_bandwidth_hz)
-    lg = d + 1.0 / (2 * np.pi * sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
+    la = d + lowpass_lag_s(sensors.accel_bandwidth_hz)
+    lg = d + lowpass_lag_s(sensors.gyro_bandwidth_hz) + 0.5 * sample_period_s
     if getattr(sensors, "thv_ddot_estimator", "difference") == "tracking":
         lg = 0.0
     return np.array([la, la, lg])

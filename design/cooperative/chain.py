@@ -1,6 +1,6 @@
 """The closed chain of the cooperative insertion as one compiled CasADi step (Eq. 2 twice + a rigid segment).
 
-Bodies (all planar, world x horizontal, y up, DESIGN.md):
+Bodies (all planar, world x horizontal, y up: the package's conventions):
 
 - robot A (the master) at the world origin, its own frame = the world frame;
 - robot B (the slave) *mirrored*, facing A: its own frame has x pointing to world -x, its
@@ -8,7 +8,7 @@ Bodies (all planar, world x horizontal, y up, DESIGN.md):
   ``(d - x, y)``; an angle ``phi`` of B's frame is ``pi - phi`` in the world; a world wrench
   ``(F_x, F_y, M)`` is ``(-F_x, F_y, -M)`` in B's frame (the mirror reverses rotations);
 - each robot: the full Eq. 2 with its suspension, ``linmodel.derive(robot).fd_fn`` with
-  ``tip_force`` = the grasp wrench acting on that robot (DESIGN.md's sign: force *on* the robot);
+  ``tip_force`` = the grasp wrench acting on that robot (the package's sign: force *on* the robot);
 - the segment: a rigid body (mass m, inertia I about its centre of mass at mid-length), state
   ``(x, y, theta)`` of its centre, ``theta`` the angle of its long axis from world vertical (CCW,
   ``design.contact``'s convention: axis ``(-sin theta, cos theta)``);

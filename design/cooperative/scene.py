@@ -1,6 +1,6 @@
 """Geometry of the cooperative scene: the two robots' frames, the grasps, the slot and the segment.
 
-World x horizontal, y up (DESIGN.md). Robot A (the master) stands at the world origin; robot B
+World x horizontal, y up (the package's conventions, README). Robot A (the master) stands at the world origin; robot B
 (the slave) is mirrored, its vehicle CG at world ``(base_distance, 0)``: a point ``(x, y)`` of its
 frame is the world point ``(d - x, y)``, an angle ``phi`` of its frame is ``pi - phi`` in the world.
 A segment pose is its centre of mass and the angle ``theta`` of its long axis from world vertical

@@ -21,7 +21,7 @@ import casadi as ca
 
 import linmodel
 from linmodel import N_VEHICLE, Layout
-from linmodel.discrete import rk4_step
+from linmodel.discrete import rk4_step, rk4_weighted
 from linmodel.frames import rotation
 
 #: The vehicle's coordinates (and their rates, accelerations, generalised forces): planar
@@ -156,8 +156,8 @@ class Plant:
         for i in range(substeps):
             xs, outs = rk4_step(lambda ti, xi: self.rhs(ti, xi, tau, F3, pm), t + i * h, xs, h)
             p1, p2, p3, p4 = (out[1] for out in outs)
-            W = W + h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
-            absP = absP + h / 6 * (ca.fabs(p1) + 2 * ca.fabs(p2) + 2 * ca.fabs(p3) + ca.fabs(p4))
+            W = W + rk4_weighted((p1, p2, p3, p4), h)
+            absP = absP + rk4_weighted((ca.fabs(p1), ca.fabs(p2), ca.fabs(p3), ca.fabs(p4)), h)
         return xs, W, absP
 
     def outputs(self, t, x, pm, tau, sat, dE, W) -> ca.SX:

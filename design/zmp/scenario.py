@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 import linmodel
+from linmodel.discrete import rk4_step
 
 from .point import footprint_world, zmp_functions
 from .filter import ZmpFilter, ZmpFilterSettings, zmp_filter
@@ -162,17 +163,13 @@ class _Plant:
         F = ca.DM.zeros(3)
         Q = ca.vertcat(ca.DM.zeros(3), tau)
 
-        def f(xx):
+        def f(_t, xx):
             return ca.vertcat(xx[nq:], dyn.fd_fn(xx[:nq], xx[nq:], Q, F))
 
         h = dt / substeps
         xn = x
         for _ in range(substeps):
-            k1 = f(xn)
-            k2 = f(xn + h / 2 * k1)
-            k3 = f(xn + h / 2 * k2)
-            k4 = f(xn + h * k3)
-            xn = xn + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            xn, _ = rk4_step(f, 0.0, xn, h)
         qdd = dyn.fd_fn(x[:nq], x[nq:], Q, F)
         zx, _, den = zmp_functions(dyn).zmp_fn(x[:nq], x[nq:], qdd, F)
         zx = ca.if_else(den > 0, zx, np.nan)

@@ -25,10 +25,7 @@ def bode_figure(data: BodeData, inputs: Sequence[str] | None = None,
     Markers (``o`` without DDC, ``s`` with) sit at ``data.requested_hz`` and carry the
     gid ``"mark:<key>:<output>:<input>"`` so a test can read them back.
     """
-    import matplotlib
-    if matplotlib.get_backend().lower() not in ("agg", "svg", "pdf", "cairo"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # the backend is chosen once, in reports.figures
 
     inputs = list(inputs or data.inputs)
     fig, axes = plt.subplots(2, len(inputs), figsize=(4.6 * len(inputs), 6.4), sharex=True,

@@ -57,7 +57,7 @@ MODELS = {"paper": linmodel.paper_robot(), "8link": arm_robot(8)}
 def lagranges_method(robot: linmodel.Robot):
     """The same model through SymPy: returns (mass matrix, forcing, coordinates, speeds).
 
-    Vehicle, links and payload as in DESIGN.md; potential energy: gravity, the suspension
+    Vehicle, links and payload as in the README's Conventions; potential energy: gravity, the suspension
     springs and the weight preload (damping does not enter H, C, G and is left out).
     """
     n = robot.n
