@@ -14,6 +14,7 @@ import linmodel
 from design.blocks.ddc import reaction_aware_gains, reaction_matrix
 from design.simulation import BaseMotion, SimulationOptions, simulator
 from design.stability.certificate import certify
+from design.stability.checks import REQUIRED_CHECKS
 from design.stability.grid import certification_grid, evaluate_grid
 from design.stability.sampled_loop import LoopOptions, ddc_loop_gain
 from design.stability.coupled_loop import coupled_loop
@@ -87,10 +88,11 @@ def test_reaction_aware_coupled_loop_certified_naive_not(estimator):
     differenced gyro, where also the reaction-aware law without its latency predictor fails
     somewhere; the tracking filter's own prediction removes that lag."""
     robot = _with_estimator(DEFAULT_ROBOT, estimator)
-    cert = certify(robot, scope=("coupled",))
+    cert = certify(robot, scope=("coupled",), ddc_torque=False)
     c = {x.name: x for x in cert.checks}
     assert cert.grid.size >= 1000
-    assert cert.passed, [x.name for x in cert.failed()]
+    assert not cert.failed(), [x.name for x in cert.failed()]   # every required check that ran passed
+    assert all(REQUIRED_CHECKS[name] == "sampled" for name in cert.not_run())   # the scope left those out
     assert c["coupled_eigenvalues"].numbers["max_abs_z"] < 1 and c["coupled_eigenvalues"].numbers["ddc"] == "reaction"
     assert c["coupled_lyapunov_matrix"].passed
     naive = c["coupled_eigenvalues_naive_ddc"]

@@ -47,9 +47,10 @@ def _continuous_eigs(robot, **kw):
 
 
 def test_paper_robot_prescribed_loops_certified(robot):
-    cert = certify(robot, 3, scope=("paper", "sampled"), simulations=2)
+    cert = certify(robot, 3, scope=("paper", "sampled"), simulations=2, ddc_torque=False)
     failed = [c.name for c in cert.failed()]
-    assert cert.passed, failed
+    assert not failed, failed
+    assert cert.not_run() == ["coupled_eigenvalues", "coupled_lyapunov_matrix"] and not cert.passed
     c = _by_name(cert)
     assert c["sampled_eigenvalues"].numbers["max_abs_z"] < 1
     assert c["joint_margins"].numbers["min_phase_margin_deg"] > 0
@@ -118,8 +119,8 @@ def test_naive_ddc_destabilises_coupled_loop_reaction_aware_does_not(robot):
     c = _by_name(cert)
     assert not cert.passed
     assert not c["coupled_eigenvalues"].passed and c["naive_ddc_self_loop_gain"].numbers["min_gain"] > 1
-    default = certify(robot, 2, scope=("coupled",))
-    assert default.passed and _by_name(default)["coupled_eigenvalues"].numbers["max_abs_z"] < 1
+    default = certify(robot, 2, scope=("coupled",), ddc_torque=False)
+    assert not default.failed() and _by_name(default)["coupled_eigenvalues"].numbers["max_abs_z"] < 1
     assert not _by_name(default)["coupled_eigenvalues_naive_ddc"].required
     off = certify(robot, 2, scope=("coupled",), options=LoopOptions(ddc=False))
     assert _by_name(off)["coupled_eigenvalues"].passed
@@ -181,7 +182,9 @@ def test_cli_json_certificate(tmp_path):
         assert {"name", "where", "verdict", "margin", "numbers"} <= set(c)
     rc = main(["certify", "--grid", "2", "--scope", "coupled", "--out", str(out)])
     doc = json.loads(out.read_text())
-    assert rc == 0 and doc["passed"] is True                       # the reaction-aware DDC
+    assert rc == 1 and doc["failed_checks"] == []                  # the reaction-aware DDC passes ...
+    assert doc["not_run_checks"] == ["sampled_eigenvalues", "sampled_lyapunov_matrix", "joint_margins"]
+    assert doc["verdict"].startswith("not certified: sampled_eigenvalues not run")   # ... but it is not all
     info = {c["name"]: c for c in doc["checks"]}["coupled_eigenvalues_naive_ddc"]
     assert info["verdict"] == "fail" and info["required"] is False  # the naive one: information
     rc = main(["certify", "--grid", "2", "--scope", "coupled", "--payload-range", "0", "4", "--out", str(out)])

@@ -1,12 +1,14 @@
 """Stability certificates (Eqs. 17-19): certification grid, sampled loops, Lyapunov premises, robust LMI."""
 
-from .grid import (CertificationGrid, certification_grid, GridData, evaluate_grid, DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH)
+from .grid import (CertificationGrid, certification_grid, GridData, evaluate_grid, DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, EQUILIBRIUM_TOL, NEWTON_ITERATIONS)
 from .sampled_loop import (LoopOptions, SampledLoop, prescribed_loop, zoh, closed_loop_matrix, broken_loop, ddc_loop_gain)
 from .coupled_loop import (coupled_loop,)
 from .lyapunov import (PremiseResults, check_premises, LyapunovRun, lyapunov_simulation, lyapunov_runs, LyapunovMotion)
 from .lmi_coordinates import (modal_coordinates, balance)
 from .lmi import (LMIResult, robust_lmi, check_common_lyapunov, a_posteriori, decay_rate, dual_bound)
-from .certificate import (Check, Certificate, certify, SCOPES, dlyap_certificates, sampled_joint_margins, loop_margins, SKEW_TOL, BALANCE_TOL, CONVERGENCE_RATIO)
+from .checks import (Check, Certificate, REQUIRED_CHECKS)
+from .statics import (equilibrium_check_numbers, static_zmp, tip_over_bounds, holding_torques, table2_peak_torques, statics_checks, ddc_torque_check)
+from .certificate import (certify, SCOPES, dlyap_certificates, sampled_joint_margins, loop_margins, SKEW_TOL, BALANCE_TOL, CONVERGENCE_RATIO)
 from .passivity import (skew_symmetry_residual)
 
-__all__ = ['CertificationGrid', 'certification_grid', 'GridData', 'evaluate_grid', 'DEFAULT_GRID', 'DEFAULT_POSE_HALFWIDTH', 'LoopOptions', 'SampledLoop', 'prescribed_loop', 'coupled_loop', 'zoh', 'closed_loop_matrix', 'broken_loop', 'ddc_loop_gain', 'PremiseResults', 'check_premises', 'LyapunovRun', 'lyapunov_simulation', 'lyapunov_runs', 'LyapunovMotion', 'LMIResult', 'modal_coordinates', 'balance', 'robust_lmi', 'check_common_lyapunov', 'a_posteriori', 'decay_rate', 'dual_bound', 'Check', 'Certificate', 'certify', 'SCOPES', 'dlyap_certificates', 'sampled_joint_margins', 'loop_margins', 'SKEW_TOL', 'BALANCE_TOL', 'CONVERGENCE_RATIO', 'skew_symmetry_residual']
+__all__ = ['CertificationGrid', 'certification_grid', 'GridData', 'evaluate_grid', 'DEFAULT_GRID', 'DEFAULT_POSE_HALFWIDTH', 'EQUILIBRIUM_TOL', 'NEWTON_ITERATIONS', 'LoopOptions', 'SampledLoop', 'prescribed_loop', 'coupled_loop', 'zoh', 'closed_loop_matrix', 'broken_loop', 'ddc_loop_gain', 'PremiseResults', 'check_premises', 'LyapunovRun', 'lyapunov_simulation', 'lyapunov_runs', 'LyapunovMotion', 'LMIResult', 'modal_coordinates', 'balance', 'robust_lmi', 'check_common_lyapunov', 'a_posteriori', 'decay_rate', 'dual_bound', 'Check', 'Certificate', 'REQUIRED_CHECKS', 'equilibrium_check_numbers', 'static_zmp', 'tip_over_bounds', 'holding_torques', 'table2_peak_torques', 'statics_checks', 'ddc_torque_check', 'certify', 'SCOPES', 'dlyap_certificates', 'sampled_joint_margins', 'loop_margins', 'SKEW_TOL', 'BALANCE_TOL', 'CONVERGENCE_RATIO', 'skew_symmetry_residual']

@@ -43,14 +43,16 @@ import numpy as np
 import linmodel
 
 from ..blocks.ddc import ddc_mode
+from .checks import Certificate, Check, _check, _point, REQUIRED_CHECKS
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .coupled_loop import coupled_loop
+from .statics import ddc_torque_check, statics_checks
 from .sampled_loop import LoopOptions, SampledLoop, _model_pieces, broken_loop, ddc_loop_gain, prescribed_loop
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
 
-__all__ = ["Check", "Certificate", "certify", "SCOPES", "dlyap_certificates", "sampled_joint_margins", "loop_margins",
+__all__ = ["certify", "SCOPES", "dlyap_certificates", "sampled_joint_margins", "loop_margins",
            "SKEW_TOL", "BALANCE_TOL", "CONVERGENCE_RATIO"]
 
 SCOPES = ("paper", "sampled", "coupled")
@@ -60,83 +62,6 @@ BALANCE_TOL = 1e-6
 INCREASE_TOL = 1e-8
 CONVERGENCE_RATIO = 1e-4
 LYAP_RESIDUAL_TOL = 1e-6
-
-
-@dataclass
-class Check:
-    """One check: ``margin > 0`` passed by that much (units in ``numbers['margin_unit']``)."""
-
-    name: str
-    part: str
-    where: str
-    verdict: str
-    margin: float
-    numbers: dict[str, Any] = field(default_factory=dict)
-    required: bool = True
-    note: str = ""
-
-    @property
-    def passed(self) -> bool:
-        return self.verdict == "pass"
-
-
-def _check(name, part, where, ok, margin, numbers, required=True, note="") -> Check:
-    return Check(name, part, where, "pass" if ok else "fail", float(margin), numbers, required, note)
-
-
-@dataclass
-class Certificate:
-    """The outcome of :func:`certify`."""
-
-    robot: linmodel.Robot
-    grid: CertificationGrid
-    scope: tuple[str, ...]
-    options: dict
-    checks: list[Check]
-    seconds: float
-    extras: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def passed(self) -> bool:
-        """True when every required check passed."""
-        return all(c.passed for c in self.checks if c.required)
-
-    def failed(self) -> list[Check]:
-        return [c for c in self.checks if c.required and not c.passed]
-
-    def to_dict(self) -> dict:
-        """JSON-ready, self-contained (robot TOML, grid, options, version)."""
-        return {
-            "certificate": "mobile-ddc stability", "version": linmodel.__version__,
-            "verdict": "certified" if self.passed else "not certified",
-            "passed": self.passed, "scope": list(self.scope),
-            "failed_checks": [c.name for c in self.failed()],
-            "robot": {"name": self.robot.name, "toml": linmodel.robot_to_toml(self.robot)},
-            "grid": self.grid.describe(), "options": self.options, "seconds": round(self.seconds, 3),
-            "checks": [_jsonable(asdict(c)) for c in self.checks],
-        }
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
-
-
-def _point(grid: CertificationGrid, k: int) -> dict:
-    return {"index": int(k), "joints_deg": np.round(np.rad2deg(grid.joints[k]), 4).tolist(),
-            "payload_kg": float(grid.masses[k])}
 
 
 def dlyap_certificates(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -313,6 +238,8 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledL
     """One quadratic Lyapunov function for the box vertices (LMI), checked on the whole grid."""
     A = extras["sampled_A"]
     vidx = np.flatnonzero(grid.vertex_mask())
+    if vidx.size == 0:  # a grid too coarse to hold the box's corners (one point per axis): its points
+        vidx = np.arange(grid.size)
     centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
     lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
     extras["lmi"] = lmi
@@ -370,7 +297,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             payload_range: Sequence[float] | None = None,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
             options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
-            require_robust: bool = False, lmi_points: str = "vertices") -> Certificate:
+            require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True) -> Certificate:
     """Certify the stability of ``robot``'s joint controller over a pose x payload box.
 
     Parameters
@@ -384,6 +311,10 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     seed : seeds the random initial errors and velocities.
     simulations : number of nonlinear Lyapunov simulations.
     require_robust : make the common-Lyapunov (LMI) check count for the verdict.
+    ddc_torque : run the Table 2 cases with DDC to report the peak torques (information).
+
+    The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
+    that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
     """
     t0 = time.perf_counter()
     bad = [s for s in scope if s not in SCOPES]
@@ -400,6 +331,13 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     checks = [_check("operating_point_covered", "set", "robot file", lo <= m <= hi, min(m - lo, hi - m),
                      {"payload_kg": m, "payload_range_kg": [lo, hi], "margin_unit": "kg"},
                      note="the robot's own payload must lie in the certified payload range")]
+    checks += statics_checks(robot, data, extras)
+    if ddc_torque:
+        try:
+            checks.append(ddc_torque_check(robot))
+        except (ValueError, linmodel.RobotConfigError) as e:  # a robot the Table 2 scenario does not fit
+            checks.append(Check("ddc_peak_torque", "statics", "Table 2 with DDC", "not run", float("nan"),
+                                {"reason": str(e)}, required=False))
     if "paper" in scope:
         checks += _paper_checks(robot, grid, data, rng, kp, kd, simulations, extras)
     if "sampled" in scope:

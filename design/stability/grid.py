@@ -15,8 +15,11 @@ included; one point = the centre, for the payload the upper end), so the grid ha
 - ``H`` (nq x nq, Eq. 3) and ``dG/dq`` (nq x nq, the Jacobian of Eq. 5's G) with the
   vehicle at rest (``q = [0, 0, 0, theta]``): the prescribed-motion loop;
 - the same at the *equilibrium* of the free vehicle on its suspension (the arm's weight
-  tilts it): ``K q_v = [0, M g, 0] - G_v(q)`` solved by fixed-point iteration
-  (converges because the suspension is stiff; the residual is reported), for the coupled loop.
+  tilts it): ``r(q_v) = K q_v - [0, M g, 0] + G_v(q_v, theta) = 0`` solved by Newton's method
+  (Jacobian ``K + dG_v/dq_v``) from the undeflected vehicle, for the coupled loop. Each
+  point's residual is kept; a point whose residual stays above :data:`EQUILIBRIUM_TOL`
+  (relative to the weight ``M g``) after :data:`NEWTON_ITERATIONS` has no equilibrium that
+  the certificate can stand on (a soft suspension the arm's weight tips over).
 
 Everything is evaluated from the CasADi functions of :func:`linmodel.derive`.
 """
@@ -34,7 +37,11 @@ import linmodel
 from linmodel.dynamics import N_VEHICLE
 
 __all__ = ["CertificationGrid", "certification_grid", "GridData", "evaluate_grid",
-           "DEFAULT_GRID", "DEFAULT_POSE_HALFWIDTH"]
+           "DEFAULT_GRID", "DEFAULT_POSE_HALFWIDTH", "EQUILIBRIUM_TOL", "NEWTON_ITERATIONS"]
+
+#: Newton's method stops when max |r| <= EQUILIBRIUM_TOL * M g (r in N and N m).
+EQUILIBRIUM_TOL = 1e-10
+NEWTON_ITERATIONS = 30
 
 #: Points per axis of the default grid: 6 ** 3 poses x 6 payloads = 1,296 points.
 DEFAULT_GRID = 6
@@ -155,8 +162,11 @@ class GridData:
     grid : the grid.
     H_rest, dG_rest : (N, nq, nq) at ``q = [0, 0, 0, theta]``.
     q_eq : (N, nq) equilibrium of the free vehicle with the arm held at ``theta``.
-    H_eq, dG_eq : (N, nq, nq) at ``q_eq``.
+    H_eq, dG_eq : (N, nq, nq) at ``q_eq``; G_eq : (N, nq) gravity there (``G_eq[:, 3:]`` the
+        torques that hold the arm) [N, N m].
     eq_residual : max |K q_v - [0, M g, 0] + G_v(q_eq)| over the grid [N, N m].
+    eq_residuals : (N,) that residual per point, relative to the weight ``M g``.
+    eq_iterations : Newton iterations taken (the most over the grid).
     K, D : suspension stiffness and damping on the vehicle coordinates (3 x 3).
     """
 
@@ -169,36 +179,86 @@ class GridData:
     eq_residual: float
     K: np.ndarray
     D: np.ndarray
+    G_eq: np.ndarray
+    eq_residuals: np.ndarray
+    eq_iterations: int
+
+    @property
+    def eq_converged(self) -> np.ndarray:
+        """(N,) True where Newton's method found the equilibrium to :data:`EQUILIBRIUM_TOL`."""
+        return self.eq_residuals <= EQUILIBRIUM_TOL
 
 
-def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid, iterations: int = 4) -> GridData:
+def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
     """Evaluate H and dG/dq at rest and at the free vehicle's equilibrium on every grid point.
 
     One :func:`linmodel.derive` per payload value of the grid; the poses are evaluated in
-    one batched call (``Function.map``) per payload and iteration.
+    one batched call (``Function.map``) per payload and Newton iteration.
     """
     n, nv = robot.n, N_VEHICLE
     nq = n + nv
     N = grid.size
     H_rest, dG_rest = np.zeros((N, nq, nq)), np.zeros((N, nq, nq))
-    H_eq, dG_eq, q_eq = np.zeros((N, nq, nq)), np.zeros((N, nq, nq)), np.zeros((N, nq))
-    K, D = robot.vehicle.planar_matrices()
-    K, D = np.asarray(K, float), np.asarray(D, float)
-    Kinv = np.linalg.inv(K)
-    g = robot.world.gravity
-    residual = 0.0
+    H_eq, dG_eq, q_eq, G_eq = np.zeros((N, nq, nq)), np.zeros((N, nq, nq)), np.zeros((N, nq)), np.zeros((N, nq))
+    rel = np.zeros(N)
+    K, D = (np.asarray(m, float) for m in robot.vehicle.planar_matrices())
     P = grid.poses.shape[0]
+    iterations = 0
     for j, m in enumerate(grid.payloads):
         sl = slice(j * P, (j + 1) * P)
         dyn = linmodel.derive(robot.with_payload(float(m)))
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
         H_rest[sl], dG_rest[sl], G = _pieces(dyn, q)
-        preload = np.array([0.0, dyn.robot.total_mass * g, 0.0])
-        for _ in range(iterations):
-            q[:, :nv] = (preload - G[:, :nv]) @ Kinv.T
-            H, dG, G = _pieces(dyn, q)
-        res = q[:, :nv] @ K.T - preload + G[:, :nv]
-        residual = max(residual, float(np.abs(res).max()))
-        q_eq[sl], H_eq[sl], dG_eq[sl] = q, H, dG
-    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D)
+        weight = dyn.robot.total_mass * robot.world.gravity
+        q, pieces, rel[sl], its = _vehicle_equilibrium(dyn, q, K, weight, _pieces(dyn, q))
+        H_eq[sl], dG_eq[sl], G_eq[sl] = pieces
+        q_eq[sl] = q
+        iterations = max(iterations, its)
+    residual = float(np.max(rel * robot.total_mass * robot.world.gravity)) if N else 0.0
+    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D, G_eq, rel, iterations)
+
+
+def _vehicle_equilibrium(dyn: linmodel.Dynamics, q: np.ndarray, K: np.ndarray, weight: float, pieces):
+    """Damped Newton's method on ``r(q_v) = K q_v - [0, W, 0] + G_v(q)`` for every row of ``q``
+    (the arm's joints held): each step is halved until ``max|r|`` decreases (at most
+    :data:`_HALVINGS` times), so a soft suspension cannot throw the iterate around the circle.
+    Returns ``q``, the pieces (H, dG/dq, G) there, ``max|r| / W`` per row and the iterations taken."""
+    nv = N_VEHICLE
+    preload = np.array([0.0, weight, 0.0])
+
+    def residual(qq, GG):
+        return qq[:, :nv] @ K.T - preload + GG[:, :nv]
+
+    H, dG, G = pieces
+    r = residual(q, G)
+    rel = np.abs(r).max(axis=1) / weight
+    for it in range(NEWTON_ITERATIONS):
+        todo = np.flatnonzero(rel > EQUILIBRIUM_TOL)
+        if todo.size == 0:
+            return q, (H, dG, G), rel, it
+        with np.errstate(all="ignore"):
+            step = np.linalg.solve(K + dG[todo, :nv, :nv], r[todo][..., None])[..., 0]
+        step[~np.isfinite(step)] = 0.0
+        scale = np.ones(todo.size)
+        for _ in range(_HALVINGS):
+            trial = q[todo].copy()
+            trial[:, :nv] -= scale[:, None] * step
+            Ht, dGt, Gt = _pieces(dyn, trial)
+            rt = residual(trial, Gt)
+            better = np.abs(rt).max(axis=1) / weight < rel[todo]
+            if better.all():
+                break
+            scale[~better] *= 0.5
+        q = q.copy()
+        q[todo[better]] = trial[better]
+        H, dG, G = H.copy(), dG.copy(), G.copy()
+        H[todo[better]], dG[todo[better]], G[todo[better]] = Ht[better], dGt[better], Gt[better]
+        r[todo[better]] = rt[better]
+        rel[todo[better]] = np.abs(rt[better]).max(axis=1) / weight
+        if not better.any():
+            return q, (H, dG, G), rel, it + 1
+    return q, (H, dG, G), rel, NEWTON_ITERATIONS
+
+
+_HALVINGS = 30
