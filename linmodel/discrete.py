@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["tustin_lowpass", "bilinear_to_continuous", "rk4_step", "rk4_weighted"]
+__all__ = ["tustin_lowpass", "tustin_derivative", "bilinear_to_continuous", "rk4_step", "rk4_weighted"]
 
 
 def tustin_lowpass(tau: float, T: float) -> tuple[float, float]:
@@ -18,6 +18,13 @@ def tustin_lowpass(tau: float, T: float) -> tuple[float, float]:
     sampled at period ``T`` [s]: ``y_k = a y_{k-1} + b (u_k + u_{k-1})``,
     ``a = (2 tau - T) / (2 tau + T)``, ``b = T / (2 tau + T)``. Works on CasADi symbols too."""
     return (2 * tau - T) / (2 * tau + T), T / (2 * tau + T)
+
+
+def tustin_derivative(tau: float, T: float) -> tuple[float, float]:
+    """Coefficients ``(a, b)`` of the Tustin (bilinear) filtered derivative ``s / (tau s + 1)``
+    sampled at period ``T`` [s]: ``w_k = a w_{k-1} + b (u_k - u_{k-1})``,
+    ``a = (2 tau - T) / (2 tau + T)``, ``b = 2 / (2 tau + T)`` [1/s]. Works on CasADi symbols too."""
+    return tustin_lowpass(tau, T)[0], 2.0 / (2 * tau + T)
 
 
 def bilinear_to_continuous(A: np.ndarray, Ts: float) -> np.ndarray:

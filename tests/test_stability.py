@@ -58,28 +58,6 @@ def test_paper_robot_prescribed_loops_certified(robot):
     assert _continuous_eigs(robot).real.max() < 0
 
 
-def test_sampled_loop_matches_python_control_build(robot):
-    """My NumPy assembly vs python-control: ZOH of design.loops' plant and PID blocks, interconnected."""
-    grid = certification_grid(robot, 1)            # the nominal pose, the robot's payload
-    A = prescribed_loop(robot, evaluate_grid(robot, grid)).A[0]
-    dyn = linmodel.derive(robot)
-    lin = linearise(dyn, dyn.rest_state())
-    Ts = 1.0 / robot.controller.sample_rate_hz
-    n = robot.n
-    plant = ct.sample_system(lin.arm[:n, :n], Ts, "zoh")
-    pid = pid_block(PIDGains.from_robot(robot), lin)
-    pid = ct.sample_system(pid[:, :n], Ts, "zoh")
-    plant.update_names(inputs=[f"tau{i+1}" for i in range(n)], outputs=[f"theta{i+1}" for i in range(n)],
-                       name="plant")
-    pid.update_names(inputs=[f"theta{i+1}" for i in range(n)], outputs=[f"tau{i+1}" for i in range(n)],
-                     name="pid")
-    cl = ct.interconnect([plant, pid], inplist=["tau1"], outlist=["theta1"], check_unused=False)
-    ours = np.sort_complex(np.linalg.eigvals(A))
-    theirs = np.sort_complex(np.linalg.eigvals(cl.A))
-    assert np.abs(np.abs(ours).max() - np.abs(theirs).max()) < 1e-9
-    assert np.allclose(np.sort(np.abs(ours)), np.sort(np.abs(theirs)), atol=1e-8)
-
-
 def test_negative_derivative_gain_fails(robot):
     bad = _with_gains(robot, kd=(-7.0, 6.0, 9.0))
     cert = certify(bad, 2, scope=("paper", "sampled"), simulations=2)

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 import linmodel
-from linmodel.discrete import tustin_lowpass
+from linmodel.discrete import tustin_derivative, tustin_lowpass
 from linmodel.dynamics import N_VEHICLE
 from linmodel.latency import attitude_latency_s, lowpass_lag_s, reaction_latency_s
 from linmodel.linearise import VEHICLE_DDOT
@@ -200,8 +200,8 @@ def _pid_and_gravity(sg: _Signals, gains: tuple, th: np.ndarray, Gth: np.ndarray
     compensation ``dG/dtheta dtheta + dG/dtheta_v thv_hat`` [N m]."""
     kp, kd, ki, tf, Ts = gains
     z = sg.unit("z") - Ts * th
-    a_f = tustin_lowpass(tf, Ts)[0]
-    w = a_f * sg.unit("w") + 2.0 / (2 * tf + Ts) * (th - sg.unit("thp"))
+    a_f, b_f = tustin_derivative(tf, Ts)
+    w = a_f * sg.unit("w") + b_f * (th - sg.unit("thp"))
     sg.nxt["z"], sg.nxt["w"], sg.nxt["thp"] = z, w, th
     return (-kp[None, :, None] * th + ki[None, :, None] * z - kd[None, :, None] * w
             + _einsum(Gth, th) + Gv[:, :, None] * pitch)

@@ -10,18 +10,16 @@ the torque (the controller's output is held over the sample):
     sensor blocks and the DDC feed-forward are *outside* this loop: they filter an
     exogenous signal (their poles, the sensor low-passes and delays, are stable by
     construction and do not depend on the pose), so the loop's states are
-    ``[dtheta, dtheta_dot, z, p]``.
+    ``[dtheta, dtheta_dot, z, w, theta_prev]``.
 
 ``coupled`` (:func:`design.stability.coupled_loop.coupled_loop`)
     The free, compliant vehicle (Eq. 2 with the suspension) about its equilibrium, with the
     sensors and the DDC of the sampled simulator in the loop.
 
-Controller of the *prescribed* loop (per joint; the ZOH equivalent of
-:func:`design.blocks.pid.pid_block`):
-``z_{k+1} = z_k - Ts dtheta_k`` (integral of ``e = -dtheta``),
-``p_{k+1} = a p_k + (1 - a) dtheta_k``, ``a = exp(-Ts / tau_f)`` (the derivative filter),
-``dtau_k = -Kp dtheta_k + Ki z_k - Kd (dtheta_k - p_k) / tau_f + dG_arm^model/dtheta dtheta_k``.
-The vehicle motion, the sensors and the DDC are outside this loop.
+Controller of the *prescribed* loop (per joint): the sampled simulator's PID, linearised
+(:func:`_controller`: backward-Euler integral, Tustin filtered derivative, the torque from the
+current sample), plus gravity compensation ``dG_arm^model/dtheta dtheta_k``. The vehicle
+motion, the sensors and the DDC are outside this loop.
 
 Why DDC on a free vehicle needs care (:mod:`design.blocks.ddc`, "DDC on a free vehicle"):
 the naive law feeds ``F_v dd_meas`` into the torque, and the torque's reaction accelerates the
@@ -45,6 +43,7 @@ import numpy as np
 import scipy.linalg as sla
 
 import linmodel
+from linmodel.discrete import tustin_derivative
 from linmodel.dynamics import N_VEHICLE
 
 from .grid import GridData
@@ -187,13 +186,19 @@ def _model_pieces(robot: linmodel.Robot, data: GridData, opts: LoopOptions, wher
 
 
 def _controller(n: int, kp, kd, ki, tf, Ts, N: int):
-    """PID pieces acting on dtheta: z, p updates and the torque from (dtheta, z, p)."""
-    a = np.exp(-Ts / tf)
-    Fzp_th = np.vstack([-Ts * np.eye(n), (1 - a) * np.eye(n)])          # (2n, n) from dtheta
-    Fzp_c = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), a * np.eye(n)]])
-    U_th = -np.diag(kp) - np.diag(kd) / tf                                # torque from dtheta
-    U_c = np.hstack([np.diag(ki), np.diag(kd) / tf])                      # torque from z, p
-    return Fzp_th, Fzp_c, np.broadcast_to(U_th, (N, n, n)).copy(), U_c
+    """The simulator's PID acting on dtheta (:mod:`design.simulation.controller`), linearised:
+    states ``c = [z, w, theta_prev]``; ``z_k = z_{k-1} - Ts dtheta_k`` (backward-Euler integral
+    of ``e = -dtheta``), ``w_k = a w_{k-1} + b (dtheta_k - theta_prev)`` (Tustin filtered
+    derivative, :func:`linmodel.discrete.tustin_derivative`), ``theta_prev = dtheta_k``;
+    ``dtau_k = -Kp dtheta_k + Ki z_k - Kd w_k``. Returns the c update from dtheta and from c,
+    and the torque from dtheta and from c."""
+    a, b = tustin_derivative(tf, Ts)
+    I, O = np.eye(n), np.zeros((n, n))
+    Fc_th = np.vstack([-Ts * I, b * I, I])                                       # (3n, n)
+    Fc_c = np.block([[I, O, O], [O, a * I, -b * I], [O, O, O]])                  # (3n, 3n)
+    U_th = -np.diag(kp) - Ts * np.diag(ki) - b * np.diag(kd)                     # torque from dtheta
+    U_c = np.hstack([np.diag(ki), -a * np.diag(kd), b * np.diag(kd)])            # torque from c
+    return Fc_th, Fc_c, np.broadcast_to(U_th, (N, n, n)).copy(), U_c
 
 
 def prescribed_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = LoopOptions()
@@ -219,14 +224,15 @@ def prescribed_loop(robot: linmodel.Robot, data: GridData, opts: LoopOptions = L
     Ad, Bd = zoh(A, B, Ts)
     Fzp_th, Fzp_c, U_th, U_c = _controller(n, kp, kd, ki, tf, Ts, N)
     Sth = np.hstack([np.eye(n), np.zeros((n, n))])
-    Fx = np.broadcast_to(Fzp_th @ Sth, (N, 2 * n, 2 * n)).copy()
-    Fc = np.broadcast_to(Fzp_c, (N, 2 * n, 2 * n)).copy()
-    Fu = np.zeros((N, 2 * n, n))
+    Fx = np.broadcast_to(Fzp_th @ Sth, (N, 3 * n, 2 * n)).copy()
+    Fc = np.broadcast_to(Fzp_c, (N, 3 * n, 3 * n)).copy()
+    Fu = np.zeros((N, 3 * n, n))
     Mx = (U_th + Gth_m) @ Sth
-    Mc = np.broadcast_to(U_c, (N, n, 2 * n)).copy()
+    Mc = np.broadcast_to(U_c, (N, n, 3 * n)).copy()
     Mu = np.zeros((N, n, n))
     names = ([f"theta{i + 1}" for i in range(n)] + [f"theta{i + 1}_dot" for i in range(n)]
-             + [f"theta{i + 1}_int" for i in range(n)] + [f"theta{i + 1}_filt" for i in range(n)])
+             + [f"theta{i + 1}_int" for i in range(n)] + [f"theta{i + 1}_rate_filt" for i in range(n)]
+             + [f"theta{i + 1}_prev" for i in range(n)])
     return SampledLoop(Ad, Bd, Fx, Fc, Fu, Mx, Mc, Mu, Ts, tuple(names), "prescribed", A,
                        Gth_m @ Sth)
 
