@@ -14,11 +14,13 @@ import contextlib
 import numpy as np
 import pinocchio as pin
 import pytest
+import scipy.linalg
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import linmodel
 import pinocchio_model
+from linmodel.discrete import rk4_step
 from design.zmp.point import footprint_world, zero_moment_point, zmp_affine
 from design.zmp.filter import ZmpFilter, ZmpFilterSettings, zmp_filter
 from design.zmp.reference import ZmpFilterReference
@@ -147,6 +149,48 @@ def _true_zmp(dyn, q, qd):
     return zero_moment_point(dyn, q, qd, dyn.forward_dynamics(q, qd, np.zeros(dyn.n)))
 
 
+def _suspension_zmp(dyn, q, qd):
+    """Where the suspension's wrench (the model's only ground contact) meets the ground line."""
+    S = dyn.suspension(q, qd)[:3]
+    return q[0] + (S[2] - (q[1] + dyn.robot.vehicle.cg_height) * S[0]) / S[1]
+
+
+def _with_vehicle(q, qd, y):
+    q, qd = np.array(q, float), np.array(qd, float)
+    q[:3], qd[:3] = y[:3], y[3:]
+    return q, qd
+
+
+def frozen_prediction(dyn, q, qd, tau, h):
+    """The suspension's ZMP h ahead under the held torque tau, H, C qd, G frozen at (q, qd): the
+    vehicle's affine ODE solved by the matrix exponential (NumPy, SciPy), independent of the filter."""
+    Minv = np.linalg.inv(dyn.H(q))[:3]
+    _, Cqd, G = (x.full().ravel() for x in dyn.HCG_fn(q, qd))
+    Q = np.concatenate([np.zeros(3), tau])
+
+    def rate(y):
+        return np.concatenate([y[3:], Minv @ (Q + dyn.suspension(*_with_vehicle(q, qd, y)) - Cqd - G)])
+
+    y0 = np.concatenate([q[:3], qd[:3]])
+    f0 = rate(y0)
+    A = np.column_stack([rate(y0 + e) - f0 for e in np.eye(6)])     # the ODE is affine: exact
+    M = np.zeros((7, 7))
+    M[:6, :6], M[:6, 6] = A, f0 - A @ y0
+    y = (scipy.linalg.expm(M * h) @ np.append(y0, 1.0))[:6]
+    return _suspension_zmp(dyn, *_with_vehicle(q, qd, y))
+
+
+def plant_zmp_after(dyn, q, qd, tau, h, substeps=20):
+    """The true ZMP h ahead: the full nonlinear model under the held torque (RK4)."""
+    nq = dyn.nq
+    Q = np.concatenate([np.zeros(3), tau])
+    x = np.concatenate([q, qd])
+    f = lambda _t, x: np.concatenate([x[nq:], dyn.forward_dynamics(x[:nq], x[nq:], Q)])
+    for _ in range(substeps):
+        x, _ = rk4_step(f, 0.0, x, h / substeps)
+    return _suspension_zmp(dyn, x[:nq], x[nq:])
+
+
 def check_constraints(dyn, filt, q, qd, res, tol=1e-6):
     """The result against the plant's forward dynamics and an independent ZMP evaluation."""
     s = filt.settings
@@ -157,10 +201,11 @@ def check_constraints(dyn, filt, q, qd, res, tol=1e-6):
     assert np.all(np.abs(res.a) <= filt.accel_limit * (1 + tol))
     lo, hi = filt.bounds
     if s.mode == "predicted":
-        eps = 1e-6          # Z depends on the vehicle state only: central difference along (qd, qdd)
-        dz = (_true_zmp(dyn, q + eps * qd, qd + eps * qdd) - _true_zmp(dyn, q - eps * qd, qd - eps * qdd)) / (2 * eps)
-        z = _true_zmp(dyn, q, qd) + s.horizon_s * dz
+        z = frozen_prediction(dyn, q, qd, res.tau, s.horizon_s)
+        assert abs(z - res.zmp) <= 1e-8
         assert lo - tol <= z <= hi + tol
+        # The frozen configuration against the nonlinear model over the period: under 1 mm.
+        assert abs(plant_zmp_after(dyn, q, qd, res.tau, s.horizon_s) - z) <= 1e-3
     else:
         z = zero_moment_point(dyn, q, qd, np.concatenate([np.zeros(3), res.a]))
         assert lo - tol <= z <= hi + tol
@@ -318,3 +363,173 @@ def test_report_section_builds():
     result = section.compute(robot)
     html = section.render(result)
     assert "<img" in html and "with filter" in html and isinstance(result, section.ZmpSection)
+
+
+# -- hostile input and faults -------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def pair():
+    """A filter under test and a reference answered as new: ``fresh.reset()`` before each step
+    (that this is a new filter's answer is itself tested below)."""
+    dyn = linmodel.derive(linmodel.paper_robot())
+    return dyn, ZmpFilter(dyn), ZmpFilter(dyn)
+
+
+def _fresh(fresh, *step):
+    fresh.reset()
+    return fresh.step(*step)
+
+
+def _same_answer(res, ref):
+    assert res.status == ref.status, (res, ref)
+    scale = max(1.0, np.abs(ref.tau).max())
+    assert np.abs(res.tau - ref.tau).max() <= 1e-5 * scale, (res.tau, ref.tau)
+    assert np.abs(res.a - ref.a).max() <= 1e-5 * max(1.0, np.abs(ref.a).max())
+
+
+def _honest(res):
+    """Never feasible with a number that is not finite; an error is the documented fallback."""
+    finite = np.all(np.isfinite(res.a)) and np.all(np.isfinite(res.tau)) and np.isfinite(res.zmp)
+    assert finite or not res.feasible, res
+    if res.status.startswith("error"):
+        assert not res.feasible and np.all(np.isfinite(res.a)) and np.all(np.isnan(res.tau))
+
+
+def _sane_steps(dyn, filt):
+    """Steps that need OSQP: three solved near the edge, one infeasible (the vehicle pitched)."""
+    rng = np.random.default_rng(0)
+    steps = []
+    while len(steps) < 3:
+        q, qd = _state(dyn, rng.uniform(0.5, 2.5, 3), rng.uniform(-2, 2, 3), rng.uniform(-1, 1, 6))
+        a = rng.uniform(-60, 60, 3)
+        if filt.step(q, qd, a).status == "solved":
+            steps.append((q, qd, a))
+    q = dyn.rest_state()
+    q[2] = 0.01
+    return steps + [(q, np.zeros(dyn.nq), np.zeros(dyn.n))]
+
+
+def test_reset_answers_as_a_new_filter(pair):
+    dyn, filt, _ = pair
+    steps = _sane_steps(dyn, filt)
+    for step in steps:
+        filt.step(*step)
+    filt.reset()
+    new = ZmpFilter(dyn)
+    for step in steps[::-1]:
+        a, b = filt.step(*step), new.step(*step)
+        assert a.status == b.status and np.array_equal(a.a, b.a) and np.array_equal(a.tau, b.tau)
+
+
+def _poisoning_sequences(dyn, steps):
+    (q1, qd1, a1), (q2, qd2, a2), (q3, qd3, a3), infeasible = steps
+    huge_x = q1.copy()
+    huge_x[0] = 1e200                       # the vehicle 1e200 m away: finite, absurd
+    # Nine calls, every value below 1e100, the worst a vehicle rate of 4e91 m/s.
+    qd_a, q_b, qd_c, q_d = qd2.copy(), q3.copy(), qd1.copy(), q2.copy()
+    qd_a[1] = 4e91
+    q_b[2] = 3e45
+    qd_c[4] = 1e60
+    q_d[0] = -7e99
+    nine = [(q1, qd1, a1), (q2, qd_a, a2), (q2, qd2, a2), (q_b, qd3, a3), infeasible,
+            (q1, qd_c, a1), (q3, qd3, a3), (q_d, qd2, a2), (q1, qd1, a1)]
+    return [[(q1, qd1, a1), (huge_x, qd1, a1)] + steps, nine + steps]
+
+
+def test_a_huge_state_does_not_poison_the_filter(pair, capfd):
+    dyn, filt, fresh = pair
+    steps = _sane_steps(dyn, filt)
+    sane = {id(s) for s in steps}
+    for sequence in _poisoning_sequences(dyn, steps):
+        for step in sequence:
+            res = filt.step(*step)
+            _honest(res)
+            if id(step) in sane or all(np.all(np.abs(x) < 1e3) for x in step):
+                _same_answer(res, _fresh(fresh, *step))
+            else:
+                assert res.status.startswith("error: QP data"), res
+    cached = zmp_filter(dyn)                 # the shared filter heals itself as well
+    cached.step(*_poisoning_sequences(dyn, steps)[0][1])
+    for step in steps:
+        _same_answer(cached.step(*step), _fresh(fresh, *step))
+    assert capfd.readouterr().out == ""      # OSQP's errors stay off stdout
+
+
+def test_non_finite_data_is_never_a_pass(pair):
+    dyn, filt, _ = pair
+    q, qd = _state(dyn, [1.2, -0.4, -0.4], [1.0, -1.0, 0.5], [0.0] * 6)
+    qd[3] = 1e300                            # finite input, NaN torques and ZMP
+    res = filt.step(q, qd, np.array([1.0, 2.0, 3.0]))
+    _honest(res)
+    assert res.status == "error: QP data not finite at this state (the model overflows there)"
+    assert np.array_equal(res.a, [1.0, 2.0, 3.0])
+    res = filt.step(q, qd[:4], np.zeros(3))
+    assert res.status == "error: qd must have 6 entries (got 4)" and not res.feasible
+    res = filt.step(q, np.zeros(6), [np.inf, 0.0, 0.0], vehicle_accel=[np.nan, 0, 0])
+    assert res.status == "error: vehicle_accel, a_cmd not finite" and np.array_equal(res.a, np.zeros(3))
+
+
+def test_silenced_keeps_c_level_output_off_stdout(capfd):
+    import ctypes
+    from design.zmp.qp import silenced
+    libc = ctypes.CDLL(None)
+    print("before", flush=True)
+    with silenced():
+        libc.printf(b"from C\n")
+        print("from Python")
+    libc.printf(b"after\n")
+    libc.fflush(None)
+    assert capfd.readouterr().out == "before\nafter\n"
+
+
+absurd = st.one_of(st.floats(1e3, 1e300), st.floats(-1e300, -1e3), st.sampled_from([np.nan, np.inf, -np.inf]))
+hostile_steps = st.lists(st.one_of(states_st.map(lambda d: ("sane", d)),
+                                   st.tuples(st.just("absurd"), st.sampled_from(["q", "qd", "a"]),
+                                             st.integers(0, 5), absurd)),
+                         min_size=2, max_size=8)
+
+
+@settings(max_examples=40, deadline=None)
+@given(sequence=hostile_steps)
+def test_absurd_steps_leave_sane_steps_as_a_new_filter_answers_them(pair, sequence):
+    dyn, filt, fresh = pair
+    step = (*_state(dyn, [1.2, -0.4, -0.4], [1.0, -1.0, 0.5], [0.0] * 6), np.array([40.0, -40.0, 30.0]))
+    for kind, *what in sequence:
+        if kind == "sane":
+            joints, qdj, veh, a_cmd = what[0]
+            step = (*_state(dyn, joints, qdj, veh), np.asarray(a_cmd, float))
+            res = filt.step(*step)
+            _honest(res)
+            _same_answer(res, _fresh(fresh, *step))
+        else:
+            name, i, value = what
+            q, qd, a = (np.array(x, float) for x in step)
+            x = {"q": q, "qd": qd, "a": a}[name]
+            x[i % x.size] = value
+            _honest(filt.step(q, qd, a))
+
+
+def test_library_input_is_checked():
+    dyn = linmodel.derive(linmodel.paper_robot())
+    q0 = dyn.rest_state()
+    with pytest.raises(ValueError, match=r"^q must have nq = 6 entries .*got 0"):
+        zero_moment_point(dyn, [], q0, q0)
+    with pytest.raises(ValueError, match=r"^qdd must have nq = 6"):
+        zero_moment_point(dyn, q0, q0, q0[:5])
+    with pytest.raises(ValueError, match=r"^qd must have nq = 6"):
+        zmp_affine(dyn, q0, [0.0])
+    with pytest.raises(ValueError, match=r"ZmpFilterSettings\.margin must be >= 0"):
+        ZmpFilterSettings(margin=-0.01)
+    with pytest.raises(ValueError, match=r"ZmpFilterSettings\.horizon_s"):
+        ZmpFilterSettings(horizon_s=float("nan"))
+
+
+def test_swing_holds_the_margin_on_the_true_zmp():
+    from design.zmp.scenario import run_zmp_scenario
+    dyn = linmodel.derive(linmodel.paper_robot())
+    res = run_zmp_scenario(dyn)
+    lo, hi = zmp_filter(dyn).bounds
+    z = res.with_filter.zmp                  # the plant's own ZMP at every control instant
+    assert np.all(np.isfinite(z)) and lo - 1e-3 <= z.min() and z.max() <= hi + 1e-3
+    assert z.min() < lo + 0.01 and z.max() > hi - 0.01      # the margin is reached: the row was active
+    assert not res.with_filter.infeasible.any()

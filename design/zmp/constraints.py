@@ -8,13 +8,38 @@ vehicle rows of Eq. 2 (they carry no actuator):
 
 ``T = H_jj - H_jv H_vv^-1 H_vj``. The rows ``l <= A a <= u`` are, in scaled units:
 
-- two ZMP rows (lower and upper footprint bound) [m, or N m per weight in mode ``"demand"``]:
-  ``"predicted"``: the true ZMP one horizon ahead, ``Z + h dZ/dt(a)``, from the suspension's
-  wrench on the vehicle (the model's only ground contact); ``"demand"``: Eq. 20 with the
-  vehicle's accelerations as given (``av``), ``num - x_b den`` of either sign;
-- the vertical ground reaction ``den(a) >= f_min M g`` [fraction of the weight];
+- two ZMP rows (lower and upper footprint bound) [N m per weight, about metres]: the moment
+  about each bound ``x_b`` on the ground line of the ground reaction, ``num - x_b den``, keeps its
+  sign (``x_zmp = num / den`` lies beyond ``x_b`` exactly when it changes sign, for ``den > 0``).
+  ``"predicted"``: the reaction is the suspension's wrench (the model's only ground contact) at
+  the next control instant, ``horizon_s`` ahead, under the torque ``tau = T a + t0`` held over
+  the period as the plant holds it (:func:`_predicted_reaction`); ``"demand"``: Eq. 20 with the
+  vehicle's accelerations as given (``av``);
+- the vertical ground reaction ``den(a) >= f_min M g`` of Eq. 20 with the vehicle's
+  accelerations as given [fraction of the weight];
 - the torque rows ``|tau(a)| <= tau_max`` [fraction of the limit], when limits exist;
 - the acceleration rows ``|a| <= a_max`` [fraction of the limit].
+
+**The prediction** (``"predicted"``). The ZMP at the instant does not depend on the command;
+the torque held over the next period moves the vehicle, and the ZMP at the next sample with
+it. Over that period the configuration-dependent terms are frozen at the measured state
+(``H``, ``C qd``, ``G``, ``J^T F``: they change by ``qd h``, a few mrad) and the suspension's
+wrench is affine in the vehicle's state ``y = (q_v, qd_v)`` (springs and dampers), so ``y``
+follows the affine ODE ``y' = A y + c + B tau``,
+
+    qdd_v = M_vv (S_v(y) + r_v) + M_vj (tau + r_j),     r = J^T F - C qd - G,
+
+``M = H^-1`` (vehicle rows), solved exactly by the series ``y(h) = y + sum_k h^k / k!
+A^(k-1) y'(0)`` to order :data:`FLOW_ORDER` (truncation ``|lambda h|^11 / 11!`` relative; the
+paper robot's fastest vehicle mode has ``|lambda| h = 0.72`` at 1 ms). ``y(h)`` is affine in
+``tau``; the moment ``num`` is bilinear in ``y(h)`` (the lever arms move with the body) and is
+linearised at ``a = 0``, ``den = S_y(h)`` is exact. On the paper robot this prediction matches the
+matrix exponential of the same frozen ODE to 1e-9 m and the nonlinear model over 1 ms to 0.3 mm
+(joint rates up to 2 rad/s; the arm's configuration does move over the period). A first-order
+extrapolation ``Z + h dZ/dt`` instead misses the vehicle's fast damper dynamics within the
+period: in the swing of :mod:`design.zmp.scenario` the true ZMP sat 9 mm beyond the bound it
+was held to with ``h`` = 2 ms; this prediction holds it to 0.13 mm (sampled at the control
+instants).
 
 :func:`data_function` builds one ``casadi.Function`` ``[q, qd, F, av, a] -> out`` whose
 dense output stacks (layout :func:`data_layout`) ``A`` (column-major), ``l``, ``u``, the
@@ -65,10 +90,15 @@ class RowSpec:
         return 3 + (0 if self.torque_limit is None else n) + n
 
 
+#: Order of the series for the vehicle's state one horizon ahead (see the module docstring).
+FLOW_ORDER = 10
+
+
 @dataclass(frozen=True)
 class _Reduced:
     """The dynamics with the vehicle's accelerations eliminated: ``qdd_v = Ev a + ev``,
-    ``tau = T a + t0``, ``qdd = E a + e`` (symbolic)."""
+    ``tau = T a + t0``, ``qdd = E a + e``; for a held torque, ``qdd_v = Mvv (S_v + r_v) + Mvj (tau + r_j)``
+    with ``M = H^-1`` and ``r = J^T F - C qd - G`` (symbolic)."""
 
     Ev: ca.SX
     ev: ca.SX
@@ -76,19 +106,54 @@ class _Reduced:
     t0: ca.SX
     E: ca.SX
     e: ca.SX
+    Mvv: ca.SX
+    Mvj: ca.SX
+    r: ca.SX
 
 
 def _eliminate_vehicle(d: linmodel.Dynamics, F: ca.SX) -> _Reduced:
     q, qd, n = d.q, d.qd, d.n
     H, Cqd, G = d.HCG_fn(q, qd)
-    b = d.S_fn(q, qd) + d.J_fn(q).T @ F - Cqd - G
+    r = d.J_fn(q).T @ F - Cqd - G
+    b = d.S_fn(q, qd) + r
     v, j = slice(0, 3), slice(3, d.nq)
     Hvv, Hvj, Hjv, Hjj = H[v, v], H[v, j], H[j, v], H[j, j]
     Ev = -ca.solve(Hvv, Hvj)
     ev = ca.solve(Hvv, b[v])
     T = Hjj + Hjv @ Ev
     t0 = Hjv @ ev - b[j]
-    return _Reduced(Ev, ev, T, t0, ca.vertcat(Ev, ca.SX.eye(n)), ca.vertcat(ev, ca.SX.zeros(n)))
+    # Blocks of H^-1 through the Schur complement T: (H^-1)_vj = Ev T^-1, (H^-1)_vv = Hvv^-1 + Ev T^-1 Ev^T.
+    Mvj = ca.solve(T, Ev.T).T
+    Mvv = ca.solve(Hvv, ca.SX.eye(3)) + Mvj @ Ev.T
+    return _Reduced(Ev, ev, T, t0, ca.vertcat(Ev, ca.SX.eye(n)), ca.vertcat(ev, ca.SX.zeros(n)), Mvv, Mvj, r)
+
+
+def _suspension_reaction(d: linmodel.Dynamics, y: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(num, den)`` of the ZMP of the suspension's wrench at the vehicle state ``y = (q_v, qd_v)``:
+    ``x_zmp = num / den`` [N m, N], the model's only ground contact."""
+    nq = d.nq
+    Sv = d.S_fn(ca.vertcat(y[:3], d.q[3:nq]), ca.vertcat(y[3:], d.qd[3:nq]))[:3]
+    yg = zmp_functions(d).y_ground
+    return y[0] * Sv[1] + Sv[2] - (y[1] - yg) * Sv[0], Sv[1]
+
+
+def _predicted_reaction(d: linmodel.Dynamics, red: _Reduced, h: float, tau: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(num, den)`` of the suspension's ZMP ``h`` ahead under the joint torque ``tau`` held (the
+    configuration-dependent terms frozen): the series of the module docstring, affine in ``tau``."""
+    v = slice(0, 3)
+    y0 = ca.vertcat(d.q[v], d.qd[v])
+    S0 = d.S_fn(d.q, d.qd)[v]
+    # The suspension's wrench is affine in y: its Jacobian is constant (springs and dampers).
+    Sy = ca.jacobian(d.S_fn(d.q, d.qd)[v], y0)
+    A = ca.vertcat(ca.horzcat(ca.SX.zeros(3, 3), ca.SX.eye(3)), red.Mvv @ Sy)
+    n = tau.numel()
+    f0 = ca.vertcat(d.qd[v], red.Mvv @ (S0 + red.r[v]) + red.Mvj @ (tau + red.r[3:3 + n]))
+    term = h * f0
+    y = y0 + term
+    for k in range(2, FLOW_ORDER + 1):
+        term = (h / k) * (A @ term)
+        y = y + term
+    return _suspension_reaction(d, y)
 
 
 def _zmp_rows(d: linmodel.Dynamics, spec: RowSpec, red: _Reduced, F: ca.SX, av: ca.SX, a: ca.SX):
@@ -96,26 +161,25 @@ def _zmp_rows(d: linmodel.Dynamics, spec: RowSpec, red: _Reduced, F: ca.SX, av: 
     q, qd = d.q, d.qd
     v, j = slice(0, 3), slice(3, d.nq)
     an, bn, ad, bd = zmp_functions(d).affine_fn(q, qd, F)
-    cn, rn = an + bn[:, v] @ av, bn[:, j]  # num = cn + rn a (vehicle accelerations as measured)
-    cd, rd = ad + bd[:, v] @ av, bd[:, j]  # den = cd + rd a
+    cd, rd = ad + bd[:, v] @ av, bd[:, j]  # den = cd + rd a (vehicle accelerations as given)
     xlo, xhi = spec.bounds
     sc = 1.0 / spec.weight_N
-    normal_lo = sc * (spec.min_normal_fraction * spec.weight_N - cd)
+    normal = ([sc * rd], [sc * (spec.min_normal_fraction * spec.weight_N - cd)], [INF])
     if spec.mode == "demand":
-        rows = [sc * (rn - xlo * rd), sc * (rn - xhi * rd), sc * rd]
-        lo = [sc * (xlo * cd - cn), -INF, normal_lo]
-        hi = [INF, sc * (xhi * cd - cn), INF]
-        return rows, lo, hi, (cn + rn @ a) / (cd + rd @ a), cd, rd
-    # The true ZMP from the suspension's wrench on the vehicle, a function of the vehicle state
-    # only; its rate is affine in a through the damper: Z + h Zdot(a) within the bounds.
-    Sv = d.S_fn(q, qd)[:3]
-    Z = q[0] + (Sv[2] - (q[1] - zmp_functions(d).y_ground) * Sv[0]) / Sv[1]
-    dZq = ca.jacobian(Z, q)[:, v]
-    dZqd = ca.jacobian(Z, qd)[:, v]
-    h = spec.horizon_s
-    cz = Z + h * (dZq @ qd[v] + dZqd @ red.ev)
-    rz = h * dZqd @ red.Ev
-    return [rz, rz, sc * rd], [xlo - cz, -INF, normal_lo], [INF, xhi - cz, INF], cz + rz @ a, cd, rd
+        zn, zrn, zd, zrd = an + bn[:, v] @ av, bn[:, j], cd, rd
+        zmp_a = (zn + zrn @ a) / (zd + zrd @ a)
+    else:
+        # The suspension's reaction at the next sample, linearised in the held torque at a = 0.
+        tau = ca.SX.sym("tau", d.n)
+        num, den = _predicted_reaction(d, red, spec.horizon_s, tau)
+        at0 = lambda e: ca.substitute(e, tau, red.t0)
+        zn, zrn = at0(num), at0(ca.jacobian(num, tau)) @ red.T
+        zd, zrd = at0(den), at0(ca.jacobian(den, tau)) @ red.T
+        zmp_a = ca.substitute(num / den, tau, red.T @ a + red.t0)
+    rows = [sc * (zrn - xlo * zrd), sc * (zrn - xhi * zrd)] + normal[0]
+    lo = [sc * (xlo * zd - zn), -INF] + normal[1]
+    hi = [INF, sc * (xhi * zd - zn)] + normal[2]
+    return rows, lo, hi, zmp_a, cd, rd
 
 
 def _limit_rows(spec: RowSpec, red: _Reduced, n: int):

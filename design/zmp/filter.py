@@ -33,10 +33,15 @@ the suspension, whose wrench ``S_v(q_v, qd_v)`` is fixed by its deflection and r
 torque moves the vehicle, and through the damper the ZMP's *rate*: ``dz/dt = dZ/dq_v qd_v
 + dZ/dqd_v qdd_v(a)`` is affine in ``a``. Two modes (``ZmpFilterSettings.mode``):
 
-- ``"predicted"`` (default): the ZMP one horizon ahead, ``z = Z + h dZ/dt(a)``
-  (``h = horizon_s``), is kept inside: a discrete barrier on the true ZMP of the
-  compliant model, acting through the suspension damping (with zero damping the row has
-  no authority and the filter reports infeasible steps);
+- ``"predicted"`` (default): the true ZMP at the next control instant, ``horizon_s`` ahead
+  (the control period), under the torque ``tau(a)`` held over the period as the plant holds
+  it, is kept inside: the suspension's wrench then, from the vehicle's motion over the period
+  with the configuration-dependent terms frozen (:mod:`design.zmp.constraints`), affine in
+  ``a``; a discrete barrier on the true ZMP of the compliant model, acting through the
+  suspension damping (with zero damping the row has no authority and the filter reports
+  infeasible steps). In the swing of :mod:`design.zmp.scenario` the true ZMP, sampled at the
+  control instants, stays within 0.13 mm of the shrunk footprint (a first-order extrapolation
+  ``Z + h dZ/dt`` over 2 ms let it overshoot by 9 mm);
 - ``"demand"``: Eq. 20 with the joint accelerations ``a`` and the vehicle's accelerations
   taken as given (``vehicle_accel`` argument, default zero): the ground reaction the arm
   would demand of a vehicle held still, the paper's reading. On this model the true ZMP
@@ -56,8 +61,20 @@ footprint's edge) the same QP is solved once more in accelerations scaled by the
 from a cold start with a larger iteration budget. When that fails too, no admissible
 command was found: a third OSQP problem, also set up once, returns the least-violating
 command (torque limits hard, slacks on the ZMP and acceleration
-rows with a dominant penalty), flagged ``"infeasible"``. ``step`` never raises: an
-unexpected error returns the command clipped to the limits, flagged ``"error: ..."``.
+rows with a dominant penalty), flagged ``"infeasible"``.
+
+**Faults.** ``step`` never raises, and never reports ``feasible`` with a number that is not
+finite. Every step checks its inputs (sizes, finite) and the QP data evaluated at them: all
+finite, and ``A``, ``l``, ``u`` within :data:`DATA_LIMIT` in the rows' scaled units (a state
+beyond it, finite or not, is not one the model describes, and such data broke OSQP's
+factorisation for every later step). Rejected inputs or data, OSQP refusing an update or
+failing on the least-violating problem, or any unexpected exception return the fallback: the
+command clipped to the acceleration limits (zero if not finite), ``tau`` and ``zmp`` NaN,
+``feasible`` False, ``status = "error: <reason>"``. OSQP's problems are then set up again
+(:meth:`ZmpFilter.reset`, about 1 ms) before the next step that solves: that step is
+answered as by a new filter. A solve that breaks OSQP's state on admissible data is retried
+as any failed solve, and the problems are set up again after the step. OSQP never writes to
+stdout (:func:`design.zmp.qp.silenced`).
 
 :class:`design.zmp.reference.ZmpFilterReference` states the same QP in cvxpy (the
 reference of the tests and the benchmark's peer).
@@ -74,32 +91,34 @@ import numpy as np
 import linmodel
 from linmodel.dynamics import tip_wrench
 
-from .constraints import RowSpec, data_evaluator, data_function, data_layout, input_layout
+from .constraints import INF, RowSpec, data_evaluator, data_function, data_layout, input_layout
 from .point import footprint_world
-from .qp import LeastViolatingQp, NearestCommandQp
+from .qp import BROKEN, SOLVED, LeastViolatingQp, NearestCommandQp
 
 __all__ = ["ZmpFilterSettings", "FilterResult", "ZmpFilter", "zmp_filter"]
 
 
 @dataclass(frozen=True)
 class ZmpFilterSettings:
-    """What the tip-over filter enforces.
+    """What the tip-over filter enforces (checked on construction: ValueError with the field's name).
 
     Attributes
     ----------
-    margin : the footprint is shrunk by this on both sides [m].
+    margin : the footprint is shrunk by this on both sides [m], >= 0.
     accel_limit : joint acceleration limit, one value or one per joint [rad/s^2].
     torque_limit : per joint [N m]; None: the robot's ``actuators.torque_limit`` (absent = unlimited).
     weights : diagonal of W in the tracking cost [1/(rad/s^2)^2 relative]; None: all ones.
-    min_normal_fraction : the vertical ground reaction must stay above this fraction of the weight.
-    tol : constraint tolerance of the result, in the rows' scaled units (m for the ZMP rows,
-        fraction of the limit for torque and acceleration rows).
+    min_normal_fraction : the vertical ground reaction must stay above this fraction of the weight,
+        in [0, 1).
+    tol : constraint tolerance of the result, in the rows' scaled units (N m per weight, about m,
+        for the ZMP rows; fraction of the limit for torque and acceleration rows), > 0.
     backend : ``"auto"`` (compiled C if gcc works, else CasADi), ``"c"`` or ``"casadi"``.
     skip_admissible : return an admissible command without calling OSQP (False: solve every step,
         for benchmarks).
-    mode : ``"predicted"`` (the true ZMP ``horizon_s`` ahead) or ``"demand"`` (Eq. 20 with the
-        vehicle's accelerations as given); see the module docstring.
-    horizon_s : prediction horizon of the ``"predicted"`` mode [s] (default two 1 kHz periods).
+    mode : ``"predicted"`` (the true ZMP at the next control instant) or ``"demand"`` (Eq. 20 with
+        the vehicle's accelerations as given); see the module docstring.
+    horizon_s : prediction horizon of the ``"predicted"`` mode [s], > 0: the control period, over
+        which the plant holds the torque (default one 1 kHz period).
     """
 
     margin: float = 0.05
@@ -111,7 +130,19 @@ class ZmpFilterSettings:
     backend: str = "auto"
     skip_admissible: bool = True
     mode: str = "predicted"
-    horizon_s: float = 0.002
+    horizon_s: float = 0.001
+
+    def __post_init__(self) -> None:
+        checks = (("margin", self.margin, self.margin >= 0, "must be >= 0 [m] (the footprint is shrunk by it)"),
+                  ("min_normal_fraction", self.min_normal_fraction, 0 <= self.min_normal_fraction < 1,
+                   "must be in [0, 1) (a fraction of the weight)"),
+                  ("tol", self.tol, self.tol > 0, "must be > 0"),
+                  ("horizon_s", self.horizon_s, self.horizon_s > 0, "must be > 0 [s]"))
+        for name, value, ok, what in checks:
+            if not (np.isfinite(value) and ok):
+                raise ValueError(f"ZmpFilterSettings.{name} {what} (got {value!r})")
+        if self.mode not in ("predicted", "demand"):
+            raise ValueError(f"ZmpFilterSettings.mode must be 'predicted' or 'demand' (got {self.mode!r})")
 
 
 class FilterResult:
@@ -120,19 +151,23 @@ class FilterResult:
     Attributes
     ----------
     a : admissible joint accelerations [rad/s^2] (n,).
-    tau : the joint torques that produce them at this state [N m] (n,).
-    zmp : the constrained ZMP at ``a``, world x [m]: one horizon ahead (mode ``"predicted"``) or the
-        demand (mode ``"demand"``).
+    tau : the joint torques that produce them at this state [N m] (n,); NaN in an ``"error"`` result.
+    zmp : the constrained ZMP at ``a``, world x [m]: at the next control instant (mode
+        ``"predicted"``) or the demand (mode ``"demand"``); NaN in an ``"error"`` result.
     active : the filter changed the command.
-    feasible : ``a`` meets every constraint to ``tol``.
-    violation : largest constraint violation of ``a`` in the scaled units (0 if feasible).
+    feasible : ``a`` meets every constraint to ``tol`` (never True with a non-finite number).
+    violation : largest constraint violation of ``a`` in the scaled units (0 if feasible, inf on error).
     status : one of
 
         - ``"pass"``: the command is admissible and returned unchanged;
         - ``"solved"``: the nearest admissible command (meets every row to ``tol``, so ``feasible``);
         - ``"infeasible"``: no admissible command was found (warm and cold-started solves): the
           least-violating command is returned, ``feasible`` normally False;
-        - ``"error: ..."``: an unexpected error; the command clipped to the acceleration limits.
+        - ``"error: ..."``: the fallback (``feasible`` False): the command clipped to the
+          acceleration limits (zero if it is not finite), ``tau`` and ``zmp`` NaN. The reason says
+          which: an input of the wrong size or not finite, QP data not finite or out of range at
+          this state (:data:`DATA_LIMIT`), or OSQP failing. The solvers are then set up again
+          (:meth:`ZmpFilter.reset`): the next step is solved as by a new filter.
     """
 
     __slots__ = ("a", "tau", "zmp", "active", "feasible", "violation", "status")
@@ -144,6 +179,23 @@ class FilterResult:
     def __repr__(self) -> str:
         return (f"FilterResult(status={self.status!r}, active={self.active}, feasible={self.feasible}, "
                 f"zmp={self.zmp:.4f}, violation={self.violation:.2e}, a={np.round(self.a, 4)})")
+
+
+#: Largest magnitude of the QP's data (``A``, ``l``, ``u`` in the rows' scaled units, bounds of
+#: one-sided rows excepted) accepted: a state beyond it (a ZMP 1,000 km off, a torque a million
+#: times its limit) is not one the model describes, and data that large break OSQP's factorisation.
+DATA_LIMIT = 1e6
+
+
+class _InvalidStep(ValueError):
+    """A step's input or QP data the filter does not solve for (its message is the reason)."""
+
+
+def _vector(name: str, value, size: int) -> np.ndarray:
+    v = np.asarray(value, dtype=float).ravel()
+    if v.size != size:
+        raise _InvalidStep(f"{name} must have {size} entries (got {v.size})")
+    return v
 
 
 def _av(vehicle_accel) -> np.ndarray:
@@ -175,10 +227,6 @@ def _row_spec(dynamics: linmodel.Dynamics, s: ZmpFilterSettings) -> tuple[RowSpe
     tl = s.torque_limit if s.torque_limit is not None else robot.actuators.torque_limit
     torque_limit = None if tl is None else _per_joint(tl, n, "torque_limit")
     weights = np.ones(n) if s.weights is None else _per_joint(s.weights, n, "weights")
-    if s.mode not in ("predicted", "demand"):
-        raise ValueError(f"mode must be 'predicted' or 'demand' (got {s.mode!r})")
-    if not s.horizon_s > 0:
-        raise ValueError(f"horizon_s must be > 0 (got {s.horizon_s})")
     spec = RowSpec(bounds, accel_limit, torque_limit, robot.total_mass * robot.world.gravity,
                    s.min_normal_fraction, s.mode, s.horizon_s)
     return spec, (rear, front), weights
@@ -192,6 +240,7 @@ class ZmpFilter:
     """
 
     _F0 = np.zeros(3)
+    _INPUTS = (("q", "q"), ("qd", "qd"), ("F", "tip_force"), ("av", "vehicle_accel"), ("a", "a_cmd"))
 
     def __init__(self, dynamics: linmodel.Dynamics, settings: ZmpFilterSettings | None = None):
         self.dynamics = dynamics
@@ -202,14 +251,32 @@ class ZmpFilter:
         self.weight_N = spec.weight_N
         self.m = m = spec.rows
         self._fn = data_function(dynamics, spec)
-        self._sl = data_layout(n, nq, m).slices
+        layout = data_layout(n, nq, m)
+        self._sl = layout.slices
         self._data, self.backend = data_evaluator(self._fn, s.backend)
+        self._in_sl = input_layout(n, nq).slices
         inp = input_layout(n, nq).split(self._data.inp)          # views of the input buffer
         self._in_q, self._in_qd, self._in_F, self._in_av, self._in_a = (inp[k] for k in ("q", "qd", "F", "av", "a"))
-        out = self._evaluate(dynamics.rest_state(), np.zeros(nq), np.zeros(3), np.zeros(3), np.zeros(n)).copy()
+        self._rest = self._evaluate(dynamics.rest_state(), np.zeros(nq), np.zeros(3), np.zeros(3), np.zeros(n)).copy()
+        # A, l, u lead the output; the bounds of one-sided rows are OSQP's infinity, exempt from the limit.
+        self._n_qp = self._sl["u"].stop
+        assert self._sl["A"].start == 0 and self._sl["l"].start == self._sl["A"].stop == m * n
+        self._out_limit = np.full(self._rest.size, np.finfo(float).max)
+        self._out_limit[:self._n_qp] = np.where(np.abs(self._rest[:self._n_qp]) == INF, INF, DATA_LIMIT)
+        self._scratch = np.empty_like(self._rest)
+        self._stale = True
+        self.reset()
+
+    def reset(self) -> None:
+        """Set OSQP's problems up again as on construction (from the data at rest): no warm start,
+        no adapted step size, no factorisation left from earlier steps. :meth:`step` calls it
+        itself before it next solves after an ``"error"`` step; a step after ``reset`` is
+        answered as by a new filter."""
+        out = self._rest
         self._qp = NearestCommandQp(self.weights, self.accel_limit, out[self._sl["A"]], out[self._sl["l"]],
                                    out[self._sl["u"]])
-        self._relaxed = LeastViolatingQp(n, m, self.weights, self.accel_limit)
+        self._relaxed = LeastViolatingQp(self.n, self.m, self.weights, self.accel_limit)
+        self._stale = False
 
     def _evaluate(self, q, qd, F, av, a) -> np.ndarray:
         self._in_q[:] = q
@@ -219,9 +286,38 @@ class ZmpFilter:
         self._in_a[:] = a
         return self._data()
 
+    def _evaluate_at(self, a: np.ndarray) -> np.ndarray:
+        """The data at the loaded state and joint accelerations ``a`` (the rows do not depend on ``a``)."""
+        self._in_a[:] = a
+        return self._data()
+
+    def _checked_data(self, q, qd, F, av, a) -> np.ndarray:
+        """The data at a step's inputs, or :class:`_InvalidStep` naming what is wrong with them or with it."""
+        for name, value, size in (("q", q, self.nq), ("qd", qd, self.nq), ("a_cmd", a, self.n)):
+            if np.size(value) != size:
+                raise _InvalidStep(f"{name} must have {size} entries (got {np.size(value)})")
+        out = self._evaluate(q, qd, F, av, a)
+        # One comparison for all: finite everywhere, and A, l, u within DATA_LIMIT (NaN compares False).
+        if not (np.isfinite(self._data.inp).all() and (np.abs(out, out=self._scratch) <= self._out_limit).all()):
+            raise self._invalid(out)
+        return out
+
+    def _invalid(self, out: np.ndarray) -> _InvalidStep:
+        """Why :meth:`_checked_data` rejected the loaded inputs and their data ``out``."""
+        inp = self._data.inp
+        bad = [name for key, name in self._INPUTS if not np.isfinite(inp[self._in_sl[key]]).all()]
+        if bad:
+            return _InvalidStep(f"{', '.join(bad)} not finite")
+        if not np.isfinite(out).all():
+            return _InvalidStep("QP data not finite at this state (the model overflows there)")
+        qp = np.abs(out[:self._n_qp])[self._out_limit[:self._n_qp] < INF]     # one-sided rows' INF excepted
+        return _InvalidStep(f"QP data out of range at this state (|entry| up to {qp.max():.3g} "
+                            f"> {DATA_LIMIT:g}, in the rows' scaled units)")
+
     def qp_data(self, q: Sequence[float], qd: Sequence[float], tip_force: Sequence[float] | None = None,
                 vehicle_accel: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The constraint rows ``l <= A a <= u`` at a state (scaled units), as dense arrays (copies)."""
+        q, qd = _vector("q", q, self.nq), _vector("qd", qd, self.nq)
         out = self._evaluate(q, qd, tip_wrench(tip_force), _av(vehicle_accel), np.zeros(self.n))
         A = out[self._sl["A"]].reshape(self.n, self.m).T.copy()
         return A, out[self._sl["l"]].copy(), out[self._sl["u"]].copy()
@@ -231,6 +327,7 @@ class ZmpFilter:
                  vehicle_accel: Sequence[float] | None = None) -> dict[str, np.ndarray | float]:
         """At a state and joint accelerations ``a``: tau and full qdd (predicted by the dynamics), the
         demanded ZMP and its denominator (vehicle accelerations as given), and the violation (copies)."""
+        q, qd, a = _vector("q", q, self.nq), _vector("qd", qd, self.nq), _vector("a", a, self.n)
         out = self._evaluate(q, qd, tip_wrench(tip_force), _av(vehicle_accel), a)
         return {"tau": out[self._sl["tau"]].copy(), "qdd": out[self._sl["qdd"]].copy(),
                 "zmp": float(out[self._sl["zmp"]][0]), "den": float(out[self._sl["den"]][0]),
@@ -249,59 +346,73 @@ class ZmpFilter:
         tip_force : force on the robot at the tip, ``[F_x, F_y]`` or ``[F_x, F_y, M_z]`` (world).
         vehicle_accel : measured ``[x_v'', y_v'', theta_v'']`` for the ZMP; None: zero (the demand of
             the arm on a vehicle held still by its suspension).
+
+        Returns
+        -------
+        :class:`FilterResult`; its ``status`` says which answer it is (``"pass"``, ``"solved"``,
+        ``"infeasible"``, or ``"error: <reason>"`` with the fallback command).
         """
         try:
             F = self._F0 if tip_force is None else tip_wrench(tip_force)
-            av = self._F0 if vehicle_accel is None else vehicle_accel
-            out = self._evaluate(q, qd, F, av, a_cmd)
-            if not np.all(np.isfinite(self._data.inp)):
-                raise ValueError("state, command, tip force or vehicle_accel is not finite")
+            av = self._F0 if vehicle_accel is None else _av(vehicle_accel)
+            out = self._checked_data(q, qd, F, av, a_cmd)
             a_cmd = self._in_a.copy()
             sl = self._sl
             if out[sl["viol"]][0] <= 0.1 * self.settings.tol and self.settings.skip_admissible:
                 return FilterResult(a_cmd, out[sl["tau"]].copy(),
                                     float(out[sl["zmp"]][0]), False, True, float(out[sl["viol"]][0]), "pass")
-            return self._filtered(q, qd, F, av, a_cmd)
+            if self._stale:
+                self.reset()
+            return self._filtered(a_cmd)
         except Exception as exc:  # never raise inside the loop
             return self._fallback(a_cmd, exc)
 
-    def _attempt(self, solve, q, qd, F, av, a_cmd: np.ndarray) -> tuple[np.ndarray, float]:
+    def _attempt(self, solve, a_cmd: np.ndarray, statuses: list[int]) -> tuple[np.ndarray, float]:
         """``(a, violation at a)`` of one OSQP solve (infinite when OSQP reports no solution)."""
         sl, out = self._sl, self._data.out
         a, status_val = solve(out[sl["A"]], out[sl["l"]], out[sl["u"]], a_cmd)
-        if status_val not in (1, 2) or not np.all(np.isfinite(a)):   # solved / solved inaccurate
+        statuses.append(status_val)
+        if status_val not in SOLVED or not np.all(np.isfinite(a)):
             return a, float("inf")
-        return a, float(self._evaluate(q, qd, F, av, a)[sl["viol"]][0])
+        return a, float(self._evaluate_at(a)[sl["viol"]][0])
 
-    def _filtered(self, q, qd, F, av, a_cmd: np.ndarray) -> FilterResult:
+    def _filtered(self, a_cmd: np.ndarray) -> FilterResult:
         """The QP's answer when ``a_cmd`` is not admissible (``_data`` holds the rows at this state).
 
-        The rows do not depend on ``a``: evaluating at a candidate leaves ``A``, ``l``, ``u`` as they are.
+        A solve that leaves OSQP's state broken (:data:`design.zmp.qp.BROKEN`) is retried as any
+        other failed solve; the problems are set up again after the step.
         """
         sl, tol = self._sl, self.settings.tol
-        status = "solved"
-        a, viol = self._attempt(self._qp.solve, q, qd, F, av, a_cmd)
+        status, statuses = "solved", []
+        a, viol = self._attempt(self._qp.solve, a_cmd, statuses)
         if not viol <= tol:
-            a, viol = self._attempt(self._qp.solve_cold, q, qd, F, av, a_cmd)
+            a, viol = self._attempt(self._qp.solve_cold, a_cmd, statuses)
         if not viol <= tol:
             out = self._data.out
             A = out[sl["A"]].reshape(self.n, self.m).T
-            a = self._relaxed.solve(A, out[sl["l"]], out[sl["u"]], a_cmd)
+            a, relaxed = self._relaxed.solve(A, out[sl["l"]], out[sl["u"]], a_cmd)
+            statuses.append(relaxed)
+            if relaxed in BROKEN or not np.all(np.isfinite(a)):
+                raise RuntimeError(f"OSQP failed on the least-violating problem (status {relaxed})")
             status = "infeasible"
-            viol = float(self._evaluate(q, qd, F, av, a)[sl["viol"]][0])
+            viol = float(self._evaluate_at(a)[sl["viol"]][0])
+        self._stale = not BROKEN.isdisjoint(statuses)
         out = self._data.out
         active = bool(np.any(np.abs(a - a_cmd) > tol * self.accel_limit)) if status == "solved" else True
         return FilterResult(a, out[sl["tau"]].copy(), float(out[sl["zmp"]][0]), active, viol <= tol, viol, status)
 
     def _fallback(self, a_cmd, exc: Exception) -> FilterResult:
+        """The ``"error"`` result: the command clipped to the acceleration limits (zero if it is not a
+        finite vector of n), NaN torques and ZMP; OSQP's problems are set up again before the next solve."""
+        self._stale = True
         try:
-            a = np.clip(np.asarray(a_cmd, dtype=float).ravel(), -self.accel_limit, self.accel_limit)
-            if a.size != self.n or not np.all(np.isfinite(a)):
-                a = np.zeros(self.n)
+            a = np.asarray(a_cmd, dtype=float).ravel()
+            a = np.clip(a, -self.accel_limit, self.accel_limit) if a.size == self.n and np.isfinite(a).all() \
+                else np.zeros(self.n)
         except Exception:
             a = np.zeros(self.n)
-        return FilterResult(a, np.full(self.n, np.nan), float("nan"), True, False, float("inf"),
-                            f"error: {type(exc).__name__}: {exc}")
+        reason = str(exc) if isinstance(exc, _InvalidStep) else f"{type(exc).__name__}: {exc}"
+        return FilterResult(a, np.full(self.n, np.nan), float("nan"), True, False, float("inf"), f"error: {reason}")
 
     def step_torque(self, q: Sequence[float], qd: Sequence[float], tau_cmd: Sequence[float],
                     tip_force: Sequence[float] | None = None,
@@ -312,9 +423,9 @@ class ZmpFilter:
         """
         try:
             F = self._F0 if tip_force is None else tip_wrench(tip_force)
-            out = self._evaluate(q, qd, F, np.zeros(3), np.zeros(self.n))
+            out = self._checked_data(q, qd, F, self._F0, np.zeros(self.n))
             T = out[self._sl["T"]].reshape(self.n, self.n).T
-            a_cmd = np.linalg.solve(T, np.asarray(tau_cmd, dtype=float) - out[self._sl["t0"]])
+            a_cmd = np.linalg.solve(T, _vector("tau_cmd", tau_cmd, self.n) - out[self._sl["t0"]])
         except Exception as exc:
             return self._fallback(np.zeros(self.n), exc)
         return self.step(q, qd, a_cmd, tip_force, vehicle_accel)
@@ -324,7 +435,11 @@ _FILTERS: "weakref.WeakKeyDictionary[linmodel.Dynamics, dict]" = weakref.WeakKey
 
 
 def zmp_filter(dynamics: linmodel.Dynamics, settings: ZmpFilterSettings | None = None) -> ZmpFilter:
-    """A :class:`ZmpFilter` for ``dynamics`` and ``settings``, built once and cached per Dynamics."""
+    """A :class:`ZmpFilter` for ``dynamics`` and ``settings``, built once and cached per Dynamics.
+
+    The cached filter is shared (its warm start too); after an ``"error"`` step it sets its
+    solvers up again itself, so a fault seen by one caller does not carry over to the next.
+    """
     settings = settings or ZmpFilterSettings()
     per = _FILTERS.setdefault(dynamics, {})
     key = repr(settings)

@@ -118,6 +118,18 @@ def zmp_functions(dynamics: linmodel.Dynamics) -> ZmpFunctions:
     return fns
 
 
+def _coordinates(dynamics: linmodel.Dynamics, **vectors: Sequence[float]) -> list[np.ndarray]:
+    """The named vectors as float arrays, each of all nq coordinates, or ValueError naming the one that is not."""
+    out = []
+    for name, value in vectors.items():
+        v = np.asarray(value, dtype=float).ravel()
+        if v.size != dynamics.nq:
+            raise ValueError(f"{name} must have nq = {dynamics.nq} entries (the vehicle's 3 and one per joint; "
+                             f"got {v.size})")
+        out.append(v)
+    return out
+
+
 def zero_moment_point(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
         tip_force: Sequence[float] | None = None) -> float:
     """World x of the zero-moment point on the ground line ``y = -vehicle.cg_height`` (Eq. 20).
@@ -129,11 +141,14 @@ def zero_moment_point(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Seque
     tip_force : force acting *on* the robot at the tip, world frame, ``[F_x, F_y]`` [N] or
         ``[F_x, F_y, M_z]`` [N, N, N m]; None for none.
 
+    Raises ValueError when q, qd or qdd does not have nq entries.
+
     Returns
     -------
     x_zmp [m]; ``nan`` when the vertical ground reaction (the denominator) is not positive
     (the vehicle would lift off: no zero-moment point exists).
     """
+    q, qd, qdd = _coordinates(dynamics, q=q, qd=qd, qdd=qdd)
     fns = zmp_functions(dynamics)
     x, _, den = fns.zmp_fn(q, qd, qdd, tip_wrench(tip_force))
     return float(x) if float(den) > 0 else float("nan")
@@ -146,5 +161,6 @@ def zmp_affine(dynamics: linmodel.Dynamics, q: Sequence[float], qd: Sequence[flo
     Returns ``(a, b, c, d)`` with ``num = a + b @ qdd`` [N m], ``den = c + d @ qdd`` [N]
     (``b``, ``d`` of length nq), so ``x_zmp = num / den``.
     """
+    q, qd = _coordinates(dynamics, q=q, qd=qd)
     a, b, c, d = zmp_functions(dynamics).affine_fn(q, qd, tip_wrench(tip_force))
     return float(a), b.full().ravel(), float(c), d.full().ravel()

@@ -13,14 +13,24 @@
   torque limits hard (physics), slacks on the ZMP and acceleration rows with a dominant
   penalty.
 
-OSQP 1.x may print "Polishing not needed" (and its C-level errors) on stdout despite
-``verbose=False``: every solve runs with ``sys.stdout`` swapped for a null stream.
-Internal to :mod:`design.zmp.filter`.
+**Failures.** Every update and solve reports OSQP's status value, or :data:`REJECTED` when
+OSQP refused the new data (a "Problem data validation" or "new KKT matrix is not
+quasidefinite" error): after that the factorisation is unusable, and :data:`BROKEN` lists the
+statuses after which the filter sets the problems up again (:meth:`ZmpFilter.reset
+<design.zmp.filter.ZmpFilter.reset>`).
+
+**Output.** OSQP 1.x prints "Polishing not needed" and its errors despite ``verbose=False``,
+through Python's ``sys.stdout`` in this build and through C's ``stdout`` in others: every
+setup, update and solve runs inside :func:`silenced`, which swaps ``sys.stdout`` for a null
+stream *and* points file descriptor 1 at the null device (flushing C's buffers before and
+after), so nothing reaches ``--json`` output either way. Internal to :mod:`design.zmp.filter`.
 """
 
 from __future__ import annotations
 
+import ctypes
 import io
+import os
 import sys
 
 import numpy as np
@@ -36,12 +46,88 @@ MAX_ITER = 2000
 RETRY_MAX_ITER = 20 * MAX_ITER
 
 
+#: Status of an update OSQP refused (not one of OSQP's own status values).
+REJECTED = -1
+#: Statuses after which a problem's state is not to be trusted: the update refused, dual
+#: infeasible (impossible for these strictly convex QPs: a numerical breakdown), non-convex
+#: (the factorisation failed), interrupted, unsolved.
+BROKEN = frozenset({REJECTED, 5, 6, 9, 10, 11})
+#: Solved and solved inaccurate.
+SOLVED = frozenset({1, 2})
+
+
 class _Null(io.TextIOBase):
     def write(self, s: str) -> int:
         return len(s)
 
 
 NULL = _Null()
+
+try:
+    _fflush = ctypes.CDLL(None).fflush
+    _fflush.argtypes = [ctypes.c_void_p]
+except (OSError, AttributeError):   # no C library to flush: Python's stream only
+    _fflush = None
+_DEVNULL_FD: list[int] = []
+
+
+class silenced:
+    """Context manager: ``sys.stdout`` and file descriptor 1 to the null device (not thread-safe:
+    descriptor 1 is the process's). Where fd 1 cannot be duplicated, only ``sys.stdout`` is swapped."""
+
+    __slots__ = ("_py", "_fd")
+
+    def __enter__(self) -> "silenced":
+        self._py, sys.stdout = sys.stdout, NULL
+        self._fd = None
+        try:
+            if not _DEVNULL_FD:
+                _DEVNULL_FD.append(os.open(os.devnull, os.O_WRONLY))
+            if _fflush is not None:
+                _fflush(None)           # what C code wrote before goes where it was going
+            self._fd = os.dup(1)
+            os.dup2(_DEVNULL_FD[0], 1)
+        except OSError:
+            self._fd = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            if _fflush is not None:
+                _fflush(None)           # C's buffered output of the solver, to the null device
+            os.dup2(self._fd, 1)
+            os.close(self._fd)
+        sys.stdout = self._py
+
+
+def _update_solve(problem: "osqp.OSQP", q, l, u, A_x) -> tuple[np.ndarray, int]:
+    """Update ``problem``'s q, l, u and A's values and solve: ``(x, OSQP status_val)``, or
+    ``(nan, REJECTED)`` when OSQP refuses the data (run inside :func:`silenced`).
+
+    OSQP 1.x's Python ``update``/``solve`` wrappers cost ~20 us per call in bookkeeping
+    (constant look-ups, a results namespace, a derivative cache) and drop the update's error
+    code; the compiled solver object they wrap is called directly when it is there, the
+    public API otherwise.
+    """
+    solver = getattr(problem, "_solver", None)
+    if solver is not None and hasattr(solver, "update_data_vec"):
+        if solver.update_data_vec(q=q, l=l, u=u) or solver.update_data_mat(P_x=None, P_i=None, A_x=A_x, A_i=None):
+            return np.full(problem.n, np.nan), REJECTED
+        solver.solve()
+        return np.array(solver.solution.x), int(solver.info.status_val)
+    try:
+        problem.update(q=q, l=l, u=u, Ax=A_x)
+    except Exception:
+        return np.full(problem.n, np.nan), REJECTED
+    res = problem.solve(raise_error=False)
+    return np.array(res.x), int(res.info.status_val)
+
+
+def _setup(P, q, A, l, u, **settings) -> "osqp.OSQP":
+    problem = osqp.OSQP()
+    with silenced():
+        problem.setup(P, q, A, l, u, **settings)
+    return problem
 
 
 def osqp_settings() -> dict:
@@ -62,8 +148,7 @@ class NearestCommandQp:
                                 shape=(m, n))
         A = pattern.copy()
         A.data = A_colmajor.copy()
-        self._qp = osqp.OSQP()
-        self._qp.setup(sp.csc_matrix(np.diag(weights)), np.zeros(n), A, l, u, **osqp_settings())
+        self._qp = _setup(sp.csc_matrix(np.diag(weights)), np.zeros(n), A, l, u, **osqp_settings())
         self._neg_w = -weights
         # The scaled problem in x = a / a_max: P = s diag(w a_max^2) (s normalises it to <= 1).
         self._a_max = accel_limit
@@ -72,48 +157,25 @@ class NearestCommandQp:
         self._q_scale = -weights * accel_limit / ws.max()
         A_s = pattern.copy()
         A_s.data = (A_colmajor.reshape(n, m) * self._col_scale).ravel()
-        self._scaled = osqp.OSQP()
-        self._scaled.setup(sp.csc_matrix(np.diag(ws / ws.max())), np.zeros(n), A_s, l, u,
-                           **{**osqp_settings(), "warm_starting": False, "max_iter": RETRY_MAX_ITER})
+        self._scaled = _setup(sp.csc_matrix(np.diag(ws / ws.max())), np.zeros(n), A_s, l, u,
+                              **{**osqp_settings(), "warm_starting": False, "max_iter": RETRY_MAX_ITER})
 
     def solve(self, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray,
               a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
-        """Update OSQP's data in place and solve (warm-started): ``(a, OSQP status_val)``.
-
-        OSQP 1.x's Python ``update``/``solve`` wrappers cost ~20 us per call in bookkeeping
-        (constant look-ups, a results namespace, a derivative cache); the compiled solver
-        object they wrap is called directly when it is there, the public API otherwise.
-        """
-        q = self._neg_w * a_cmd
-        old = sys.stdout
-        sys.stdout = NULL
-        try:
-            solver = getattr(self._qp, "_solver", None)
-            if solver is not None and hasattr(solver, "update_data_vec"):
-                solver.update_data_vec(q=q, l=l, u=u)
-                solver.update_data_mat(P_x=None, P_i=None, A_x=A_colmajor, A_i=None)
-                solver.solve()
-                return np.array(solver.solution.x), int(solver.info.status_val)
-            self._qp.update(q=q, l=l, u=u, Ax=A_colmajor)
-            res = self._qp.solve(raise_error=False)
-            return np.array(res.x), int(res.info.status_val)
-        finally:
-            sys.stdout = old
+        """Update OSQP's data in place and solve (warm-started): ``(a, status)`` (OSQP's
+        ``status_val``, or :data:`REJECTED`)."""
+        with silenced():
+            return _update_solve(self._qp, self._neg_w * a_cmd, l, u, A_colmajor)
 
     def solve_cold(self, A_colmajor: np.ndarray, l: np.ndarray, u: np.ndarray,
                    a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
         """The same QP in ``x = a / a_max`` from a cold start with ``RETRY_MAX_ITER`` iterations:
         the second attempt when the warm-started one ends short of the tolerance or unsolved.
-        Returns ``(a, OSQP status_val)``."""
+        Returns ``(a, status)``."""
         Ax = (A_colmajor.reshape(self.n, self.m) * self._col_scale).ravel()
-        old = sys.stdout
-        sys.stdout = NULL
-        try:
-            self._scaled.update(q=self._q_scale * a_cmd, l=l, u=u, Ax=Ax)
-            res = self._scaled.solve(raise_error=False)
-        finally:
-            sys.stdout = old
-        return np.asarray(res.x) * self._a_max, int(res.info.status_val)
+        with silenced():
+            x, status = _update_solve(self._scaled, self._q_scale * a_cmd, l, u, Ax)
+        return x * self._a_max, status
 
 
 class LeastViolatingQp:
@@ -137,9 +199,8 @@ class LeastViolatingQp:
         rows, cols = np.nonzero(mask.T)          # column-major order of the pattern
         pattern = sp.csc_matrix((np.ones(cols.size), (cols, rows)), shape=mask.shape)
         pattern.sort_indices()
-        self._qp = osqp.OSQP()
-        self._qp.setup(P2, np.zeros(2 * n + 1), pattern, np.full(self._m2, -INF), np.full(self._m2, INF),
-                       **osqp_settings())
+        self._qp = _setup(P2, np.zeros(2 * n + 1), pattern, np.full(self._m2, -INF), np.full(self._m2, INF),
+                          **osqp_settings())
 
     def _matrix(self, A: np.ndarray) -> np.ndarray:
         n, m = self.n, self.m
@@ -155,22 +216,15 @@ class LeastViolatingQp:
         A2[r + 2 * n:, n:] = np.eye(n + 1)
         return A2
 
-    def solve(self, A: np.ndarray, l: np.ndarray, u: np.ndarray, a_cmd: np.ndarray) -> np.ndarray:
-        """The least-violating joint accelerations for the rows ``l <= A a <= u`` (A dense m x n)."""
+    def solve(self, A: np.ndarray, l: np.ndarray, u: np.ndarray, a_cmd: np.ndarray) -> tuple[np.ndarray, int]:
+        """The least-violating joint accelerations for the rows ``l <= A a <= u`` (A dense m x n):
+        ``(a, status)`` (OSQP's ``status_val``, or :data:`REJECTED`)."""
         n, m = self.n, self.m
         r = m - n
         A2 = self._matrix(A)
         l2 = np.concatenate([l[:r], l[r:], np.full(n, -INF), np.zeros(n + 1)])
         u2 = np.concatenate([u[:r], np.full(n, INF), u[r:], np.full(n + 1, INF)])
         q2 = np.concatenate([-self._ptrack * a_cmd, np.zeros(n + 1)])
-        self._qp.update(q=q2, l=l2, u=u2, Ax=A2.T[self._mask_T])
-        old = sys.stdout
-        sys.stdout = NULL
-        try:
-            res = self._qp.solve(raise_error=False)
-        finally:
-            sys.stdout = old
-        x = res.x[:n]
-        if not np.all(np.isfinite(x)):
-            raise RuntimeError(f"relaxed QP failed ({res.info.status})")
-        return x.copy()
+        with silenced():
+            x, status = _update_solve(self._qp, q2, l2, u2, A2.T[self._mask_T])
+        return x[:n].copy(), status

@@ -7,13 +7,11 @@ to tighter tolerances than the filter's OSQP. Not the real-time path: about 1 ms
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
 from .constraints import INF as _INF
 from .filter import ZmpFilter
-from .qp import NULL as _NULL
+from .qp import silenced
 
 __all__ = ["ZmpFilterReference"]
 
@@ -49,15 +47,11 @@ class ZmpFilterReference:
         A, l, u = self.filter.qp_data(q, qd, tip_force, vehicle_accel)
         self.A.value, self.l.value, self.u.value = A, np.clip(l, -_INF, _INF), np.clip(u, -_INF, _INF)
         self.a_cmd.value = np.asarray(a_cmd, dtype=float)
-        old = sys.stdout
-        sys.stdout = _NULL
-        try:
+        with silenced():
             # The reference must be more accurate than the filter it checks: Clarabel's default
             # gap tolerance (1e-8 relative to an objective of ~1e5) leaves argmin errors of ~1e-2.
             opts = ({"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
                     if self.solver == "CLARABEL" else {})
             self.problem.solve(solver=self.solver, warm_start=True, **opts)
-        finally:
-            sys.stdout = old
         status = self.problem.status
         return (None if status not in ("optimal",) else np.asarray(self.a.value).copy()), status

@@ -18,9 +18,9 @@ arm leaning back (absolute link angles 120, 90, 60 deg) to its mirror image (60,
 120 deg) in 0.6 s: static ZMPs -0.148 and +0.148 m, well inside the footprint, but the
 payload's horizontal acceleration at 2 m height takes the ZMP to -0.86 and +1.02 m
 without the filter (paper robot, footprint [-0.8, 0.8]). The filter (default
-``"predicted"`` mode, :mod:`design.zmp.filter`) keeps the true ZMP within the shrunk
-footprint to within a centimetre (the prediction is first order over 2 ms). The ZMP is
-sampled at the control instants.
+``"predicted"`` mode, :mod:`design.zmp.filter`: the true ZMP at the next control instant)
+keeps the true ZMP within the shrunk footprint [-0.75, 0.75] to 0.13 mm. The ZMP is sampled
+at the control instants.
 """
 
 from __future__ import annotations
