@@ -1,7 +1,10 @@
 """The ``ddc`` command line.
 
 Exit status: 0 success; 1 the analysis answered "no" (not certified, task failed);
-2 bad input (one line on stderr naming the key, value and rule; nothing written).
+2 bad input (one line on stderr naming the key, value and rule; nothing written), including an
+output path a command will not write (``reports.output``); 3 an internal error (one line;
+``--debug`` shows the traceback). Nothing but results goes to stdout: progress and errors go
+to stderr.
 """
 
 from __future__ import annotations
@@ -17,8 +20,13 @@ from typing import Sequence
 import linmodel
 
 from . import commands
+from .output import OutputError
 
-__all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument"]
+__all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument", "add_force_argument",
+           "add_quiet_argument", "INTERNAL_ERROR"]
+
+#: Exit status of an internal error (a bug or a failed library call, not the user's input).
+INTERNAL_ERROR = 3
 
 
 class InputError(ValueError):
@@ -34,6 +42,17 @@ class _Parser(argparse.ArgumentParser):
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", metavar="FILE", type=Path, default=None,
                         help="robot TOML file (default: the paper's robot, see `ddc robot --example`)")
+
+
+def add_force_argument(parser: argparse.ArgumentParser, rule: str) -> None:
+    """``--force``, its help saying what it replaces (``rule``)."""
+    parser.add_argument("--force", action="store_true", help=rule)
+
+
+def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress bar on stderr."""
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress on stderr (the stage running and the time left)")
 
 
 def load_robot_arg(path: Path | None) -> linmodel.Robot:
@@ -54,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     for mod in _command_modules():
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
         mod.add_arguments(p)
+        p.add_argument("--debug", action="store_true", help="on an internal error, show its traceback")
         p.set_defaults(_run=mod.run)
     return parser
 
@@ -77,6 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
+    args = None
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -84,12 +105,18 @@ def _main(argv: Sequence[str] | None) -> int:
             parser.print_help()
             return 2
         return int(args._run(args) or 0)
-    except (linmodel.RobotConfigError, InputError) as e:
+    except (linmodel.RobotConfigError, InputError, OutputError) as e:
         for line in str(e).splitlines():  # a robot file's problems, all of them, one line each
             print(f"ddc: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as e:  # noqa: BLE001  one line, never a traceback (unless asked)
+        if getattr(args, "debug", False):
+            raise
+        message = " ".join(str(e).split()) or "(no message)"
+        print(f"ddc: internal error: {type(e).__name__}: {message} (--debug shows the traceback)", file=sys.stderr)
+        return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -2,11 +2,17 @@
 
 Each section computes a typed result from the robot (``compute``) and renders it from its
 template (``render``); the summary is computed last from the other sections' results and shown
-first. Figures are embedded as PNG data URIs so the page stands alone.
+first, with the report's required checks. Figures are embedded as PNG data URIs so the page
+stands alone.
+
+A section that raises does not stop the report: the page shows its error in its place, and the
+summary lists it. The page holds no clock time unless asked (``stamp``, ``timings``): the same
+robot gives the same bytes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import time
 from dataclasses import dataclass
@@ -18,7 +24,8 @@ from markupsafe import Markup
 
 import linmodel
 
-from .output import atomic_dir
+from .output import check_report_dir, report_dir
+from .progress import Progress
 from .sections import certify as certify_section
 from .sections import contact as contact_section
 from .sections import cooperative as cooperative_section
@@ -30,25 +37,38 @@ from .sections import table2 as table2_section
 from .sections import zmp as zmp_section
 from .templating import render
 
-__all__ = ["ReportResults", "compute_report", "render_report", "write_report", "section_modules"]
+__all__ = ["ReportResults", "RequiredCheck", "Page", "compute_report", "build_page", "render_report",
+           "write_report", "section_modules", "report_time", "report_progress"]
+
+#: Seconds each section's computation takes on the paper's robot (two cores), for the time left.
+EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, table2_section: 1.9,
+              certify_section: 8.3, zmp_section: 0.5, contact_section: 1.3, cooperative_section: 2.0,
+              summary_section: 0.01}
+DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"
+_DRAW_S, _WRITE_S = 4.0, 0.05
+
+#: How long an error message may be on the page.
+_ERROR_CHARS = 400
 
 
 @dataclass(frozen=True)
 class ReportResults:
-    """Every section's result for one robot, and the seconds each took to compute."""
+    """Every section's result for one robot (None: it raised, see ``failures``), and the seconds
+    each took to compute."""
 
     robot: linmodel.Robot
     source: str
-    summary: summary_section.SummarySection
-    parameters: robot_section.RobotSection
-    dynamics: dynamics_section.DynamicsSection
-    linear: linear_section.LinearSection
-    table2: table2_section.Table2Section
-    certify: certify_section.CertifySection
-    zmp: zmp_section.ZmpSection
-    contact: contact_section.ContactSection
-    cooperative: cooperative_section.CooperativeSection
+    summary: summary_section.SummarySection | None
+    parameters: robot_section.RobotSection | None
+    dynamics: dynamics_section.DynamicsSection | None
+    linear: linear_section.LinearSection | None
+    table2: table2_section.Table2Section | None
+    certify: certify_section.CertifySection | None
+    zmp: zmp_section.ZmpSection | None
+    contact: contact_section.ContactSection | None
+    cooperative: cooperative_section.CooperativeSection | None
     seconds: dict[str, float]           # by section module name
+    failures: dict[str, str]            # by section module name: "ErrorType: message"
 
     def by_section(self) -> list[tuple[ModuleType, Any]]:
         """``(section module, its result)`` in the page's order."""
@@ -59,6 +79,32 @@ class ReportResults:
         return sorted(pairs, key=lambda p: p[0].ORDER)
 
 
+@dataclass(frozen=True)
+class RequiredCheck:
+    """A check the exit status of ``ddc report`` depends on: the verdict the matching command
+    (``ddc certify``, ``ddc zmp``, ``ddc insert``) would give on the report's run."""
+
+    name: str
+    section: str                        # the title of the section that shows it
+    passed: bool
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Page:
+    """The report's HTML, its required checks, and the sections that could not be computed or
+    drawn (``(title, error)``)."""
+
+    html: str
+    checks: tuple[RequiredCheck, ...]
+    errors: tuple[tuple[str, str], ...]
+
+    @property
+    def passed(self) -> bool:
+        """Every section computed and every required check passed."""
+        return not self.errors and all(c.passed for c in self.checks)
+
+
 def section_modules() -> list[ModuleType]:
     """The section modules in the page's order (``ORDER``)."""
     mods = [summary_section, robot_section, dynamics_section, linear_section, table2_section,
@@ -66,20 +112,46 @@ def section_modules() -> list[ModuleType]:
     return sorted(mods, key=lambda m: m.ORDER)
 
 
-class _Timer:
-    def __init__(self) -> None:
+def report_progress(enabled: bool = True) -> Progress:
+    """The progress bar of a whole report: every section, the figures, the write."""
+    stages = [(m.TITLE, EXPECTED_S[m]) for m in section_modules() if m is not summary_section]
+    stages += [(summary_section.TITLE, EXPECTED_S[summary_section]), (DRAW_STAGE, _DRAW_S), (WRITE_STAGE, _WRITE_S)]
+    return Progress("report", stages, enabled=enabled)
+
+
+def _describe(e: BaseException) -> str:
+    text = " ".join(str(e).split()) or "(no message)"
+    text = text if len(text) <= _ERROR_CHARS else text[:_ERROR_CHARS - 3] + "..."
+    return f"{type(e).__name__}: {text}"
+
+
+class _Runner:
+    """Runs the sections' computations: times each, keeps its failure instead of raising, shows progress."""
+
+    def __init__(self, progress: Progress | None) -> None:
         self.seconds: dict[str, float] = {}
+        self.failures: dict[str, str] = {}
+        self.progress = progress or Progress("report", (), enabled=False)
 
     def run(self, module: ModuleType, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        name = module.__name__
+        if name in self.failures:       # a section fails once (dynamics: the derivation, then the section)
+            return None
         t0 = time.perf_counter()
-        out = fn(*args, **kwargs)
-        self.seconds[module.__name__] = self.seconds.get(module.__name__, 0.0) + time.perf_counter() - t0
-        return out
+        with self.progress.stage(module.TITLE):
+            try:
+                return fn(*args, **kwargs)
+            except Exception as e:  # noqa: BLE001  a section must never stop the report
+                self.failures[name] = _describe(e)
+                return None
+            finally:
+                self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
 
 
-def compute_report(robot: linmodel.Robot, robot_source: str = "") -> ReportResults:
-    """Every section's result, computed now from ``robot`` (the dynamics derived once)."""
-    tm = _Timer()
+def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Progress | None = None) -> ReportResults:
+    """Every section's result, computed now from ``robot`` (the dynamics derived once); a section
+    that raises has result None and its error in ``failures``."""
+    tm = _Runner(progress)
     params = tm.run(robot_section, robot_section.compute, robot, robot_source)
     dyn = tm.run(dynamics_section, linmodel.derive, robot)
     dynamics = tm.run(dynamics_section, dynamics_section.compute, robot, dyn)
@@ -92,27 +164,114 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "") -> ReportResul
     summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
                      zmp=zmp, contact=contact, cooperative=coop)
     return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,
-                         coop, tm.seconds)
+                         coop, tm.seconds, tm.failures)
 
 
-def render_report(robot: linmodel.Robot, robot_source: str = "", results: ReportResults | None = None) -> str:
+def required_checks(results: ReportResults) -> tuple[RequiredCheck, ...]:
+    """The verdicts of the report's runs that decide its exit status (sections that computed)."""
+    checks = []
+    if results.certify is not None:
+        cert = results.certify.certificate
+        checks.append(RequiredCheck("Stability certificate: every required check passes", certify_section.TITLE,
+                                    cert.passed, ", ".join(c.name for c in cert.failed())))
+    if results.zmp is not None:
+        checks.append(RequiredCheck("ZMP inside the footprint with the tip-over filter", zmp_section.TITLE,
+                                    bool(results.zmp.scenario.inside_with_filter)))
+    if results.cooperative is not None and results.cooperative.runs is not None:
+        ok = bool(results.cooperative.runs.summary()["with_ddc"]["success"])
+        checks.append(RequiredCheck("Cooperative insertion with DDC succeeds", cooperative_section.TITLE, ok))
+    return tuple(checks)
+
+
+def _section_errors(results: ReportResults) -> dict[str, str]:
+    """Errors by section module name: those raised, and the cooperative run's own (it keeps it)."""
+    errors = dict(results.failures)
+    if results.cooperative is not None and results.cooperative.runs is None:
+        errors.setdefault(cooperative_section.__name__, results.cooperative.error or "the simulation failed")
+    return errors
+
+
+def _without_clock(result: Any) -> Any:
+    """The result less its clock times (the Table 2 sweep's seconds, the insertion runs' wall
+    time; a NaN time is not shown), so that a page depends on its robot alone."""
+    nan = float("nan")
+    if isinstance(result, table2_section.Table2Section):
+        return dataclasses.replace(result, seconds=nan)
+    if isinstance(result, cooperative_section.CooperativeSection) and result.runs is not None:
+        runs = result.runs
+        return dataclasses.replace(result, runs=dataclasses.replace(
+            runs, with_ddc=dataclasses.replace(runs.with_ddc, wall_s=nan),
+            without_ddc=dataclasses.replace(runs.without_ddc, wall_s=nan)))
+    return result
+
+
+def _draw(mod: ModuleType, result: Any, results: ReportResults, timings: bool, errors: dict[str, str]) -> dict:
+    """One section's entry of the page: its HTML, or the error that stopped it; with ``timings``
+    the seconds it took (computed and drawn)."""
+    body, t0 = None, time.perf_counter()
+    if result is not None:
+        try:
+            # rendered (escaped) by the section's own template
+            body = Markup(mod.render(result if timings else _without_clock(result)))
+        except Exception as e:  # noqa: BLE001  a section must never stop the report
+            errors[mod.__name__] = _describe(e)
+    seconds = results.seconds.get(mod.__name__, 0.0) + time.perf_counter() - t0
+    return {"title": mod.TITLE, "body": body, "error": errors.get(mod.__name__) if body is None else None,
+            "seconds": seconds if timings else None}
+
+
+def build_page(results: ReportResults, stamp: _dt.datetime | None = None, timings: bool = False) -> Page:
+    """The page of ``results``: the summary, with the required checks and every section that could
+    not be computed or drawn, first. ``stamp``: the time it names (None: none); ``timings``: each
+    section's seconds (clock time: two pages of one robot then differ)."""
+    errors = _section_errors(results)
+    drawn = {mod: _draw(mod, result, results, timings, errors)
+             for mod, result in results.by_section() if mod is not summary_section}
+    checks = required_checks(results)
+    failed = tuple((m.TITLE, errors[m.__name__]) for m in section_modules() if m.__name__ in errors
+                   and m is not summary_section)
+    summary = _draw(summary_section, results.summary, results, timings, errors)
+    checks_html = Markup(render("checks.html.j2", checks=checks, failed=failed))
+    summary["body"] = checks_html + (summary["body"] or "")
+    drawn[summary_section] = summary
+    errors_shown = tuple((m.TITLE, errors[m.__name__]) for m in section_modules() if m.__name__ in errors)
+    html = render("base.html.j2", robot_name=results.robot.name, version=linmodel.__version__,
+                  source=results.source or results.robot.name,
+                  stamp=stamp.strftime("%Y-%m-%d %H:%M UTC") if stamp is not None else None,
+                  sections=[drawn[m] for m in section_modules()])
+    return Page(html, checks, errors_shown)
+
+
+def render_report(robot: linmodel.Robot, robot_source: str = "", results: ReportResults | None = None,
+                  stamp: _dt.datetime | None = None, timings: bool = False) -> str:
     """The report's HTML (every section computed now from ``robot``, unless ``results`` are given)."""
-    results = results or compute_report(robot, robot_source)
-    sections = []
-    for mod, result in results.by_section():
-        t0 = time.perf_counter()
-        body = Markup(mod.render(result))   # rendered (escaped) by the section's own template
-        sections.append({"title": mod.TITLE, "body": body,
-                         "seconds": results.seconds.get(mod.__name__, 0.0) + time.perf_counter() - t0})
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    return render("base.html.j2", robot_name=robot.name, version=linmodel.__version__,
-                  source=robot_source or robot.name, stamp=stamp, sections=sections)
+    return build_page(results or compute_report(robot, robot_source), stamp, timings).html
 
 
-def write_report(robot: linmodel.Robot, out_dir: str | Path, robot_source: str = "") -> Path:
-    """Write ``out_dir/index.html`` atomically; returns its path."""
-    page = render_report(robot, robot_source)
+def report_time(stamp: bool, source_date_epoch: str | None = None) -> _dt.datetime | None:
+    """The time the page names: ``SOURCE_DATE_EPOCH``'s (integer seconds since 1970-01-01 UTC, the
+    reproducible-builds convention) when set, else now if ``stamp``, else None (no time)."""
+    if source_date_epoch is not None and source_date_epoch.strip() != "":
+        try:
+            return _dt.datetime.fromtimestamp(int(source_date_epoch), _dt.timezone.utc)
+        except (ValueError, OverflowError, OSError):
+            raise ValueError("SOURCE_DATE_EPOCH must be a whole number of seconds since 1970-01-01 UTC "
+                             f"(got {source_date_epoch!r})") from None
+    return _dt.datetime.now(_dt.timezone.utc) if stamp else None
+
+
+def write_report(robot: linmodel.Robot, out_dir: str | Path, robot_source: str = "", *, force: bool = False,
+                 stamp: _dt.datetime | None = None, timings: bool = False,
+                 progress: Progress | None = None) -> tuple[Path, Page]:
+    """Write ``out_dir/index.html`` atomically (``reports.output.report_dir``: a new or empty
+    folder, or an earlier report with ``force``; checked before anything is computed).
+    Returns the page's path and the page."""
     out_dir = Path(out_dir)
-    with atomic_dir(out_dir) as tmp:
-        (tmp / "index.html").write_text(page, encoding="utf-8")
-    return out_dir / "index.html"
+    check_report_dir(out_dir, force)
+    progress = progress or Progress("report", (), enabled=False)
+    results = compute_report(robot, robot_source, progress)
+    with progress.stage(DRAW_STAGE):
+        page = build_page(results, stamp, timings)
+    with progress.stage(WRITE_STAGE), report_dir(out_dir, force) as tmp:
+        (tmp / "index.html").write_text(page.html, encoding="utf-8")
+    return out_dir / "index.html", page

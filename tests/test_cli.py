@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import pytest
 import linmodel
 from reports import report
 from reports.cli import main
+from reports.output import MARKER
 
 
 def test_robot_example_prints_a_loadable_file(capsys, tmp_path):
@@ -85,19 +87,27 @@ def test_report_is_written_and_self_contained(tmp_path):
     assert "failed" not in page.lower().replace("failed_checks", "")
 
 
-def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch):
+def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch, capsys):
+    """A run that fails after its sections (a section's own failure is shown on the page instead,
+    see test_outputs.py) writes nothing: the earlier report stays as it was, no temporary left."""
     out = tmp_path / "rep"
     out.mkdir()
     (out / "index.html").write_text("previous")
+    (out / MARKER).write_text(json.dumps({"written_by": "mobile-ddc report", "files": ["index.html"]}))
 
     def boom(*args, **kwargs):
-        raise RuntimeError("section failed")
+        raise RuntimeError("page failed")
 
-    monkeypatch.setattr(report.robot_section, "compute", boom)
-    with pytest.raises(RuntimeError):
-        main(["report", "--out", str(out)])
+    monkeypatch.setattr(report, "compute_report", lambda robot, source="", progress=None: report.ReportResults(
+        robot, source, *([None] * 9), seconds={}, failures={}))
+    monkeypatch.setattr(report, "build_page", boom)
+    assert main(["report", "--quiet", "--force", "--out", str(out)]) == 3
+    assert capsys.readouterr().err == "ddc: internal error: RuntimeError: page failed (--debug shows the traceback)\n"
     assert (out / "index.html").read_text() == "previous"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    with pytest.raises(RuntimeError):
+        main(["report", "--quiet", "--force", "--debug", "--out", str(out)])
+    assert (out / "index.html").read_text() == "previous"
 
 
 @pytest.mark.skipif(shutil.which("ddc") is None, reason="console script not installed")

@@ -8,7 +8,8 @@ import math
 import sys
 from pathlib import Path
 
-from ..cli import InputError, add_robot_argument, load_robot_arg
+from ..cli import InputError, add_force_argument, add_robot_argument, load_robot_arg
+from ..output import check_file, png_is_ours, svg_is_ours, write_bytes
 
 NAME = "bode"
 HELP = "Bode responses from vehicle motion to end-effector error with and without DDC (Table 2)"
@@ -17,11 +18,17 @@ HELP = "Bode responses from vehicle motion to end-effector error with and withou
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--out", metavar="FILE", type=Path, default=None,
-                   help="write the figure (PNG or SVG by the suffix)")
+                   help="write the figure (PNG or SVG by the suffix), atomically; an existing file is replaced "
+                        "only if ddc wrote it (its creator tag), any other only with --force; never a directory")
+    add_force_argument(p, "let --out replace an existing file that ddc did not write")
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [...], "margins": [...]} to stdout (gains in SI: m/rad, m/m)')
     p.add_argument("--freq", metavar="HZ", type=float, nargs="+", default=None,
                    help="frequencies to report [Hz] (default: Table 2's 0.06 0.1 0.5 1 100)")
+
+
+#: How a file that ``--out`` may replace without ``--force`` is recognised (the figures' creator tag).
+_OURS = {"png": png_is_ours, "svg": svg_is_ours}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,13 +43,13 @@ def run(args: argparse.Namespace) -> int:
         fmt = args.out.suffix.lower().lstrip(".")
         if fmt not in ("png", "svg"):
             raise InputError(f"--out must end in .png or .svg (got {str(args.out)!r})")
+        check_file(args.out, args.force, _OURS[fmt])       # refused before anything is computed
     robot = load_robot_arg(args.robot)
     data = bode_data(robot, freqs)
     if args.out is not None:
         from ..figures import figure_bytes
         from ..figures.bode import bode_figure
-        from ..output import write_bytes
-        write_bytes(args.out, figure_bytes(bode_figure(data), fmt, dpi=120))
+        write_bytes(args.out, figure_bytes(bode_figure(data), fmt, dpi=120), force=args.force, ours=_OURS[fmt])
     if args.json:
         json.dump(bode_json(data), sys.stdout, indent=1)
         sys.stdout.write("\n")

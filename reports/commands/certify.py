@@ -11,8 +11,9 @@ import sys
 
 import numpy as np
 
-from ..cli import InputError, add_robot_argument, load_robot_arg
-from ..output import write_text
+from ..cli import InputError, add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
+from ..output import check_file, write_text
+from ..progress import Progress
 
 NAME = "certify"
 HELP = "certify closed-loop stability over a pose x payload grid (Lyapunov, eigenvalues, margins, LMI)"
@@ -32,7 +33,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the common quadratic Lyapunov function (LMI) must exist too")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial errors (default 0)")
     p.add_argument("--json", action="store_true", help="print the certificate as JSON")
-    p.add_argument("--out", metavar="FILE", default=None, help="write the JSON certificate to FILE (atomically)")
+    p.add_argument("--out", metavar="FILE", default=None,
+                   help="write the JSON certificate to FILE (atomically); an existing file is replaced only if it "
+                        "is a certificate ddc wrote, any other only with --force; never a directory")
+    add_force_argument(p, "let --out replace an existing file that is not a certificate ddc wrote")
+    add_quiet_argument(p)
+
+
+#: Seconds of a whole certificate (every part) on the paper's robot, two cores: fixed + per grid point.
+SECONDS_FIXED, SECONDS_PER_POINT = 1.0, 0.005
+
+
+def certificate_is_ours(head: bytes) -> bool:
+    """A JSON certificate ``ddc certify`` wrote (its ``"certificate"`` key names the package)."""
+    try:
+        doc = json.loads(head.decode("utf-8"))
+    except ValueError:
+        return False
+    return isinstance(doc, dict) and doc.get("certificate") == "mobile-ddc stability"
 
 
 def _validate(args: argparse.Namespace) -> None:
@@ -54,6 +72,8 @@ def _validate(args: argparse.Namespace) -> None:
     if bad or not parts:
         raise InputError(f"--scope must be a comma-separated subset of {','.join(SCOPES)} (got {args.scope!r})")
     args.scope_parts = tuple(parts)
+    if args.out:
+        check_file(args.out, args.force, certificate_is_ours)      # refused before anything is computed
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,15 +82,19 @@ def run(args: argparse.Namespace) -> int:
     import warnings
     from design.stability.certificate import certify
     from design.stability.grid import DEFAULT_GRID
-    with warnings.catch_warnings():
+    n = args.grid or DEFAULT_GRID
+    points = n ** (robot.n + 1)                 # every joint axis and the payload axis
+    label = f"certifying {points:,} grid points"
+    with Progress("certify", [(label, SECONDS_FIXED + SECONDS_PER_POINT * points)], enabled=not args.quiet) as bar, \
+            bar.stage(label), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cert = certify(robot, args.grid or DEFAULT_GRID, args.payload_range,
+        cert = certify(robot, n, args.payload_range,
                        np.deg2rad(args.pose_halfwidth_deg), scope=args.scope_parts, seed=args.seed,
                        require_robust=args.require_robust)
     doc = cert.to_dict()
     text = json.dumps(doc, indent=2)
     if args.out:
-        write_text(args.out, text + "\n")
+        write_text(args.out, text + "\n", force=args.force, ours=certificate_is_ours)
     if args.json:
         sys.stdout.write(text + "\n")
     else:

@@ -11,7 +11,8 @@ from design.contact.geometry import paper_geometry
 from design.contact.montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
 from design.contact.planner import insertion_study
 
-from ..cli import InputError
+from ..cli import InputError, add_quiet_argument
+from ..progress import Progress
 
 NAME = "contact"
 HELP = ("contact-state estimation (Eqs. 21-25): Fig. 11 Monte Carlo of the contact-location error "
@@ -20,6 +21,10 @@ HELP = ("contact-state estimation (Eqs. 21-25): Fig. 11 Monte Carlo of the conta
 #: Monte Carlo trials per noise level, and insertion runs per planner (the report runs fewer).
 DEFAULT_TRIALS = 1000
 DEFAULT_RUNS = 20
+
+#: Seconds per Monte Carlo trial and noise level, and per insertion run (each planner), two cores.
+SECONDS_PER_TRIAL = 1.2e-3
+SECONDS_PER_RUN = {"least_resistance": 0.25, "blind": 0.07}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,6 +36,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"insertion runs from random offsets/tilts (default {DEFAULT_RUNS}; 0 skips)")
     p.add_argument("--noise", type=float, nargs="+", metavar="N", default=list(DEFAULT_NOISE_LEVELS),
                    help="force-noise standard deviations, N (default 0 0.05 0.1 0.2 0.5 1)")
+    add_quiet_argument(p)
+
+
+def _stages(args: argparse.Namespace) -> list[tuple[str, float]]:
+    """The progress stages: Fig. 11's study, then each planner's insertions (if any)."""
+    stages = [(f"Fig. 11: {args.trials} trials x {len(args.noise)} noise levels",
+               SECONDS_PER_TRIAL * args.trials * len(args.noise))]
+    if args.runs:
+        stages += [(f"insertion, {p.replace('_', '-')} planner: {args.runs} runs", s * args.runs)
+                   for p, s in SECONDS_PER_RUN.items()]
+    return stages
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,7 +57,14 @@ def run(args: argparse.Namespace) -> int:
     if any(not math.isfinite(s) or s < 0 for s in args.noise):
         raise InputError(f"--noise values must be finite and >= 0 (got {args.noise})")
     geom = paper_geometry()
-    st = location_error_study(geom, args.noise, trials=args.trials, seed=args.seed)
+    stages = _stages(args)
+    with Progress("contact", stages, enabled=not args.quiet) as bar:
+        with bar.stage(stages[0][0]):
+            st = location_error_study(geom, args.noise, trials=args.trials, seed=args.seed)
+        studies = {}
+        for (label, _), planner in zip(stages[1:], SECONDS_PER_RUN):
+            with bar.stage(label):
+                studies[planner] = insertion_study(geom, runs=args.runs, seed=args.seed, planner=planner)
     out = {
         "noise_n": st.noise_n,
         "rms_error_m": st.rms_error_m,
@@ -60,8 +83,7 @@ def run(args: argparse.Namespace) -> int:
         },
     }
     if args.runs:
-        ins = insertion_study(geom, runs=args.runs, seed=args.seed)
-        blind = insertion_study(geom, runs=args.runs, seed=args.seed, planner="blind")
+        ins, blind = studies["least_resistance"], studies["blind"]
         out["insertion"] = {p.planner: {"success_rate": p.success_rate, "runs": p.runs,
                                         "peak_force_max_n": p.peak_force_max,
                                         "peak_force_median_n": p.peak_force_median,

@@ -7,6 +7,9 @@ import json
 import sys
 from pathlib import Path
 
+from ..cli import add_quiet_argument
+from ..progress import Progress
+
 NAME = "insert"
 HELP = "simulate the cooperative truss insertion with and without DDC (exit 0 if it succeeds with DDC)"
 
@@ -15,12 +18,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
                    help="scenario TOML file (default: the paper's scene; see design.cooperative)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_quiet_argument(p)
+
+
+#: Seconds of both simulations of the paper's scene, two cores.
+SECONDS = 2.5
 
 
 def run(args: argparse.Namespace) -> int:
     from design.cooperative import CooperativeScenario, compare_insertion, load_cooperative_scenario
     sc = CooperativeScenario() if args.scenario is None else load_cooperative_scenario(args.scenario)
-    res = compare_insertion(sc)
+    label = "simulating the insertion with and without DDC"
+    with Progress("insert", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
+        res = compare_insertion(sc)
     out = res.summary()
     if args.json:
         sys.stdout.write(json.dumps(out, indent=2) + "\n")

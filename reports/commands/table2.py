@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from .. import paper
-from ..cli import add_robot_argument, load_robot_arg
+from ..cli import add_quiet_argument, add_robot_argument, load_robot_arg
+from ..progress import Progress
 
 NAME = "table2"
 HELP = "Table 2 by nonlinear simulation: end-effector amplitude under base oscillation, with/without DDC (mm)"
@@ -21,6 +22,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario TOML with a [table2] table (amplitudes, centre of rotation, pose, ...)")
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper"}], "scenario"} (mm)')
+    add_quiet_argument(p)
+
+
+#: Seconds per frequency of the sweep (with and without DDC) on the paper's robot, two cores.
+SECONDS_PER_FREQUENCY = 0.3
 
 
 def paper_row(frequency_hz: float) -> dict[str, Any]:
@@ -45,7 +51,10 @@ def run(args: argparse.Namespace) -> int:
 
     robot = load_robot_arg(args.robot)
     scenario = load_table2_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
-    result = run_table2(robot, scenario)
+    label = f"simulating {len(scenario.frequencies_hz)} frequencies with and without DDC"
+    with Progress("table2", [(label, 0.5 + SECONDS_PER_FREQUENCY * len(scenario.frequencies_hz))],
+                  enabled=not args.quiet) as bar, bar.stage(label):
+        result = run_table2(robot, scenario)
     if args.json:
         json.dump(table2_json(result), sys.stdout, indent=1)
         sys.stdout.write("\n")

@@ -6,7 +6,8 @@ import argparse
 import json
 import sys
 
-from ..cli import add_robot_argument, load_robot_arg
+from ..cli import add_quiet_argument, add_robot_argument, load_robot_arg
+from ..progress import Progress
 
 NAME = "zmp"
 HELP = ("simulate a fast arm swing with the payload without and with the ZMP (tip-over) filter; "
@@ -17,6 +18,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--json", action="store_true",
                    help='print {"footprint", "margin", "without_filter", "with_filter"} (metres, world frame)')
+    add_quiet_argument(p)
+
+
+#: Seconds of the derivation and both simulations on the paper's robot, two cores.
+SECONDS = 0.8
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,7 +30,9 @@ def run(args: argparse.Namespace) -> int:
     from design.zmp.scenario import run_zmp_scenario
 
     robot = load_robot_arg(args.robot)
-    res = run_zmp_scenario(linmodel.derive(robot))
+    label = "simulating the swing without and with the filter"
+    with Progress("zmp", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
+        res = run_zmp_scenario(linmodel.derive(robot))
     summary = res.summary()
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")

@@ -2,8 +2,9 @@
 
 Each function takes the data it draws (results of ``design``) and an optional ``ax`` (or
 ``axes``), like python-control's plot functions, and returns the figure. The non-interactive
-backend is chosen here, once; :func:`png_bytes` and :func:`png_data_uri` save deterministically
-(no software or date stamp, so the same data give the same bytes).
+backend is chosen here, once; :func:`figure_bytes` and :func:`png_data_uri` save deterministically
+(no date or library version, fixed SVG ids, so the same data give the same bytes) and sign the
+file as the package's (``reports.output.SIGNATURE``: a later run may replace it).
 """
 
 from __future__ import annotations
@@ -17,10 +18,15 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
+from ..output import SIGNATURE  # noqa: E402
+
 __all__ = ["figure_bytes", "png_data_uri", "axes_or_new"]
 
-#: Metadata that would make two saves of one figure differ (or name the library version).
-_METADATA = {"png": {"Software": None}, "svg": {"Date": None}}
+#: No date, no library version (two saves of one figure are equal), the package as the creator.
+_METADATA = {"png": {"Software": SIGNATURE}, "svg": {"Date": None, "Creator": SIGNATURE}}
+
+#: SVG element ids are salted at random unless a salt is set.
+_RC = {"svg.hashsalt": SIGNATURE}
 
 
 def axes_or_new(ax, nrows: int = 1, ncols: int = 1, **subplot_kw):
@@ -34,7 +40,8 @@ def axes_or_new(ax, nrows: int = 1, ncols: int = 1, **subplot_kw):
 def figure_bytes(fig, fmt: str = "png", dpi: int = 110) -> bytes:
     """The figure saved as ``fmt`` (``"png"`` or ``"svg"``), tight, without time stamps; closes it."""
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_METADATA.get(fmt))
+    with plt.rc_context(_RC):
+        fig.savefig(buf, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_METADATA.get(fmt))
     plt.close(fig)
     return buf.getvalue()
 

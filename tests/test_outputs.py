@@ -1,0 +1,278 @@
+"""What the commands write: nothing of the user's lost, atomic output, reproducible pages, exit
+statuses of ``ddc report``, progress on stderr only."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+
+import pytest
+
+import linmodel
+from reports import report
+from reports.cli import build_parser, main
+from reports.commands.certify import certificate_is_ours
+from reports.output import MARKER, OutputError, check_report_dir, png_is_ours, svg_is_ours, write_bytes
+from reports.progress import Progress
+
+
+def _tree(path):
+    """Every file under ``path`` with its bytes (to show a folder was left byte-identical)."""
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def _one_error_line(capsys, *words):
+    captured = capsys.readouterr()
+    err = captured.err
+    assert err.count("\n") == 1 and err.startswith("ddc: error: "), err
+    for w in words:
+        assert w in err
+    return captured
+
+
+@pytest.fixture
+def quick_report(monkeypatch):
+    """``ddc report`` without its computations: every section empty (the output rules only)."""
+    def quick(robot, robot_source="", progress=None):
+        return report.ReportResults(robot, robot_source, *([None] * 9), seconds={}, failures={})
+    monkeypatch.setattr(report, "compute_report", quick)
+
+
+# -- ddc report --out: new, empty or an earlier report; nothing else --------------------------
+
+def test_report_refuses_an_existing_file(tmp_path, capsys, quick_report):
+    afile = tmp_path / "afile"
+    afile.write_bytes(b"the user's file\n")
+    for extra in ([], ["--force"]):
+        assert main(["report", "--quiet", "--out", str(afile), *extra]) == 2
+        _one_error_line(capsys, str(afile), "not a directory")
+        assert afile.read_bytes() == b"the user's file\n" and sorted(tmp_path.iterdir()) == [afile]
+
+
+def test_report_refuses_a_users_directory(tmp_path, capsys, quick_report):
+    docs = tmp_path / "mydocs"
+    (docs / "sub").mkdir(parents=True)
+    (docs / "notes.txt").write_text("notes")
+    (docs / "sub" / "index.html").write_text("mine")
+    before = _tree(tmp_path)
+    for extra in ([], ["--force"]):
+        assert main(["report", "--quiet", "--out", str(docs), *extra]) == 2
+        _one_error_line(capsys, "did not make", "notes.txt")
+        assert _tree(tmp_path) == before
+
+
+def test_report_into_a_new_or_empty_directory_marks_it(tmp_path, capsys, quick_report):
+    for out in (tmp_path / "new" / "deeper", tmp_path / "empty"):
+        if out.name == "empty":
+            out.mkdir()
+        assert main(["report", "--quiet", "--out", str(out)]) == 0
+        assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "index.html"])
+        assert json.loads((out / MARKER).read_text())["files"] == ["index.html"]
+    assert capsys.readouterr().err == ""
+
+
+def test_earlier_report_is_replaced_only_with_force(tmp_path, capsys, quick_report):
+    out = tmp_path / "rep"
+    assert main(["report", "--quiet", "--out", str(out)]) == 0
+    (out / "index.html").write_text("earlier")
+    before = _tree(tmp_path)
+    assert main(["report", "--quiet", "--out", str(out)]) == 2
+    _one_error_line(capsys, "earlier report", "--force")
+    assert _tree(tmp_path) == before
+    assert main(["report", "--quiet", "--out", str(out), "--force"]) == 0
+    assert "Design report" in (out / "index.html").read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]          # no temporary left
+
+
+def test_earlier_report_with_a_users_file_added_is_refused_even_with_force(tmp_path, capsys, quick_report):
+    out = tmp_path / "rep"
+    assert main(["report", "--quiet", "--out", str(out)]) == 0
+    (out / "notes.txt").write_text("added later")
+    before = _tree(tmp_path)
+    assert main(["report", "--quiet", "--out", str(out), "--force"]) == 2
+    _one_error_line(capsys, "notes.txt", "did not write")
+    assert _tree(tmp_path) == before
+
+
+def test_a_forged_or_broken_marker_is_not_an_earlier_report(tmp_path):
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "index.html").write_text("mine")
+    for text in ("not json", json.dumps({"written_by": "someone", "files": ["index.html"]})):
+        (out / MARKER).write_text(text)
+        with pytest.raises(OutputError, match="did not make"):
+            check_report_dir(out, force=True)
+
+
+def test_failed_write_leaves_the_earlier_report_untouched(tmp_path, capsys, monkeypatch, quick_report):
+    out = tmp_path / "rep"
+    assert main(["report", "--quiet", "--out", str(out)]) == 0
+    before = _tree(tmp_path)
+    real_replace = os.replace
+
+    def replace(src, dst):  # the new report's rename fails (disk full), after the old one was moved aside
+        if os.path.basename(str(src)).startswith(".rep.") and ".old-" not in str(src):
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr("reports.output.os.replace", replace)
+    assert main(["report", "--quiet", "--force", "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "No space left on device" in err and "Traceback" not in err
+    assert _tree(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+
+
+def test_failed_file_write_leaves_nothing_not_even_new_folders(tmp_path, monkeypatch):
+    target = tmp_path / "a" / "b" / "fig.png"
+    monkeypatch.setattr("reports.output.os.replace", lambda s, d: (_ for _ in ()).throw(OSError(5, "I/O error")))
+    with pytest.raises(OSError):
+        write_bytes(target, b"data")
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- file outputs: bode --out, certify --out ----------------------------------------------------
+
+def test_bode_out_refuses_a_users_file_and_a_directory(tmp_path, capsys):
+    user = tmp_path / "bode.png"
+    user.write_bytes(b"\x89PNG\r\n\x1a\n not from ddc")
+    assert main(["bode", "--out", str(user), "--freq", "1"]) == 2
+    captured = _one_error_line(capsys, "was not written by mobile-ddc", "--force")
+    assert captured.out == "" and user.read_bytes() == b"\x89PNG\r\n\x1a\n not from ddc"
+    folder = tmp_path / "x.svg"
+    folder.mkdir()
+    assert main(["bode", "--out", str(folder), "--force", "--freq", "1"]) == 2
+    _one_error_line(capsys, "is a directory")
+    assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix,ours", [(".png", png_is_ours), (".svg", svg_is_ours)])
+def test_bode_out_replaces_its_own_figure_and_a_users_with_force(tmp_path, capsys, suffix, ours):
+    out = tmp_path / f"bode{suffix}"
+    out.write_bytes(b"someone else's figure")
+    assert main(["bode", "--out", str(out), "--force", "--freq", "1"]) == 0
+    first = out.read_bytes()
+    assert ours(first)
+    assert main(["bode", "--out", str(out), "--freq", "1"]) == 0       # its own: no --force needed
+    assert out.read_bytes() == first                                   # and the same bytes again
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
+    assert not ours(b"someone else's figure")
+
+
+def test_certify_out_refuses_a_users_file_before_computing(tmp_path, capsys):
+    user = tmp_path / "c.json"
+    user.write_text('{"certificate": "mine"}')
+    assert main(["certify", "--out", str(user)]) == 2                  # refused at once: no grid run
+    captured = _one_error_line(capsys, "was not written by mobile-ddc")
+    assert captured.out == "" and user.read_text() == '{"certificate": "mine"}'
+    assert certificate_is_ours(b'{"certificate": "mobile-ddc stability", "passed": true}')
+    assert not certificate_is_ours(b'{"certificate": "mine"}') and not certificate_is_ours(b"\x00")
+
+
+def test_every_command_that_writes_states_the_rule_in_its_help():
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    writers = [name for name, p in sub.choices.items() if any("--out" in a.option_strings for a in p._actions)]
+    assert sorted(writers) == ["bode", "certify", "report"]
+    for name in writers:
+        actions = {o: a for a in sub.choices[name]._actions for o in a.option_strings}
+        assert "--force" in actions and "--force" in actions["--out"].help
+
+
+# -- reproducible pages, exit statuses --------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def failing_robot_reports(tmp_path_factory):
+    """A robot that does not certify (kp = 1 N m/rad on every joint), its report written twice
+    (the certificate on the smallest grid, so the two runs take seconds)."""
+    tmp = tmp_path_factory.mktemp("kp1")
+    robot = tmp / "kp1.toml"
+    text = linmodel.example_toml()
+    assert "kp = [80.0, 110.0, 150.0]" in text
+    robot.write_text(text.replace("kp = [80.0, 110.0, 150.0]", "kp = [1.0, 1.0, 1.0]"))
+    runs = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(report.certify_section, "REPORT_GRID", 2)
+        mp.delenv("SOURCE_DATE_EPOCH", raising=False)
+        for k in range(2):
+            out = tmp / f"rep{k}"
+            rc = main(["report", "--quiet", "--robot", str(robot), "--out", str(out)])
+            runs.append((rc, (out / "index.html").read_bytes()))
+    return runs
+
+
+def test_report_of_a_robot_that_does_not_certify_exits_1_with_a_complete_page(failing_robot_reports):
+    rc, page = failing_robot_reports[0]
+    assert rc == 1
+    html = page.decode()
+    for mod in report.section_modules():
+        assert mod.TITLE in html
+    assert "could not be computed" not in html
+    summary = html[html.index("Summary of results"):html.index('<section id="s2">')]
+    assert "Required checks" in summary and "NOT certified" in summary
+    assert 'class="fail">FAIL (' in summary                            # the certificate's failed checks named
+
+
+def test_same_robot_same_bytes(failing_robot_reports):
+    (_, a), (_, b) = failing_robot_reports
+    assert a == b
+    assert b"generated" not in a and b"computed in" not in a          # no clock time unless asked
+
+
+def test_stamp_and_source_date_epoch(monkeypatch, tmp_path, capsys):
+    results = report.ReportResults(linmodel.paper_robot(), "", *([None] * 9), seconds={}, failures={})
+    fixed = report.report_time(False, "1000000000")
+    assert report.report_time(False, None) is None and report.report_time(True, "1000000000") == fixed
+    page = report.build_page(results, fixed).html
+    assert "generated 2001-09-09 01:46 UTC" in page and "computed in" not in page
+    assert page == report.build_page(results, report.report_time(False, "1000000000")).html
+    assert "Section computed in" in report.build_page(results, report.report_time(True), timings=True).html
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
+    assert main(["report", "--out", str(tmp_path / "rep")]) == 2
+    _one_error_line(capsys, "SOURCE_DATE_EPOCH", "'yesterday'")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_section_that_raises_does_not_stop_the_report(tmp_path, capsys, monkeypatch):
+    def boom(*args, **kwargs):
+        raise RuntimeError("section failed\non two lines")
+
+    for mod in (report.robot_section, report.table2_section, report.certify_section, report.zmp_section,
+                report.contact_section, report.cooperative_section):   # the slow ones too: seconds, not minutes
+        monkeypatch.setattr(mod, "compute", boom)
+    out = tmp_path / "rep"
+    assert main(["report", "--quiet", "--out", str(out)]) == 3
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err and captured.out.startswith(f"wrote {out / 'index.html'}")
+    assert all(line.startswith("ddc: error: report section") for line in captured.err.splitlines())
+    html = (out / "index.html").read_text()
+    assert html.count("could not be computed or drawn: RuntimeError: section failed on two lines") == 6
+    assert "Augmented inertia H(q)" in html                            # the dynamics section, computed
+    summary = html[html.index("Summary of results"):html.index('<section id="s2">')]
+    assert summary.count("FAIL: RuntimeError") == 6
+
+
+# -- progress: on stderr, after validation, off with --quiet ----------------------------------
+
+def test_progress_on_stderr_only_and_quiet(capsys):
+    argv = ["contact", "--json", "--trials", "2", "--runs", "0", "--noise", "0", "0.1"]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["trials_per_level"] == 2           # stdout: the JSON alone
+    assert "ddc contact: Fig. 11: 2 trials x 2 noise levels" in captured.err and "left" in captured.err
+    assert main([*argv, "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_progress_names_the_stage_and_the_time_left():
+    buf = io.StringIO()
+    with Progress("x", [("first", 1.0), ("second", 3.0)], file=buf) as bar:
+        with bar.stage("first"):
+            pass
+        assert "ddc x: first" in buf.getvalue() and "25%" in buf.getvalue()
+        with bar.stage("second"):
+            pass
+    assert "left" in buf.getvalue() and "100%" in buf.getvalue()
+    quiet = io.StringIO()
+    with Progress("x", [("first", 1.0)], enabled=False, file=quiet) as bar, bar.stage("first"):
+        pass
+    assert quiet.getvalue() == ""
