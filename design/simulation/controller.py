@@ -44,8 +44,11 @@ robot this sampled loop diverges (period-map eigenvalue about 2.8 near 240 Hz wi
 sensors), kept to show it. Without DDC the free-vehicle loop is stable. With a prescribed vehicle
 ``B = 0`` and both laws are Eq. 16's.
 
-The controller's state is laid out by name (:func:`sampled_layout`); :func:`sampled_step` maps
-``(state, raw sensor samples, joint angles, parameters)`` to ``(torque, next state)``.
+The controller's state is laid out by name (:func:`sampled_layout`), what the sensors read by
+:func:`measurement_layout` (:func:`sensor_readings`: the joint angles before the encoder's
+quantiser, the vehicle-motion channels with noise and bias, and the true signals that ideal
+sensors pass on); :func:`sampled_step` maps ``(state, readings, set-point, parameters)`` to
+``(torque, next state)``.
 """
 
 from __future__ import annotations
@@ -138,6 +141,28 @@ def sampled_layout(cm: ControllerModel) -> Layout:
                    ("gyp", 1), ("rlp", 1), ("vel", 2), ("taup", n),
                    ("tly", N_VEHICLE), ("tlu", N_VEHICLE), ("tbuf", N_VEHICLE * D), ("aep", N_VEHICLE),
                    ("est", cm.estimator_size)])
+
+
+#: The sensors' white noise per sample: accelerometer x, y [m/s^2], gyro [rad/s].
+NOISE = Layout([("accel", 2), ("rate", 1)])
+
+
+def measurement_layout(n: int) -> Layout:
+    """What the sensors read at one sample (:func:`sensor_readings`), ``n`` joints: ``theta`` the
+    joint angles [rad] before the encoder's quantiser; ``accel`` [m/s^2] and ``gyro`` [rad/s] with
+    white noise and bias, ``pitch`` and ``roll`` [rad]; the true ``accel_true``, ``rate_true``,
+    ``ang_accel`` [rad/s^2] and ``velocity`` [m/s] (2,) that ideal sensors pass on instead."""
+    return Layout([("theta", n), ("accel", 2), ("gyro", 1), ("pitch", 1), ("roll", 1),
+                   ("accel_true", 2), ("rate_true", 1), ("ang_accel", 1), ("velocity", 2)])
+
+
+def sensor_readings(sig: VehicleSignals, theta, p: dict, noise) -> ca.SX:
+    """The readings (:func:`measurement_layout`) of the true vehicle motion ``sig`` and joint
+    angles ``theta`` [rad], with the white ``noise`` (:data:`NOISE`) and the biases of ``p``."""
+    u = CHANNELS.split(raw_samples(sig, p, noise))
+    return measurement_layout(theta.numel()).join(
+        theta=theta, accel=u["accel"], gyro=u["rate"], pitch=u["pitch"], roll=u["roll"],
+        accel_true=sig.accel, rate_true=sig.rate, ang_accel=sig.ang_accel, velocity=sig.velocity)
 
 
 def select(p: dict, true, meas):
@@ -257,9 +282,10 @@ def control_torque(cm: ControllerModel, p: dict, meas: Measurements, e, z, w, pr
     return tau_c, sat, chain, est_next
 
 
-def sampled_sensors(cm: ControllerModel, p: dict, c: dict, sig: VehicleSignals, u, lowpass: tuple) -> tuple:
+def sampled_sensors(cm: ControllerModel, p: dict, c: dict, m: dict, u, lowpass: tuple) -> tuple:
     """One sample of the vehicle-motion sensor chain from the raw samples ``u`` (:data:`CHANNELS`)
-    through the channels' Tustin low-passes ``lowpass = (a, b)``.
+    through the channels' Tustin low-passes ``lowpass = (a, b)``; ``m`` the readings by name
+    (:func:`measurement_layout`), whose true signals ideal sensors pass on.
 
     Returns ``(meas, next)``: the :class:`Measurements` without ``theta`` (None), and the chain's
     next state (``lpy``, ``lpu``, ``buf``, ``gyp``, ``rlp``, ``vel``) by name.
@@ -273,28 +299,28 @@ def sampled_sensors(cm: ControllerModel, p: dict, c: dict, sig: VehicleSignals, 
     leak = math.exp(-T / VEL_LEAK_S)
     vel_m = leak * c["vel"] + T * ch["accel"]
     roll_rate_m = (ch["roll"] - c["rlp"]) / T
-    meas = Measurements(theta=None, accel=select(p, sig.accel, ch["accel"]),
-                        ang_accel=select(p, sig.ang_accel, thdd_m), velocity=select(p, sig.velocity, vel_m),
-                        rate=select(p, sig.rate, ch["rate"]),
-                        pitch=select(p, sig.pitch, ch["pitch"] + p["tlat"] * ch["rate"]),
-                        roll=select(p, sig.roll, ch["roll"] + p["tlat"] * roll_rate_m))
+    meas = Measurements(theta=None, accel=select(p, m["accel_true"], ch["accel"]),
+                        ang_accel=select(p, m["ang_accel"], thdd_m), velocity=select(p, m["velocity"], vel_m),
+                        rate=select(p, m["rate_true"], ch["rate"]),
+                        pitch=select(p, m["pitch"], ch["pitch"] + p["tlat"] * ch["rate"]),
+                        roll=select(p, m["roll"], ch["roll"] + p["tlat"] * roll_rate_m))
     return meas, dict(lpy=y, lpu=u, buf=buf_next, gyp=ch["rate"], rlp=ch["roll"], vel=vel_m)
 
 
-def sampled_step(cm: ControllerModel, p: dict, c: dict, sig: VehicleSignals, theta, noise) -> tuple:
+def sampled_step(cm: ControllerModel, p: dict, c: dict, m: dict, ref) -> tuple:
     """The controller's update at one sample: ``(tau, sat, c_next)``.
 
-    ``c`` the state by name (:func:`sampled_layout`), ``sig`` the true vehicle motion (read
-    through the sensors, or directly with ideal sensors), ``theta`` the true joint angles [rad],
-    ``noise`` the sensors' white noise [accel x, accel y, rate]; ``tau`` [N m] after the limits,
-    ``sat`` 1 where a joint is at its limit.
+    ``c`` the state by name (:func:`sampled_layout`), ``m`` what the sensors read by name
+    (:func:`measurement_layout`; the true signals pass through with ideal sensors), ``ref`` the
+    joint set-point [rad]; ``tau`` [N m] after the limits, ``sat`` 1 where a joint is at its limit.
     """
     T = cm.T
-    u = raw_samples(sig, p, noise)
+    u = CHANNELS.join(accel=m["accel"], rate=m["gyro"], pitch=m["pitch"], roll=m["roll"])
     a_lp, b_lp = tustin_lowpass(channel_time_constants(p), T)
-    meas, sensors_next = sampled_sensors(cm, p, c, sig, u, (a_lp, b_lp))
+    meas, sensors_next = sampled_sensors(cm, p, c, m, u, (a_lp, b_lp))
+    theta = m["theta"]
     meas.theta = select(p, theta, encoder(p, theta))
-    e = p["thd"] - meas.theta
+    e = ref - meas.theta
     z = c["z"] + T * e
     a_f = tustin_lowpass(p["tauf"], T)[0]
     w = a_f * c["w"] + 2.0 / (2 * p["tauf"] + T) * (meas.theta - c["thp"])

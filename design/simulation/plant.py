@@ -149,16 +149,40 @@ class Plant:
         return VehicleSignals(accel=a["xy"], rate=v["theta"], pitch=qs["theta"], roll=r, ang_accel=a["theta"],
                               velocity=v["xy"])
 
-    def hold(self, t, x, tau, F3, pm, h: float, substeps: int, W, absP) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """The state after ``substeps`` RK4 steps of ``h`` [s] under the held ``tau``, and the work
-        ``W`` [J] and the integral of ``|power|`` [J] carried on by the same stages."""
-        xs = x
+    def hold(self, t, x, tau, F3, pm, h: float, substeps: int) -> tuple[ca.SX, ca.SX]:
+        """The state after ``substeps`` RK4 steps of ``h`` [s] under the held ``tau``, and the
+        power [W] at every stage (four a sub-step, in order) for :func:`work_integrals`."""
+        xs, powers = x, []
         for i in range(substeps):
             xs, outs = rk4_step(lambda ti, xi: self.rhs(ti, xi, tau, F3, pm), t + i * h, xs, h)
-            p1, p2, p3, p4 = (out[1] for out in outs)
-            W = W + rk4_weighted((p1, p2, p3, p4), h)
-            absP = absP + rk4_weighted((ca.fabs(p1), ca.fabs(p2), ca.fabs(p3), ca.fabs(p4)), h)
-        return xs, W, absP
+            powers += [out[1] for out in outs]
+        return xs, ca.vertcat(*powers)
+
+    def hold_jacobian(self, t, x, tau, F3, pm, h: float, substeps: int) -> ca.SX:
+        """``d x_next / d (x, tau)`` (nx, nx + n) of :meth:`hold` then :meth:`pin` at ``t + h substeps``.
+
+        The same RK4 sub-steps applied to Eq. 2 together with its variational equation
+        ``S' = f_x S + [0, f_tau]``, ``S(t) = [I, 0]``, ``f_x``, ``f_tau`` the CasADi Jacobians of
+        :meth:`rhs`: a Runge-Kutta step of the variational equation is the exact derivative of the
+        step, and costs about half of differentiating the unrolled sub-steps.
+        """
+        nx, n = self.state.size, self.n
+        ti, xi, ui = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("tau", n)
+        Fi, pmi = ca.SX.sym("F", F3.numel()), ca.SX.sym("pm", pm.numel())
+        f = self.rhs(ti, xi, ui, Fi, pmi)[0]
+        f_jac = ca.Function("rhs_jacobian", [ti, xi, ui, Fi, pmi], [f, ca.jacobian(f, ca.vertcat(xi, ui))])
+
+        def variational(tk, Z):
+            xk, S = Z[:nx], ca.reshape(Z[nx:], nx, nx + n)
+            fk, J = f_jac(tk, xk, tau, F3, pm)
+            return ca.vertcat(fk, ca.vec(J[:, :nx] @ S + ca.horzcat(ca.SX.zeros(nx, nx), J[:, nx:])))
+
+        Z = ca.vertcat(x, ca.vec(ca.horzcat(ca.SX.eye(nx), ca.SX.zeros(nx, n))))
+        for i in range(substeps):
+            Z, _ = rk4_step(variational, t + i * h, Z, h)
+        pinned = ca.jacobian(self.pin(ti, xi, pmi), xi)   # the prescribed vehicle's rows: zero
+        pin_jac = ca.Function("pin_jacobian", [ti, xi, pmi], [pinned])(t + h * substeps, Z[:nx], pm)
+        return pin_jac @ ca.reshape(Z[nx:], nx, nx + n)
 
     def outputs(self, t, x, pm, tau, sat, dE, W) -> ca.SX:
         """One column of the run's outputs (:meth:`output_layout`)."""
@@ -176,3 +200,13 @@ class Plant:
         nq, n = self.nq, self.n
         return Layout([("t", 1), ("q", nq), ("qd", nq), ("tau", n), ("tip", 2), ("tip_rel", 2),
                        ("tip_world", 2), ("saturated", 1), ("dE", 1), ("W", 1)])
+
+
+def work_integrals(powers, h: float, W, absP) -> tuple[ca.SX, ca.SX]:
+    """The work ``W`` [J] and the integral of ``|power|`` [J] carried on over RK4 sub-steps of
+    ``h`` [s] by the stage powers of :meth:`Plant.hold` (the same weights as the state)."""
+    for i in range(powers.numel() // 4):
+        p1, p2, p3, p4 = (powers[4 * i + j] for j in range(4))
+        W = W + rk4_weighted((p1, p2, p3, p4), h)
+        absP = absP + rk4_weighted((ca.fabs(p1), ca.fabs(p2), ca.fabs(p3), ca.fabs(p4)), h)
+    return W, absP

@@ -31,12 +31,14 @@ from linmodel.latency import estimator_latency_s
 
 from ..blocks import thv_ddot_filter, tracking_filter
 from .accuracy import energy_residual
+from .equilibrium import Equilibrium, newton_fixed_point
 from .continuous import continuous_controller, continuous_layout, continuous_rest_state
-from .controller import ControllerModel, sampled_layout, sampled_rest_state, sampled_step
+from .controller import ControllerModel, sampled_layout, sampled_rest_state
 from .motion import BaseMotion, motion_function
 from .options import SimulationOptions, SimulationResult
 from .parameters import parameter_layout, parameter_vector
-from .plant import Plant
+from .period_map import PeriodMap
+from .plant import Plant, work_integrals
 
 __all__ = ["Simulator", "simulator", "simulate", "jit_available"]
 
@@ -100,6 +102,13 @@ class Simulator:
         self.state = Layout([("x", self.plant.state.size), ("c", self.controller_state.size),
                              *ENERGY.parts])
         self.outputs = self.plant.output_layout()
+        self.period = (PeriodMap(self.plant, self.model, self.parameters, self.controller_state, self.dt, substeps)
+                       if sampled else None)
+        if self.period is not None:
+            # the three Functions of one sampled period (:mod:`design.simulation.period_map`)
+            self.measure, self.controller_step, self.plant_step = (
+                self.period.measure, self.period.controller_step, self.period.plant_step)
+            self.measurement = self.period.measurement
         self._build()
 
     def params(self, motion: BaseMotion, options: SimulationOptions) -> np.ndarray:
@@ -156,17 +165,16 @@ class Simulator:
     def _sampled_period(self, s: _Symbols) -> tuple:
         """One control period: the controller's update at ``t``, then the plant under the held
         torque. Returns ``(x_next, c_next, energy_next, outputs, controller state at rest)``."""
-        plant, pm = self.plant, s.p["motion"]
-        sig = plant.vehicle_signals(s.t, s.x, s.cs["taup"], s.F, pm)
-        theta = plant.joints(s.x)
-        tau, sat, c_next = sampled_step(self.model, s.p, s.cs, sig, theta, s.noise)
+        plant, pm, period = self.plant, s.p["motion"], self.period
+        m = period.measure(s.x, s.cs["taup"], s.t, s.noise, s.F, s.P)
+        c_next, tau, sat = period.controller_step(s.c, m, s.p["thd"], s.P)
         Ek = plant.energy(s.t, s.x, pm)
-        h = self.dt / self.substeps
-        xs, W, absP = plant.hold(s.t, s.x, tau, s.F, pm, h, self.substeps, s.es["W"], s.es["absP"])
-        xs = plant.pin(s.t + self.dt, xs, pm)
+        xs, power = period.plant_step(s.x, tau, s.t, s.F, s.P)
+        W, absP = work_integrals(power, self.dt / self.substeps, s.es["W"], s.es["absP"])
         y_out = plant.outputs(s.t, s.x, pm, tau, sat, Ek - s.es["E0"], s.es["W"])
-        c0 = sampled_rest_state(self.model, s.p, s.cs, sig, theta)
-        return (xs, self.controller_state.join(**c_next), ENERGY.join(W=W, absP=absP, E0=s.es["E0"]), y_out, c0)
+        sig = plant.vehicle_signals(s.t, s.x, s.cs["taup"], s.F, pm)
+        c0 = sampled_rest_state(self.model, s.p, s.cs, sig, plant.joints(s.x))
+        return (xs, c_next, ENERGY.join(W=W, absP=absP, E0=s.es["E0"]), y_out, c0)
 
     def _continuous_period(self, s: _Symbols) -> tuple:
         """One control period of the continuous closed loop: one RHS with the controller inside,
@@ -254,6 +262,63 @@ class Simulator:
             self._jac = (ca.Function("period_map_jac_x", [Xs, ts, Ps], [ca.jacobian(Xn, Xs)]),
                          ca.Function("period_map_jac_p", [Xs, ts, Ps, dPs], [ca.jtimes(Xn, Ps, dPs)]))
         return self._jac
+
+    # -- the period map's linearisation and equilibrium (sampled mode) ---------------------------
+    def _period_map(self) -> PeriodMap:
+        if self.period is None:
+            raise ValueError("the period map's Functions are built in the sampled mode (sampled=True)")
+        return self.period
+
+    def period_jacobian(self, X: np.ndarray, P: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, Layout]:
+        """The exact Jacobian of the period map ``d_{k+1} = F(d_k)`` with respect to the dynamic
+        state ``d = (x, c)`` (plant and controller, laid out by part as the returned Layout; the
+        energy integrals do not act on it) at ``K`` states ``X`` (nX, K) (:attr:`state`) and
+        parameters ``P`` (nP, K) or (nP,), at time ``t`` [s], zero noise and tip force.
+
+        Composed by the chain rule from the Jacobians of :attr:`measure`,
+        :attr:`controller_step` and :attr:`plant_step` (:class:`design.simulation.period_map.
+        PeriodMap`), batched. ``P`` must have the encoder's quantiser off (``enc = 0``:
+        ``SimulationOptions(quantise=False)``; ``floor`` has derivative zero). Inside the torque
+        limits the torque passes through. Returns ``(A (K, nd, nd), layout of d)``.
+        """
+        period = self._period_map()
+        X2, P2 = self._batch_args(X, P)
+        s = self.state.split(X2)
+        return period.jacobian(s["x"], s["c"], P2, t), period.dynamic
+
+    def equilibrium(self, q_guess: np.ndarray, P: np.ndarray, tol: float = 1e-9,
+                    max_iter: int = 30) -> Equilibrium:
+        """The closed loop's equilibrium near ``q_guess`` (nq,) or (nq, K) under ``P`` (nP,) or
+        (nP, K) (quantisation off): Newton on ``d = F(d)`` over the dynamic state
+        (:func:`design.simulation.equilibrium.newton_fixed_point`, the Jacobian of
+        :meth:`period_jacobian`, least squares where ``I - A`` is singular) from the state at
+        rest at ``q_guess`` (every filter settled, :attr:`init_fn`), at ``t = 0`` with zero noise
+        and tip force. ``tol`` on ``max |F(d) - d|`` (the state's units: rad, m, N m, ...)."""
+        self._period_map()
+        q = np.asarray(q_guess, dtype=float).reshape(self.nq, -1)
+        X2, P2 = self._batch_args(np.zeros((self.nX, q.shape[1])), P)
+        K = X2.shape[1]
+        X2[self.state.slices["x"]][self.plant.state.slices["q"]] = q
+        init = self.init_fn.map(K)
+        X0 = init(X2, 0.0, P2).full()
+        X, res, ok, it = newton_fixed_point(lambda Xk, k: self._step_at_rest(Xk, P2[:, k]),
+                                            lambda Xk, k: self.period_jacobian(Xk, P2[:, k])[0],
+                                            X0, self.period.dynamic.size, tol, max_iter)
+        E0 = self.state.split(init(X, 0.0, P2).full())["E0"]
+        X[self.state.slices["W"]], X[self.state.slices["absP"]], X[self.state.slices["E0"]] = 0.0, 0.0, E0
+        return Equilibrium(X=X, residual=res, converged=ok, iterations=it)
+
+    def _step_at_rest(self, X: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """One period from the states ``X`` (nX, K) at ``t = 0``, zero noise and tip force."""
+        K = X.shape[1]
+        zeros = np.zeros((3, K))
+        return self.step_fn_c.map(K)(X, 0.0, zeros, zeros, P)[0].full()
+
+    def _batch_args(self, X: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``X`` as (nX, K) and ``P`` as (nP, K) (a single parameter vector repeated)."""
+        X2 = np.array(X, dtype=float).reshape(self.nX, -1)
+        P2 = np.asarray(P, dtype=float).reshape(self.parameters.size, -1)
+        return X2, np.array(np.broadcast_to(P2, (P2.shape[0], X2.shape[1])))
 
     def _reset_energy(self, X: np.ndarray, P: np.ndarray, t0: float = 0.0) -> np.ndarray:
         """Zero the work integrals and store E(t0, x) as E0."""

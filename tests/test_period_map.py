@@ -1,0 +1,146 @@
+"""The sampled period as three Functions (measure, controller_step, plant_step), the period map's
+exact Jacobian by the chain rule through them, and the closed loop's equilibrium by Newton."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import linmodel
+from design.simulation import BaseMotion, SimulationOptions, simulator
+
+ROBOT = linmodel.paper_robot()
+QUIET = dict(noise=0.0, quantise=False)
+MOTION = BaseMotion(frequency_hz=1.3, pitch_rad=0.03, roll_rad=0.1, x_m=0.01, y_m=0.02)
+
+
+def _robot(delay_s: float, estimator: str, **sensors) -> linmodel.Robot:
+    return replace(ROBOT, sensors=replace(ROBOT.sensors, delay_s=delay_s, thv_ddot_estimator=estimator, **sensors))
+
+
+def _states(sim, options, K: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``K`` random states about the state at rest under MOTION, and the parameters."""
+    P = sim.params(MOTION, options)
+    X0 = sim.initial_state(MOTION, options)
+    rng = np.random.default_rng(seed)
+    return X0[:, None] + 1e-2 * rng.standard_normal((sim.nX, K)), P
+
+
+def _full_jacobian(sim) -> ca.Function:
+    """The independent path: CasADi's Jacobian of the fused period function at t = 0."""
+    Xs, Ps = ca.SX.sym("X", sim.nX), ca.SX.sym("P", sim.parameters.size)
+    Xn, _ = sim.step_fn(Xs, 0.0, ca.DM.zeros(3), ca.DM.zeros(3), Ps)
+    return ca.Function("full_jacobian", [Xs, Ps], [ca.jacobian(Xn, Xs)])
+
+
+@pytest.mark.parametrize("vehicle", ["prescribed", "free"])
+def test_the_period_function_is_the_three_functions_composed(vehicle):
+    sim = simulator(_robot(1e-3, "tracking"), vehicle, jit=False)
+    X, P = _states(sim, SimulationOptions(model_payload_kg=3.0), 1, 0)
+    X = X[:, 0]
+    rng = np.random.default_rng(1)
+    t, noise, F = 0.37, rng.standard_normal(3), rng.standard_normal(3)
+    s, c = sim.state.split(X), sim.controller_state.split(sim.state.split(X)["c"])
+    m = sim.measure(s["x"], c["taup"], t, noise, F, P)
+    c_next, tau, _ = sim.controller_step(s["c"], m, sim.parameters.split(P)["thd"], P)
+    x_next, power = sim.plant_step(s["x"], tau, t, F, P)
+    assert sim.measurement.size == m.numel() and power.numel() == 4 * sim.substeps
+    got = np.concatenate([x_next.full().ravel(), c_next.full().ravel()])
+    want = sim.step_fn(X, t, noise, F, P)[0].full().ravel()[:sim.period.dynamic.size]
+    np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+    # the set-point is controller_step's input, not read from P
+    c_ref = sim.controller_step(s["c"], m, sim.parameters.split(P)["thd"] + 0.1, P)[0]
+    assert not np.allclose(c_ref.full(), c_next.full())
+
+
+@pytest.mark.parametrize("vehicle", ["prescribed", "free"])
+@pytest.mark.parametrize("delay_s, estimator", [(1e-3, "tracking"), (0.0, "difference")])
+def test_period_jacobian_is_the_jacobian_of_the_period_function(vehicle, delay_s, estimator):
+    sim = simulator(_robot(delay_s, estimator), vehicle, jit=False)
+    full = _full_jacobian(sim)
+    nd = sim.period.dynamic.size
+    for ideal in (False, True):
+        options = SimulationOptions(ideal=ideal, model_payload_kg=5.0, **QUIET)
+        X, P = _states(sim, options, 3, int(ideal))
+        A, layout = sim.period_jacobian(X, P)
+        assert A.shape == (3, nd, nd) and layout.size == nd and "taup" in layout
+        for k in range(3):
+            J = full(X[:, k], P).full()
+            np.testing.assert_allclose(A[k], J[:nd, :nd], rtol=1e-10, atol=1e-10 * np.max(np.abs(J)))
+
+            assert not np.any(J[:nd, nd:])                                       # W, absP, E0 act on no state
+
+
+@pytest.mark.parametrize("vehicle", ["prescribed", "free"])
+def test_period_jacobian_matches_finite_differences(vehicle):
+    sim = simulator(_robot(1e-3, "tracking"), vehicle, jit=False)
+    options = SimulationOptions(**QUIET)
+    X, P = _states(sim, options, 1, 3)
+    X = X[:, 0]
+    A = sim.period_jacobian(X, P)[0][0]
+    nd = A.shape[0]
+    z3 = np.zeros(3)
+    J = np.zeros((nd, nd))
+    for i in range(nd):
+        h = 1e-6 * max(1.0, abs(X[i]))
+        e = np.zeros(sim.nX)
+        e[i] = h
+        J[:, i] = (sim.step_fn(X + e, 0.0, z3, z3, P)[0].full().ravel()[:nd]
+                   - sim.step_fn(X - e, 0.0, z3, z3, P)[0].full().ravel()[:nd]) / (2 * h)
+    np.testing.assert_allclose(A, J, rtol=1e-5, atol=1e-6 * np.max(np.abs(A)))
+
+
+def test_period_jacobian_refuses_the_quantiser_and_the_continuous_mode():
+    sim = simulator(ROBOT, "prescribed", jit=False)
+    X, P = _states(sim, SimulationOptions(), 1, 0)
+    with pytest.raises(ValueError, match="quantis"):
+        sim.period_jacobian(X, P)
+    cont = simulator(ROBOT, "prescribed", sampled=False, jit=False)
+    with pytest.raises(ValueError, match="sampled"):
+        cont.period_jacobian(np.zeros(cont.nX), cont.params(BaseMotion(), SimulationOptions()))
+
+
+def test_equilibrium_of_the_free_vehicle_settles_under_its_weight():
+    sim = simulator(ROBOT, "free", jit=False)
+    P = sim.params(BaseMotion(), SimulationOptions(**QUIET))
+    q = sim.dyn.rest_state()
+    q1 = q.copy()
+    q1[3:] += 0.02
+    eq = sim.equilibrium(np.stack([q, q1], axis=1), P, tol=1e-10)
+    assert eq.converged.all() and np.all(eq.residual <= 1e-10)
+    x = sim.plant.state.split(sim.state.split(eq.X)["x"])
+    taup = sim.controller_state.split(sim.state.split(eq.X)["c"])["taup"]
+    K, _ = (np.asarray(m) for m in ROBOT.vehicle.planar_matrices())
+    Mg = ROBOT.total_mass * ROBOT.world.gravity
+    for k in range(2):
+        qk = x["q"][:, k]
+        G = sim.dyn.G_fn(qk).full().ravel()
+        # Eq. 2 at rest: the arm's torque holds its weight, the suspension the whole robot's
+        np.testing.assert_allclose(taup[:, k], G[3:], atol=1e-8)
+        np.testing.assert_allclose(-K @ qk[:3] + [0.0, Mg, 0.0], G[:3], atol=1e-6)
+        np.testing.assert_allclose(qk[3:], ROBOT.nominal_joints, atol=1e-9)   # the integrals remove the error
+        assert abs(qk[2]) > 1e-5 and np.max(np.abs(x["qd"][:, k])) < 1e-10
+    run = sim.run(0.5, BaseMotion(), SimulationOptions(**QUIET), X0=eq.X[:, 0])
+    nd = sim.period.dynamic.size
+    assert np.max(np.abs(run.final_state[:nd] - eq.X[:nd, 0])) < 1e-9
+
+
+def test_equilibrium_on_a_prescribed_base_the_integral_takes_up_a_mismatched_ddc_model():
+    # an accelerometer bias makes the DDC (its model's F_v) push at rest: the integral cancels it
+    robot = _robot(1e-3, "tracking", accel_bias=0.05)
+    sim = simulator(robot, "prescribed", jit=False)
+    q = sim.dyn.rest_state()
+    z = {}
+    for m_model in (robot.payload.mass, robot.payload.mass + 2.0):
+        P = sim.params(BaseMotion(), SimulationOptions(model_payload_kg=m_model, **QUIET))
+        eq = sim.equilibrium(q, P, tol=1e-10)
+        assert eq.converged.all()
+        x = sim.plant.state.split(sim.state.split(eq.X)["x"])
+        c = sim.controller_state.split(sim.state.split(eq.X)["c"])
+        np.testing.assert_allclose(x["q"][3:, 0], robot.nominal_joints, atol=1e-10)
+        np.testing.assert_allclose(c["taup"][:, 0], sim.dyn.G_fn(x["q"][:, 0]).full().ravel()[3:], atol=1e-8)
+        z[m_model] = c["z"][:, 0]
+    assert np.max(np.abs(z[robot.payload.mass + 2.0] - z[robot.payload.mass])) > 1e-2
