@@ -144,3 +144,13 @@ def test_equilibrium_on_a_prescribed_base_the_integral_takes_up_a_mismatched_ddc
         np.testing.assert_allclose(c["taup"][:, 0], sim.dyn.G_fn(x["q"][:, 0]).full().ravel()[3:], atol=1e-8)
         z[m_model] = c["z"][:, 0]
     assert np.max(np.abs(z[robot.payload.mass + 2.0] - z[robot.payload.mass])) > 1e-2
+
+
+def test_equilibrium_batches_over_parameters():
+    sim = simulator(ROBOT, "prescribed", jit=False)
+    Ps = np.stack([sim.params(BaseMotion(), SimulationOptions(setpoint=tuple(ROBOT.nominal_joints + d), **QUIET))
+                   for d in (0.0, 0.05)], axis=1)
+    eq = sim.equilibrium(sim.dyn.rest_state(), Ps)
+    assert eq.X.shape == (sim.nX, 2) and eq.converged.all()
+    q = sim.plant.state.split(sim.state.split(eq.X)["x"])["q"]
+    np.testing.assert_allclose(q[3:, 1] - q[3:, 0], 0.05, atol=1e-9)

@@ -6,7 +6,8 @@ on a prescribed (Table 2) or a free (suspension) vehicle; the controller
 Eq. 16 with integral action, gravity compensation, DDC, the sensor chain and the torque limits.
 
 Integration: classical RK4 with ``substeps`` fixed steps per control period, the whole closed-loop
-period (controller update + RK4 sub-steps) one CasADi ``Function``, run over chunks with
+period (sensors, controller update, RK4 sub-steps: :mod:`design.simulation.period_map`'s three
+Functions, inlined) one CasADi ``Function``, run over chunks with
 ``mapaccum`` (compiled with the system C compiler where one works, :func:`linmodel.compile_function`,
 cached per robot and structure; the SX virtual machine otherwise). Accuracy is stated by
 :func:`design.simulation.step_halving_error` (the same run with twice the sub-steps) and checked
@@ -76,6 +77,13 @@ class Simulator:
     the sensor delay in whole samples, and ``chunk`` (steps per ``mapaccum`` call). The state
     ``X`` of the closed loop is laid out as :attr:`state`: the plant's ``x`` (``q``, ``qd``), the
     controller's ``c`` (:attr:`controller_state`) and the energy balance's ``W``, ``absP``, ``E0``.
+
+    Sampled mode: the period is the three Functions :attr:`measure` ``(x, tau_prev, t, noise, F,
+    P) -> m`` (:attr:`measurement`), :attr:`controller_step` ``(c, m, ref, P) -> (c_next, tau,
+    sat)`` and :attr:`plant_step` ``(x, tau, t, F, P) -> (x_next, power)``
+    (:mod:`design.simulation.period_map`); ``step_fn`` calls them (inlined) with ``ref = P["thd"]``.
+    :meth:`period_jacobian` is the exact Jacobian of their composition, :meth:`equilibrium` its
+    fixed point.
     """
 
     def __init__(self, robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True,
@@ -296,8 +304,8 @@ class Simulator:
         and tip force. ``tol`` on ``max |F(d) - d|`` (the state's units: rad, m, N m, ...)."""
         self._period_map()
         q = np.asarray(q_guess, dtype=float).reshape(self.nq, -1)
-        X2, P2 = self._batch_args(np.zeros((self.nX, q.shape[1])), P)
-        K = X2.shape[1]
+        K = max(q.shape[1], np.asarray(P).reshape(self.parameters.size, -1).shape[1])
+        X2, P2 = self._batch_args(np.zeros((self.nX, K)), P)
         X2[self.state.slices["x"]][self.plant.state.slices["q"]] = q
         init = self.init_fn.map(K)
         X0 = init(X2, 0.0, P2).full()
