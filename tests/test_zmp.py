@@ -349,7 +349,9 @@ def test_scenario_and_cli_json(capsys):
 def test_cli_bad_robot_exits_2(tmp_path, capsys):
     from reports.cli import main
     bad = tmp_path / "r.toml"
-    bad.write_text(linmodel.example_toml().replace("footprint = [-0.8, 0.8]", "footprint = [0.8, -0.8]"))
+    text = linmodel.example_toml()
+    assert "footprint = [-0.85, 0.85]" in text
+    bad.write_text(text.replace("footprint = [-0.85, 0.85]", "footprint = [0.85, -0.85]"))
     assert main(["zmp", "--robot", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "footprint" in err and "Traceback" not in err

@@ -305,8 +305,7 @@ class _Controller:
         free vehicle, ``design.blocks.ddc``): the own-torque reaction ``B tau_prev`` predicted
         through the sensor chain and removed, the rest predicted over the sensor latency. Returns
         ``(a_hat, B)``."""
-        arm = self.arm
-        Bm = ca.solve(Hq, ca.DM.eye(self.nq)[:, arm])[:N_VEHICLE, :]
+        Bm = linmodel.reaction_matrix(Hq)
         # ``tly`` holds the prediction's low-pass output and the previous external acceleration with
         # its sign reversed: at rest (dd = 0) both equal ``B tau_prev``, which is how the initial state is set
         ut, yt, tout, nxt["tbuf"] = predicted_reaction(Bm, cs["taup"], cs["tly"][:3], cs["tlu"], cs["tbuf"],
