@@ -45,7 +45,7 @@ import casadi as ca
 
 import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
-from linmodel.discrete import rk4_step, tustin_lowpass
+from linmodel.discrete import rk4_step, tustin_derivative, tustin_lowpass
 from linmodel.frames import cross2, rotation, unit
 from linmodel.latency import lowpass_lag_s, reaction_latency_s
 
@@ -295,8 +295,8 @@ class _Controller:
         T, tauf = self.T, self.tauf
         th = q[self.arm]
         theta_m = _sel(ideal, th, self.enc * ca.floor(th / self.enc + 0.5))
-        a_f, _ = tustin_lowpass(tauf, T)
-        wv = a_f * cs["w"] + 2.0 / (2 * tauf + T) * (theta_m - cs["thp"])
+        a_f, b_f = tustin_derivative(tauf, T)
+        wv = a_f * cs["w"] + b_f * (theta_m - cs["thp"])
         nxt.update(w=wv, thp=theta_m)
         return theta_m, wv
 

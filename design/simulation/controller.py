@@ -60,7 +60,7 @@ import casadi as ca
 
 import linmodel
 from linmodel import N_VEHICLE, Layout
-from linmodel.discrete import tustin_lowpass
+from linmodel.discrete import tustin_derivative, tustin_lowpass
 from linmodel.latency import lowpass_lag_s
 from linmodel.reaction import reaction_matrix
 
@@ -322,8 +322,8 @@ def sampled_step(cm: ControllerModel, p: dict, c: dict, m: dict, ref) -> tuple:
     meas.theta = select(p, theta, encoder(p, theta))
     e = ref - meas.theta
     z = c["z"] + T * e
-    a_f = tustin_lowpass(p["tauf"], T)[0]
-    w = a_f * c["w"] + 2.0 / (2 * p["tauf"] + T) * (meas.theta - c["thp"])
+    a_f, b_f = tustin_derivative(p["tauf"], T)
+    w = a_f * c["w"] + b_f * (meas.theta - c["thp"])
     pred = None
     if cm.free:
         pred = (c, vehicle_channels(a_lp), vehicle_channels(b_lp))
