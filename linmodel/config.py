@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["RobotConfigError", "RobotConfigWarning", "MAX_ERRORS", "MAX_FILE_BYTES", "spec", "build", "read_toml", "to_toml"]
+__all__ = ["RobotConfigError", "RobotConfigWarning", "MAX_ERRORS", "MAX_FILE_BYTES", "spec", "in_range", "build", "read_toml", "to_toml"]
 
 MAX_ERRORS = 20
 """At most this many problems are listed for one file; the rest are counted."""
@@ -77,6 +77,16 @@ _RULES: dict[str, tuple[Callable[[float], bool], str]] = {
     "nonnegative": (lambda v: v >= 0, "must be >= 0"),
     "fraction": (lambda v: 0 <= v <= 1, "must be in [0, 1]"),
 }
+
+
+def in_range(lo: float, hi: float, why: str = "") -> Rule:
+    """A rule: every number of the value within ``[lo, hi]`` (``why``: the reason for the bound)."""
+    def rule(value: Any) -> str | None:
+        items = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(v, (int, float)) and not lo <= v <= hi for v in items):
+            return f"must be in [{lo:g}, {hi:g}]" + (f" ({why})" if why else "")
+        return None
+    return rule
 
 
 def _fmt(value: Any) -> str:

@@ -23,6 +23,10 @@ __all__ = [
 ]
 
 
+#: The sensor delay is a register of whole control periods: at most this many (a bound on memory and time).
+MAX_DELAY_SAMPLES = 1000
+
+
 @dataclass(frozen=True)
 class Wheel:
     """One tyre + suspension element, in series, at ``position`` from the vehicle CG.
@@ -91,7 +95,8 @@ class Payload:
 
 @dataclass(frozen=True)
 class World:
-    gravity: float = spec(9.81, rule="nonnegative", doc="along -y", unit="m/s^2")
+    gravity: float = spec(9.81, rule="positive", doc="along -y (a vehicle standing on its suspension needs it)",
+                          unit="m/s^2")
 
 
 @dataclass(frozen=True)
@@ -173,6 +178,12 @@ class Robot:
         if self.payload.mass == 0 and last.inertia == 0 and last.com == 0:
             raise RobotConfigError(f"links[{self.n - 1}] has no inertia about its joint (inertia = 0, com = 0, "
                                    "no payload): the inertia matrix would be singular (got inertia 0.0)")
+        samples = self.sensors.delay_s * self.controller.sample_rate_hz
+        if samples > MAX_DELAY_SAMPLES:
+            raise RobotConfigError(f"sensors.delay_s must be at most {MAX_DELAY_SAMPLES} control periods "
+                                   f"({MAX_DELAY_SAMPLES / self.controller.sample_rate_hz:g} s at "
+                                   f"{self.controller.sample_rate_hz:g} Hz; got {self.sensors.delay_s:g} s = "
+                                   f"{samples:.0f} periods)")
 
     @property
     def n(self) -> int:

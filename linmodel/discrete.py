@@ -10,7 +10,12 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["tustin_lowpass", "tustin_derivative", "bilinear_to_continuous", "rk4_step", "rk4_weighted"]
+__all__ = ["MAX_SUBSTEPS", "tustin_lowpass", "tustin_derivative", "bilinear_to_continuous", "rk4_step", "rk4_weighted"]
+
+
+#: RK4 sub-steps per control period at most: every sub-step is unrolled into the compiled step,
+#: so its size (and build time) grows with them.
+MAX_SUBSTEPS = 64
 
 
 def tustin_lowpass(tau: float, T: float) -> tuple[float, float]:

@@ -55,6 +55,17 @@ def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
                         help="no progress on stderr (the stage running and the time left)")
 
 
+def seed(text: str) -> int:
+    """An argparse type: a seed of numpy's Generator, a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number (got {text!r})") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (got {value})")
+    return value
+
+
 def load_robot_arg(path: Path | None) -> linmodel.Robot:
     """The robot named by ``--robot``, or the paper's."""
     return linmodel.paper_robot() if path is None else linmodel.load_robot(path)

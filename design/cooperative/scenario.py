@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from linmodel import RobotConfigError
-from linmodel.config import build, read_toml, spec
+from linmodel.config import build, in_range, read_toml, spec
+from linmodel.discrete import MAX_SUBSTEPS
 
 __all__ = ["SceneConfig", "SegmentConfig", "GraspConfig", "StageConfig", "EstimateConfig", "PlanConfig",
            "LimitsConfig", "RunConfig", "CooperativeScenario", "load_cooperative_scenario",
@@ -149,7 +150,8 @@ class LimitsConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    substeps: int = spec(2, rule="positive", doc="RK4 steps per control period")
+    substeps: int = spec(2, rule=in_range(1, MAX_SUBSTEPS, "RK4 steps per period: a bound on build time"),
+                         doc="RK4 steps per control period")
     noise: bool = spec(True, doc="sensor noise (seeded)")
     seed: int = spec(0, rule="nonnegative")
     jit: bool = spec(True, doc="compile the step with the C compiler when one works")

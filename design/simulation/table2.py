@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 import linmodel
-from linmodel.config import RobotConfigError, build, read_toml, spec
+from linmodel.config import RobotConfigError, build, in_range, read_toml, spec
+from linmodel.discrete import MAX_SUBSTEPS
 
 from .accuracy import steady_amplitude
 from .motion import BaseMotion
@@ -79,7 +80,8 @@ class Table2Scenario:
     settle_s: float = spec(2.0, rule="nonnegative", doc="simulated before the first window", unit="s")
     window_s: float = spec(1.0, rule="positive", doc="minimum window length (whole periods)", unit="s")
     seed: int = spec(0, rule="nonnegative", doc="sensor-noise seed")
-    substeps: int = spec(2, rule="positive", doc="RK4 steps per control period")
+    substeps: int = spec(2, rule=in_range(1, MAX_SUBSTEPS, "RK4 steps per period: a bound on build time"),
+                         doc="RK4 steps per control period")
     periodic_start: bool = spec(True, doc="start on the linearised periodic steady state")
 
     def motion(self, frequency_hz: float) -> BaseMotion:

@@ -36,15 +36,34 @@ import numpy as np
 import linmodel
 from linmodel.dynamics import N_VEHICLE
 
-__all__ = ["CertificationGrid", "certification_grid", "GridData", "evaluate_grid",
-           "DEFAULT_GRID", "DEFAULT_POSE_HALFWIDTH", "EQUILIBRIUM_TOL", "NEWTON_ITERATIONS"]
+__all__ = ["CertificationGrid", "certification_grid", "GridData", "evaluate_grid", "grid_points",
+           "default_points_per_axis", "DEFAULT_GRID", "DEFAULT_MAX_POINTS", "MAX_GRID_POINTS", "DEFAULT_POSE_HALFWIDTH", "EQUILIBRIUM_TOL", "NEWTON_ITERATIONS"]
 
 #: Newton's method stops when max |r| <= EQUILIBRIUM_TOL * M g (r in N and N m).
 EQUILIBRIUM_TOL = 1e-10
 NEWTON_ITERATIONS = 30
 
-#: Points per axis of the default grid: 6 ** 3 poses x 6 payloads = 1,296 points.
+#: Points per axis of the default grid: 6 ** 3 poses x 6 payloads = 1,296 points (3 links).
 DEFAULT_GRID = 6
+#: The default grid for more links is coarser, so that it holds at most this many points.
+DEFAULT_MAX_POINTS = 5_000
+#: No grid larger than this is built: its loops would need gigabytes (memory grows with
+#: points x states^2, and the states with the links).
+MAX_GRID_POINTS = 20_000
+
+
+def grid_points(n_links: int, n_per_axis: int) -> int:
+    """Points of a grid with ``n_per_axis`` points on each joint axis and on the payload axis."""
+    return int(n_per_axis) ** (int(n_links) + 1)
+
+
+def default_points_per_axis(n_links: int) -> int:
+    """:data:`DEFAULT_GRID`, or fewer points per axis (at least 2) for a robot with many links,
+    so that the default grid holds at most :data:`DEFAULT_MAX_POINTS` points."""
+    g = DEFAULT_GRID
+    while g > 2 and grid_points(n_links, g) > DEFAULT_MAX_POINTS:
+        g -= 1
+    return g
 #: Default half-width of the pose box about the nominal pose [rad] (15 deg).
 DEFAULT_POSE_HALFWIDTH = np.deg2rad(15.0)
 
@@ -116,6 +135,9 @@ def certification_grid(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     n_per_axis = int(n_per_axis)
     if n_per_axis < 1:
         raise ValueError(f"n_per_axis must be >= 1 (got {n_per_axis})")
+    if grid_points(robot.n, n_per_axis) > MAX_GRID_POINTS:
+        raise ValueError(f"a grid of {n_per_axis} points per axis on {robot.n} joints and the payload has "
+                         f"{grid_points(robot.n, n_per_axis):,} points, more than {MAX_GRID_POINTS:,}")
     lo, hi = (0.0, robot.payload.mass) if payload_range is None else map(float, payload_range)
     if not (0 <= lo <= hi):
         raise ValueError(f"payload_range must satisfy 0 <= min <= max (got [{lo}, {hi}])")

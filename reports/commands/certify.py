@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from ..cli import InputError, add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
+from ..cli import seed, InputError, add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..output import check_file, write_text
 from ..progress import Progress
 
@@ -22,7 +22,8 @@ HELP = "certify closed-loop stability over a pose x payload grid (Lyapunov, eige
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--grid", type=int, default=None, metavar="N",
-                   help="grid points per joint axis and on the payload axis (default 6: 6^3 poses x 6 payloads)")
+                   help="grid points per joint axis and on the payload axis (default 6: 6^3 poses x 6 payloads "
+                        "for 3 links; fewer for more links, at most 5,000 points; any grid at most 20,000)")
     p.add_argument("--payload-range", nargs=2, type=float, metavar=("MIN", "MAX"), default=None,
                    help="certified payload range [kg] (default 0 to the robot's payload)")
     p.add_argument("--pose-halfwidth-deg", type=float, default=15.0, metavar="DEG",
@@ -31,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated parts: paper, sampled, coupled (default all)")
     p.add_argument("--require-robust", action="store_true",
                    help="the common quadratic Lyapunov function (LMI) must exist too")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random initial errors (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the random initial errors (default 0)")
     p.add_argument("--json", action="store_true", help="print the certificate as JSON")
     p.add_argument("--out", metavar="FILE", default=None,
                    help="write the JSON certificate to FILE (atomically); an existing file is replaced only if it "
@@ -81,9 +82,13 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_arg(args.robot)
     import warnings
     from design.stability.certificate import certify
-    from design.stability.grid import DEFAULT_GRID
-    n = args.grid or DEFAULT_GRID
-    points = n ** (robot.n + 1)                 # every joint axis and the payload axis
+    from design.stability.grid import MAX_GRID_POINTS, default_points_per_axis, grid_points
+    n = args.grid or default_points_per_axis(robot.n)
+    points = grid_points(robot.n, n)            # every joint axis and the payload axis
+    if points > MAX_GRID_POINTS:
+        largest = max(g for g in range(1, n) if grid_points(robot.n, g) <= MAX_GRID_POINTS)
+        raise InputError(f"--grid {n} on {robot.n} joints gives {points:,} grid points, more than {MAX_GRID_POINTS:,} "
+                         f"(memory grows with points x states^2); use --grid {largest} or less")
     label = f"certifying {points:,} grid points"
     with Progress("certify", [(label, SECONDS_FIXED + SECONDS_PER_POINT * points)], enabled=not args.quiet) as bar, \
             bar.stage(label), warnings.catch_warnings():

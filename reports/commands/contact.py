@@ -11,7 +11,7 @@ from design.contact.geometry import paper_geometry
 from design.contact.montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
 from design.contact.planner import insertion_study
 
-from ..cli import InputError, add_quiet_argument
+from ..cli import seed, InputError, add_quiet_argument
 from ..progress import Progress
 
 NAME = "contact"
@@ -31,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
                    help=f"Monte Carlo trials per noise level (default {DEFAULT_TRIALS})")
-    p.add_argument("--seed", type=int, default=11, help="seed of the numpy Generator (default 11)")
+    p.add_argument("--seed", type=seed, default=11, help="seed of the numpy Generator (default 11)")
     p.add_argument("--runs", type=int, default=DEFAULT_RUNS,
                    help=f"insertion runs from random offsets/tilts (default {DEFAULT_RUNS}; 0 skips)")
     p.add_argument("--noise", type=float, nargs="+", metavar="N", default=list(DEFAULT_NOISE_LEVELS),

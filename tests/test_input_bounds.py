@@ -1,0 +1,59 @@
+"""Values that would hang, exhaust memory or divide by zero are refused up front: one line, exit 2."""
+
+from __future__ import annotations
+
+import pytest
+
+import linmodel
+from design.stability.grid import DEFAULT_MAX_POINTS, MAX_GRID_POINTS, default_points_per_axis, grid_points
+from reports.cli import main
+
+EXAMPLE = linmodel.example_toml()
+
+
+def _file(tmp_path, text, name="f.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["table2", "--scenario", "{s}"], "table2.substeps must be in [1, 64]"),
+    (["insert", "--scenario", "{s}"], "run.substeps must be in [1, 64]"),
+])
+def test_substeps_are_bounded(argv, message, tmp_path, capsys):
+    section = "table2" if argv[0] == "table2" else "run"
+    s = _file(tmp_path, f"[{section}]\nsubsteps = 100000\n")
+    assert main([a.replace("{s}", s) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("delay_s = 1.0e-3", "delay_s = 1.0e3", "sensors.delay_s must be at most 1000 control periods"),
+    ("gravity = 9.81", "gravity = 0.0", "world.gravity must be > 0 (got 0.0)"),
+])
+def test_robot_values_that_would_hang_or_divide_by_zero(old, new, message, tmp_path, capsys):
+    assert old in EXAMPLE
+    r = _file(tmp_path, EXAMPLE.replace(old, new))
+    assert main(["zmp", "--robot", r]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv", [["certify", "--seed", "-1"], ["contact", "--seed", "-1"], ["contact", "--seed", "x"]])
+def test_seed_must_be_a_nonnegative_whole_number(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--seed" in err
+
+
+def test_certify_grid_is_bounded_and_coarser_for_many_links(capsys):
+    assert main(["certify", "--grid", "100", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "100,000,000 grid points" in err and "use --grid 11 or less" in err
+    assert grid_points(3, 11) <= MAX_GRID_POINTS < grid_points(3, 12)
+    assert default_points_per_axis(3) == 6
+    for n in (1, 5, 8):
+        g = default_points_per_axis(n)
+        assert grid_points(n, g) <= max(DEFAULT_MAX_POINTS, grid_points(n, 2)) and g >= 2
