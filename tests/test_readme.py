@@ -4,6 +4,7 @@ its ``ddc`` command lines parse."""
 
 from __future__ import annotations
 
+import importlib
 import re
 import shlex
 from pathlib import Path
@@ -154,3 +155,29 @@ def test_commands_table_names_every_command_and_only_real_options():
         known = {s for action in sub.choices[name]._actions for s in action.option_strings}
         unknown = sorted(set(options) - known)
         assert not unknown, f"README's Commands table: ddc {name} has no option {unknown}"
+
+
+def _resolve(dotted: str):
+    """The object a dotted name such as ``design.zmp.filter.DATA_LIMIT`` names (modules imported)."""
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ImportError(dotted)
+
+
+def test_dotted_names_in_the_readme_resolve():
+    names = set(re.findall(r"`((?:linmodel|design|reports)(?:\.\w+)+)", README))
+    assert len(names) >= 10
+    broken = []
+    for name in sorted(names):
+        try:
+            _resolve(name)
+        except (ImportError, AttributeError) as exc:
+            broken.append(f"{name} ({exc})")
+    assert not broken, f"README names what does not exist: {broken}"
