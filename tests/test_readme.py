@@ -75,9 +75,8 @@ def _python_block_params():
 
 def _run_block(line: int, src: str) -> None:
     """Execute one block as written, in a namespace of its own; raise AssertionError naming its first line."""
-    code = compile(src, f"README.md:{line}", "exec")
     try:
-        exec(code, {"__name__": "__readme__"})
+        exec(compile(src, f"README.md:{line}", "exec"), {"__name__": "__readme__"})
     except Exception as exc:  # any failure of a documented example is the README's
         first = src.splitlines()[0]
         raise AssertionError(f"README.md line {line}, block starting {first!r}: "
@@ -99,6 +98,8 @@ def test_the_readme_has_python_blocks_of_both_kinds():
 def test_a_failing_block_is_reported_by_its_first_line():
     with pytest.raises(AssertionError, match=r"line 7, block starting 'x = 1'.*NameError.*planner_step"):
         _run_block(7, "x = 1\nplanner_step(x)\n")
+    with pytest.raises(AssertionError, match=r"line 9, block starting 'def f\(:'.*SyntaxError"):
+        _run_block(9, "def f(:\n")
 
 
 # -- the README's command lines parse -----------------------------------------------------
