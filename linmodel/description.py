@@ -54,7 +54,7 @@ class Vehicle:
     wheels: tuple[Wheel, ...] = spec((), doc="tyre/suspension elements (Eq. 1), instead of stiffness/damping")
     mount: tuple[float, ...] = spec([0.0, 0.0], length=2, doc="joint 1 in the vehicle frame", unit="m")
     cg_height: float = spec(0.3, rule="positive", doc="CG above the ground line", unit="m")
-    # Default [-0.8, 0.8] (the paper gives none): the paper's nominal pose (45, -45, -45 deg) with its
+    # Default [-0.85, 0.85] (the paper gives none): the paper's nominal pose (45, -45, -45 deg) with its
     # 8 kg payload puts the static ZMP at x = 0.664 m at the nominal pose and up to 0.764 m over the
     # certified +-15 deg pose box, so [-0.5, 0.5] would have the robot tip over standing still in the
     # paper's own experiments; +-0.85 m keeps it inside the ZMP filter's 0.05 m margin everywhere.

@@ -23,7 +23,7 @@ from . import commands
 from .output import OutputError
 
 __all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument", "add_force_argument",
-           "add_quiet_argument", "INTERNAL_ERROR"]
+           "add_quiet_argument", "INTERNAL_ERROR", "build_parser", "seed"]
 
 #: Exit status of an internal error (a bug or a failed library call, not the user's input).
 INTERNAL_ERROR = 3
