@@ -12,10 +12,14 @@ from design.loops.frequency import BodeData
 
 from . import axes_or_new
 
-__all__ = ["bode_figure", "UNITS"]
+__all__ = ["bode_figure", "UNITS", "OUTPUT_WORDS"]
 
 #: Gain units by input.
 UNITS = {"x_v": "m/m", "y_v": "m/m", "theta_v": "m/rad"}
+
+#: The closed loops' output names in words (the legend's).
+OUTPUT_WORDS = {"x_err_vehicle": "x error (vehicle frame)", "y_err_vehicle": "y error (vehicle frame)",
+                "x_err_world": "x error (world frame)", "y_err_world": "y error (world frame)"}
 
 
 def bode_figure(data: BodeData, inputs: Sequence[str] | None = None,
@@ -40,7 +44,7 @@ def bode_figure(data: BodeData, inputs: Sequence[str] | None = None,
                 g = data.gain(key, out, inp)
                 ph = data.phase_deg(key, out, inp)
                 col = colours[out]
-                mag_ax.loglog(f, g, ls, color=col, lw=1.4, label=f"{out}, {label}")
+                mag_ax.loglog(f, g, ls, color=col, lw=1.4, label=f"{OUTPUT_WORDS.get(out, out)}, {label}")
                 ph_ax.semilogx(f, ph, ls, color=col, lw=1.2)
                 k = list(data.marked)
                 (pts,) = mag_ax.loglog(f[k], g[k], marker, color=col, ms=5, mfc="none", ls="none")
@@ -54,8 +58,10 @@ def bode_figure(data: BodeData, inputs: Sequence[str] | None = None,
         ph_ax.set_xlabel("frequency [Hz]")
         mag_ax.grid(True, which="both", alpha=0.3)
         ph_ax.grid(True, which="both", alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="lower left")
     fig.suptitle("End-effector error (vehicle frame) per unit vehicle motion; "
                  "grey lines: requested (Table 2) frequencies", fontsize=9)
-    fig.tight_layout()
+    # below the panels, off the curves (inside, every corner of some panel has data)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     return fig
