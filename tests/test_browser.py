@@ -46,9 +46,15 @@ _PROBE = """<script>
       var id = decodeURIComponent(a.getAttribute("href").slice(1));
       return {href: a.getAttribute("href"), nav: !!a.closest("nav"), resolves: !!document.getElementById(id)};
     });
+    // a table whose body rows do not have its header's number of cells is malformed
+    var tables = Array.prototype.map.call(document.querySelectorAll("table"), function (t) {
+      var head = t.tHead ? t.tHead.rows[0].cells.length : null;
+      var rows = t.tBodies.length ? Array.prototype.map.call(t.tBodies[0].rows, function (r) { return r.cells.length; }) : [];
+      return {caption: t.caption ? t.caption.textContent.slice(0, 60) : "", head: head, rows: rows};
+    });
     var pre = document.createElement("pre");
     pre.id = "%s";
-    pre.textContent = JSON.stringify({images: imgs, links: links, errors: errors});
+    pre.textContent = JSON.stringify({images: imgs, links: links, tables: tables, errors: errors});
     document.body.appendChild(pre);
   });
 })();
@@ -130,6 +136,14 @@ def test_contents_and_summary_links_land_on_the_page(findings):
     assert [a["href"] for a in links if not a["resolves"]] == []
 
 
+def test_every_table_row_has_its_header_s_cells(findings):
+    found, _ = findings
+    assert len(found["tables"]) >= 20
+    bad = [t["caption"] for t in found["tables"] if t["head"] is None or not t["rows"]
+           or any(n != t["head"] for n in t["rows"])]
+    assert bad == []
+
+
 def test_page_prints_to_pdf(chromium, report_page, tmp_path):
     pdf = tmp_path / "report.pdf"
     done = _run(chromium, tmp_path, "--no-pdf-header-footer", f"--print-to-pdf={pdf}", report_page.as_uri())
@@ -145,9 +159,11 @@ def test_the_probe_sees_broken_images_links_and_console_errors(chromium, tmp_pat
     broken.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'></head><body>"
                       "<nav><a href='#here'>ok</a><a href='#nowhere'>dangling</a></nav><h2 id='here'>x</h2>"
                       "<img alt='undecodable' src='data:image/png;base64,AAAA'>"
+                      "<table><thead><tr><th>a</th><th>b</th></tr></thead><tbody><tr><td>1</td></tr></tbody></table>"
                       "<script>console.error('boom')</script></body></html>", encoding="utf-8")
     found, console = _probe(chromium, broken, tmp_path)
     assert [i["alt"] for i in found["images"] if i["width"] == 0] == ["undecodable"]
     assert [a["href"] for a in found["links"] if not a["resolves"]] == ["#nowhere"]
     assert "console.error: boom" in found["errors"]
     assert any("failed to load IMG" in e for e in found["errors"])
+    assert found["tables"] == [{"caption": "", "head": 2, "rows": [1]}]
