@@ -53,12 +53,18 @@ def contact_states_figure(geom: InsertionGeometry, examples: Sequence[tuple[Cont
     return fig
 
 
+def _state_words(name: str) -> str:
+    """``"EDGE_ON_END"`` (the study's key) as the legend shows it: ``"1: mouth edge on the end face (Eq. 21)"``."""
+    state = ContactState.__members__.get(name)
+    return name if state is None else f"{int(state)}: {STATE_LABELS[state]}"
+
+
 def fig11_figure(st: LocationStudy, axes=None):
     """RMS location error [mm] (all trials and by state) and state accuracy against force noise [N]."""
     fig, ax = axes_or_new(axes, 1, 2, figsize=(10, 3.6))
     ax[0].plot(st.noise_n, 1e3 * np.array(st.rms_error_m), "o-", label="all single-point trials")
     for name, v in st.rms_by_state_m.items():
-        ax[0].plot(st.noise_n, 1e3 * np.array(v), ".--", lw=0.8, label=name)
+        ax[0].plot(st.noise_n, 1e3 * np.array(v), ".--", lw=0.8, label=_state_words(name))
     ax[0].set_xlabel("force noise sigma (N); moment noise = sigma x %.2g m" % st.moment_length_m)
     ax[0].set_ylabel("RMS location error (mm)")
     ax[0].legend(fontsize=7)

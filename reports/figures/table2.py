@@ -62,7 +62,7 @@ def sensitivity_figure(sens: DdcSensitivity, axes=None):
     a2.plot(e, [1e3 * max(a.x_fundamental, a.y_fundamental) for _, a in sens.mass], "s--", label="fundamental")
     a2.set_xlabel("payload-mass error in the DDC's model [%]")
     a2.set_title(f"{sens.frequency_hz:g} Hz, residual vs model error")
-    a2.legend(fontsize=7)
+    a2.legend(fontsize=7, loc="upper center")     # the residual dips at zero error: the top is free
     for ax in (a1, a2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
