@@ -28,7 +28,9 @@ def test_projection_matches_cvxpy(goal, m, seed):
     x = cp.Variable(3)
     W = np.diag([1.0, 1.0, length])
     cons = [A @ x >= relief] if m else []
-    cp.Problem(cp.Minimize(cp.sum_squares(W @ (x - np.array(goal)))), cons).solve(solver=cp.CLARABEL)
+    # Clarabel at tight tolerances: its default gap left 3e-6 errors where the goal is already admissible
+    cp.Problem(cp.Minimize(cp.sum_squares(W @ (x - np.array(goal)))), cons).solve(
+        solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
     np.testing.assert_allclose(d, x.value, atol=1e-6)
 
 
