@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -30,6 +31,11 @@ def _robot(payload=None, stiffness=None, **sections):
     for name, fields in sections.items():
         r = dataclasses.replace(r, **{name: dataclasses.replace(getattr(r, name), **fields)})
     return r
+
+
+def _evaluate(expr, dyn, q):
+    """A CasADi expression of ``dyn.q`` at ``q``."""
+    return ca.Function("f", [dyn.q], [expr])(q).full().ravel()
 
 
 def test_equilibrium_is_one_of_the_forward_dynamics():
@@ -62,14 +68,10 @@ def test_payload_that_tips_the_vehicle_at_rest_is_refused():
     dyn = linmodel.derive(robot)
     k = data.grid.size - 1
     z = static_zmp(robot, data)[k]
-    com_x = sum(b.mass * float(linmodel_eval(b.com, dyn, data.q_eq[k])[0]) for b in dyn.bodies) / robot.total_mass
+    com_x = sum(b.mass * float(_evaluate(b.com, dyn, data.q_eq[k])[0]) for b in dyn.bodies) / robot.total_mass
     assert z == pytest.approx(com_x, abs=1e-6)
     assert z > tip_over_bounds(robot)[1]
 
-
-def linmodel_eval(expr, dyn, q):
-    import casadi as ca
-    return ca.Function("f", [dyn.q], [expr])(q).full().ravel()
 
 
 def test_payload_the_actuators_cannot_hold_is_refused():

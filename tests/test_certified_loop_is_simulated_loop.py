@@ -47,7 +47,7 @@ def _period_map_eigenvalues(robot, vehicle, q0, ideal, substeps=2):
     return np.linalg.eigvals(J[np.ix_(keep, keep)])
 
 
-def _match(certified, simulated, tol=1e-6):
+def _match(certified, simulated):
     """Largest distance from a certified eigenvalue to the nearest simulated one."""
     return max(np.min(np.abs(simulated - lam)) / max(1.0, abs(lam)) for lam in certified)
 

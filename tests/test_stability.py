@@ -19,7 +19,7 @@ from design.blocks.pid import PIDGains, pid_block
 from design.blocks.sensors import SensorModel, sensor_block
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions, prescribed_loop
+from design.stability.sampled_loop import LoopOptions
 from design.stability.coupled_loop import coupled_loop
 from design.stability.lyapunov import lyapunov_simulation
 from linmodel.linearise import VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, linearise

@@ -34,8 +34,8 @@ numbers, a verdict and a signed margin: > 0 passed by that much, < 0 failed by t
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Sequence
+from dataclasses import asdict, replace
+from typing import Sequence
 
 import control as ct
 import numpy as np
@@ -43,7 +43,7 @@ import numpy as np
 import linmodel
 
 from ..blocks.ddc import ddc_mode
-from .checks import Certificate, Check, _check, _point, REQUIRED_CHECKS
+from .checks import Certificate, Check, _check, _point
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .coupled_loop import coupled_loop
@@ -238,8 +238,9 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledL
     """One quadratic Lyapunov function for the box vertices (LMI), checked on the whole grid."""
     A = extras["sampled_A"]
     vidx = np.flatnonzero(grid.vertex_mask())
+    used = "box vertices"
     if vidx.size == 0:  # a grid too coarse to hold the box's corners (one point per axis): its points
-        vidx = np.arange(grid.size)
+        vidx, used = np.arange(grid.size), "grid points (the grid holds no box vertex)"
     centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
     lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
     extras["lmi"] = lmi
@@ -251,7 +252,7 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledL
         nums["a_posteriori_max_eig"] = float(post.max())
         nums["a_posteriori_points"] = grid.size
         ok = ok and bool(post.max() < 0)
-    return _check("robust_common_lyapunov", "sampled", f"{len(vidx)} box vertices (LMI), "
+    return _check("robust_common_lyapunov", "sampled", f"{len(vidx)} {used} (LMI), "
                   f"then all {grid.size} grid points", ok, lmi.margin if np.isfinite(lmi.margin) else -1.0,
                   nums, required=require_robust,
                   note="" if ok else (lmi.reason or "the common P fails at some grid point"))

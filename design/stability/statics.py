@@ -21,8 +21,6 @@ the suspension's balance, the arm held at the grid pose):
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
 import linmodel
@@ -75,8 +73,10 @@ def holding_torques(data: GridData) -> np.ndarray:
     return np.abs(data.G_eq[:, N_VEHICLE:])
 
 
-def table2_peak_torques(robot: linmodel.Robot, run_case: Callable, scenario) -> list[dict]:
-    """Per Table 2 frequency, the largest |tau| per joint with DDC [N m] and the saturated fraction."""
+def table2_peak_torques(robot: linmodel.Robot, scenario) -> list[dict]:
+    """Per Table 2 frequency (``robot`` already carrying the scenario's payload and pose), the
+    largest |tau| per joint with DDC [N m] and the saturated fraction."""
+    from ..simulation.table2 import run_case   # simulation imports nothing of stability: no cycle, lazily
     rows = []
     for f in scenario.frequencies_hz:
         a = run_case(robot, scenario, f, True)
@@ -137,9 +137,9 @@ def _holding_check(robot: linmodel.Robot, data: GridData) -> Check:
 
 def ddc_torque_check(robot: linmodel.Robot) -> Check:
     """Information: the Table 2 runs with DDC (the robot's payload and pose), peak torques vs limits."""
-    from ..simulation.table2 import Table2Scenario, run_case, scenario_robot
+    from ..simulation.table2 import Table2Scenario, scenario_robot
     scenario = Table2Scenario(payload_kg=robot.payload.mass, nominal_deg=tuple(np.rad2deg(robot.nominal_joints)))
-    rows = table2_peak_torques(scenario_robot(robot, scenario), run_case, scenario)
+    rows = table2_peak_torques(scenario_robot(robot, scenario), scenario)
     lim = robot.actuators.torque_limit
     peak = np.max([r["max_torque_nm"] for r in rows], axis=0)
     sat = max(r["saturated_fraction"] for r in rows)

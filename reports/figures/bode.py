@@ -10,7 +10,6 @@ from typing import Sequence
 
 from design.loops.frequency import BodeData
 
-from . import axes_or_new
 
 __all__ = ["bode_figure", "UNITS", "OUTPUT_WORDS"]
 
