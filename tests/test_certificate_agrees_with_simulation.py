@@ -22,7 +22,7 @@ import pytest
 import linmodel
 from design.simulation import BaseMotion, SimulationOptions, simulator
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions, prescribed_loop
+from design.stability.period_loop import LoopOptions, period_loop
 
 ROBOT = linmodel.paper_robot()
 RATES_HZ = (100.0, 250.0, 640.5, 1000.0, 2500.0, 10000.0)
@@ -69,9 +69,12 @@ class _PeriodMap:
 
 
 def _certified_radius(gains):
+    """The certificate's loop at the nominal pose (the robot with these gains: one loop build per
+    sample rate, the gains are run-time parameters of it)."""
     robot = dataclasses.replace(ROBOT, controller=dataclasses.replace(ROBOT.controller, **gains))
     grid = certification_grid(robot, 1)
-    return float(np.abs(np.linalg.eigvals(prescribed_loop(robot, evaluate_grid(robot, grid), LoopOptions()).A[0])).max())
+    loop = period_loop(robot, evaluate_grid(robot, grid), "prescribed", LoopOptions())
+    return float(np.abs(np.linalg.eigvals(loop.A[0])).max())
 
 
 def test_certificate_and_simulator_agree_on_every_clear_gain_set():

@@ -1,50 +1,46 @@
-"""The certified sampled loops are the simulator's loops: their eigenvalues are eigenvalues of the
-nonlinear simulator's period map (CasADi Jacobian of ``Simulator.step_fn``, the function every
-simulation integrates) about the same equilibrium, at grid points away from the nominal pose too.
+"""The certified sampled loops are the simulator's loops: at grid points away from the nominal pose too,
+the certificate's loop (:func:`design.stability.period_loop`: the period map's Jacobian by the chain rule,
+one compiled loop with the payload as a run-time parameter) equals the finite-difference Jacobian of
+the nonlinear period map of the robot's *own* simulator (built for that payload, the function every
+simulation integrates) about the certificate's equilibrium, which is a fixed point of that simulator.
 
-Prescribed base: the sensors and DDC filter an exogenous signal, so the period map has more
-eigenvalues (the sensor chain's, stable by construction) than the certified arm loop; each
-certified eigenvalue must be one of them. Free vehicle: the whole loop, eigenvalue for eigenvalue.
-
-The certificate discretises the linearised plant exactly (zero-order hold); the simulator
-integrates it by RK4 with ``substeps`` steps per period. Where the plant has fast modes (the free
-vehicle's suspension, ``omega h`` about 0.1) the two differ by RK4's truncation error,
-a relative 6e-5 on those modes at 2 sub-steps: the free-vehicle test checks that it shrinks more
-than tenfold when the sub-steps are quadrupled (what remains is the integrator's error, not a
-second model), and that the spectral radius, the certified number, agrees to 1e-9.
+Prescribed and free vehicle, default and ideal sensors, ten grid points each: the matrices to 1e-9 of
+their largest entry (central differences), every eigenvalue to 1e-3 (near-defective ones move by the
+square root of the differences' error), the spectral radius (the certified number) to 1e-6.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-import casadi as ca
 import numpy as np
 import pytest
 
 import linmodel
 from design.simulation import BaseMotion, SimulationOptions, simulator
-from design.stability.coupled_loop import coupled_loop
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions, prescribed_loop
+from design.stability.period_loop import LoopOptions, period_loop
 
 ROBOT = linmodel.paper_robot()
 ACCUMULATORS = ("W", "absP", "E0")   # the simulator's energy book-keeping, not dynamics
 
 
-def _period_map_eigenvalues(robot, vehicle, q0, ideal, substeps=2):
-    sim = simulator(robot, vehicle, substeps=substeps)
-    theta = q0[3:]
-    opts = SimulationOptions(quantise=False, noise=0.0, ideal=ideal, setpoint=tuple(theta))
-    X0 = sim.initial_state(BaseMotion(), opts, q0=q0)
-    P = sim.params(BaseMotion(), opts)
-    Xs = ca.SX.sym("X", sim.nX)
-    Xn, _ = sim.step_fn(Xs, 0.0, ca.DM.zeros(3), ca.DM.zeros(3), P)
-    keep = np.ones(sim.nX, bool)
-    for name in ACCUMULATORS:
-        keep[sim.state.slices[name]] = False
-    J = ca.Function("J", [Xs], [ca.jacobian(Xn, Xs)])(X0).full()
-    return np.linalg.eigvals(J[np.ix_(keep, keep)])
+def _own_simulator(robot, vehicle, payload):
+    return simulator(robot.with_payload(float(payload)), vehicle, jit=False)
+
+
+def _finite_difference(sim, X, P, nd, eps=1e-5):
+    """Central differences of one period over the dynamic state (the leading ``nd`` entries)."""
+    def f(x):
+        return sim._step_at_rest(x[:, None], P)[:nd, 0]
+
+    J = np.zeros((nd, nd))
+    for i in range(nd):
+        h = eps * max(1.0, abs(X[i]))
+        e = np.zeros_like(X)
+        e[i] = h
+        J[:, i] = (f(X + e) - f(X - e)) / (2 * h)
+    return J, f
 
 
 def _match(certified, simulated):
@@ -57,33 +53,28 @@ def _points(grid, count):
     return sorted(rng.choice(grid.size, size=count, replace=False))
 
 
+@pytest.mark.parametrize("vehicle", ["prescribed", "free"])
 @pytest.mark.parametrize("ideal", [False, True])
-def test_prescribed_base_certified_eigenvalues_are_the_simulators(ideal):
+def test_certified_loop_is_the_simulators_period_map(vehicle, ideal):
     robot = dataclasses.replace(ROBOT, sensors=dataclasses.replace(ROBOT.sensors, ideal=ideal))
     grid = certification_grid(robot, 3)
     data = evaluate_grid(robot, grid)
-    A = prescribed_loop(robot, data, LoopOptions()).A
+    opts = LoopOptions()
+    loop = period_loop(robot, data, vehicle, opts)
+    assert loop.converged.all()
+    nd = loop.layout.size
     for k in _points(grid, 10):
-        q0 = np.r_[0.0, 0.0, 0.0, grid.joints[k]]
-        ev = _period_map_eigenvalues(robot.with_payload(float(grid.masses[k])), "prescribed", q0, ideal)
-        cert = np.linalg.eigvals(A[k])
-        assert _match(cert, ev) < 1e-6, k
-
-
-@pytest.mark.parametrize("ideal", [False, True])
-def test_free_vehicle_certified_eigenvalues_are_the_simulators(ideal):
-    robot = dataclasses.replace(ROBOT, sensors=dataclasses.replace(ROBOT.sensors, ideal=ideal))
-    grid = certification_grid(robot, 3)
-    data = evaluate_grid(robot, grid)
-    A = coupled_loop(robot, data, LoopOptions()).A
-    points = _points(grid, 10)
-    for k in points:
-        ev = _period_map_eigenvalues(robot.with_payload(float(grid.masses[k])), "free", data.q_eq[k], ideal)
-        cert = np.linalg.eigvals(A[k])
-        assert _match(cert, ev) < 1e-4, k
-        assert np.abs(ev).max() == pytest.approx(np.abs(cert).max(), rel=1e-9, abs=1e-12), k
-    k = points[0]
-    fine = _period_map_eigenvalues(robot.with_payload(float(grid.masses[k])), "free", data.q_eq[k], ideal, substeps=8)
-    coarse = _period_map_eigenvalues(robot.with_payload(float(grid.masses[k])), "free", data.q_eq[k], ideal)
-    cert = np.linalg.eigvals(A[k])
-    assert _match(cert, fine) < _match(cert, coarse) / 10
+        sim = _own_simulator(robot, vehicle, grid.masses[k])
+        P = sim.params(BaseMotion(), dataclasses.replace(opts.simulation_options(),
+                                                         setpoint=tuple(grid.joints[k])))
+        X = loop.X[:, k]
+        J, f = _finite_difference(sim, X, P, nd)
+        # the certificate's equilibrium is one of the robot's own simulator
+        assert np.abs(f(X) - X[:nd]).max() < 1e-8, k
+        A = loop.A[k]
+        assert np.abs(A - J).max() <= 1e-9 * max(1.0, np.abs(A).max()), k
+        cert, ev = np.linalg.eigvals(A), np.linalg.eigvals(J)
+        # near-defective eigenvalues (the zeros of delay lines, a double root of the sensor chain with
+        # ideal sensors) move by sqrt(perturbation): the matrices above are the tight comparison
+        assert _match(cert, ev) < 1e-3, k
+        assert np.abs(ev).max() == pytest.approx(np.abs(cert).max(), rel=1e-6), k

@@ -16,8 +16,7 @@ from design.simulation import BaseMotion, SimulationOptions, simulator
 from design.stability.certificate import certify
 from design.stability.checks import REQUIRED_CHECKS
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions, ddc_loop_gain
-from design.stability.coupled_loop import coupled_loop
+from design.stability.period_loop import LoopOptions, ddc_loop_gain, period_loop
 
 
 # The naive law's divergence is shown with the raw differenced gyro (thv_ddot_estimator =
@@ -110,14 +109,15 @@ def test_reaction_aware_coupled_loop_certified_naive_not(estimator):
 @pytest.mark.parametrize("ddc,ideal", [("reaction", False), ("reaction", True), ("naive", False),
                                        ("reaction_lagged", False), ("off", False)])
 def test_linear_coupled_loop_matches_simulation_period_map(sim, nominal, ddc, ideal):
-    """Eigenvalues of the NumPy-assembled linear loop (grid data) vs the finite-difference Jacobian of the
-    nonlinear CasADi step at the free equilibrium: the dominant modes agree."""
+    """Eigenvalues of the certified loop (the period map's exact Jacobian, payload as a parameter) vs the
+    finite-difference Jacobian of the nonlinear CasADi step of the robot's own simulator at the free
+    equilibrium: the dominant modes agree."""
     o = SimulationOptions(ddc=ddc, ideal=ideal, **QUIET)
     X = _equilibrium_state(sim, nominal, o)
     J, f = _fd_period_map(sim, X, o)
     assert np.max(np.abs(f(X) - X)[:2 * sim.nq]) < 1e-9            # an equilibrium of the nonlinear step
     es = np.linalg.eigvals(J)
-    el = np.linalg.eigvals(coupled_loop(ROBOT, nominal, LoopOptions(ddc=ddc, ideal_sensors=ideal)).A[0])
+    el = np.linalg.eigvals(period_loop(ROBOT, nominal, "free", LoopOptions(ddc=ddc, ideal_sensors=ideal, bias=False)).A[0])
     # the simulator's bookkeeping states (work integrals, velocity-integrator leak) sit at 1 and 1 - 1e-5
     es = es[(np.abs(es - 1) > 1e-6) & (np.abs(es - np.exp(-1e-5)) > 1e-8)]
     top = el[np.argsort(-np.abs(el))][:10]
@@ -131,7 +131,7 @@ def test_naive_ddc_diverges_in_nonlinear_simulation_at_the_linear_rate(sim, nomi
     """A 1e-12 rad perturbation on the free vehicle with the naive DDC grows per sample by the linear
     loop's spectral radius (2.8 near 240 Hz); with the torque limits it ends in a saturated oscillation of
     the whole arm, while the reaction-aware DDC stays near the equilibrium."""
-    rho = np.abs(np.linalg.eigvals(coupled_loop(ROBOT, nominal, LoopOptions(ddc="naive")).A[0])).max()
+    rho = np.abs(np.linalg.eigvals(period_loop(ROBOT, nominal, "free", LoopOptions(ddc="naive", bias=False)).A[0])).max()
     o = SimulationOptions(ddc="naive", torque_limits=False, **QUIET)
     dq = np.r_[0, 0, 0, 1e-12, 0, 0]
     X0 = _equilibrium_state(sim, nominal, o)
@@ -161,7 +161,7 @@ def test_reaction_aware_free_vehicle_settles_at_the_linear_decay_rate(sim, nomin
     assert not run.saturated.any() and np.all(np.isfinite(run.q))
     assert err.max() < 0.03 and err[-5000:].max() < 0.25 * 0.02
     # decay of the slow arm mode: envelope of theta_1 against the linear eigenvalue
-    el = np.linalg.eigvals(coupled_loop(ROBOT, nominal, LoopOptions(ddc="reaction")).A[0])
+    el = np.linalg.eigvals(period_loop(ROBOT, nominal, "free", LoopOptions(ddc="reaction", bias=False)).A[0])
     osc = el[(np.abs(np.angle(el)) > 2 * np.pi * 0.1e-3) & (np.abs(np.angle(el)) < 2 * np.pi * 0.5e-3)]
     sigma_lin = np.log(np.abs(osc).max()) / sim.dt
     qo = SimulationOptions(ddc="reaction", **QUIET)

@@ -19,8 +19,7 @@ from design.blocks.pid import PIDGains, pid_block
 from design.blocks.sensors import SensorModel, sensor_block
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import LoopOptions
-from design.stability.coupled_loop import coupled_loop
+from design.stability.period_loop import LoopOptions
 from design.stability.lyapunov import lyapunov_simulation
 from linmodel.linearise import VEHICLE, VEHICLE_DDOT, VEHICLE_DOT, linearise
 from reports.cli import main
@@ -118,17 +117,6 @@ def test_naive_ddc_destabilises_coupled_loop_reaction_aware_does_not(robot):
                           pid_block(PIDGains.from_robot(robot), lin), ddc_block(lin), summ],
                          inplist=["F_x"], outlist=["theta1"], check_unused=False)
     assert np.linalg.eigvals(cl.A).real.max() > 0
-
-
-def test_ideal_same_sample_ddc_keeps_coupled_loop_stable(robot):
-    """The unrealisable limit (acceleration measured after the torque update) is stable even for the
-    naive law: exact DDC decouples the arm (the argument why the instability is the measurement lag),
-    and with it the naive and the reaction-aware laws coincide."""
-    d = evaluate_grid(robot, certification_grid(robot, 2))
-    A = coupled_loop(robot, d, LoopOptions(ddc="naive", ideal_sensors=True, same_sample=True)).A
-    assert np.abs(np.linalg.eigvals(A)).max() < 1
-    R = coupled_loop(robot, d, LoopOptions(ddc="reaction", ideal_sensors=True, same_sample=True)).A
-    assert np.allclose(np.sort(np.abs(np.linalg.eigvals(A))), np.sort(np.abs(np.linalg.eigvals(R))), atol=1e-9)
 
 
 def test_lyapunov_function_nonincreasing_with_ddc(robot):

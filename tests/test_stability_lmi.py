@@ -14,7 +14,7 @@ import scipy.linalg as sla
 import linmodel
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import prescribed_loop
+from design.stability.period_loop import coupled_blocks, period_loop
 from design.stability.lmi import a_posteriori, check_common_lyapunov, robust_lmi
 from design.stability.lmi_coordinates import balance, modal_coordinates
 from linmodel.discrete import bilinear_to_continuous
@@ -99,8 +99,9 @@ def close_pair():
     """The paper robot's sampled PID loop at the nominal pose, payloads 7.5 .. 8 kg (6 points)."""
     robot = linmodel.paper_robot()
     grid = certification_grid(robot, 6, (7.5, 8.0), 0.0)
-    loop = prescribed_loop(robot, evaluate_grid(robot, grid))
-    A = loop.A
+    loop = period_loop(robot, evaluate_grid(robot, grid))
+    idx = np.sort(np.concatenate(coupled_blocks(loop.A)))     # the pose-dependent part, as certify
+    A = loop.A[:, idx][:, :, idx]
     v = np.flatnonzero(grid.vertex_mask())
     return robot, grid, loop, A, v
 

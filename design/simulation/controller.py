@@ -90,6 +90,15 @@ class ControllerModel:
     estimator: tuple | None
     T: float
     delay: int
+    payload_parameter: bool = False
+
+    def gravity(self, p: dict, q) -> ca.SX:
+        """``G(q)`` (Eq. 5) of the robot's own model: its payload, or the run-time ``p["payload"]``
+        where the plant takes the payload as a parameter (``G`` is affine in the point mass)."""
+        if not self.payload_parameter:
+            return self.dyn.G_fn(q)
+        G0 = self.dyn0.G_fn(q)
+        return G0 + p["payload"] * (self.dyn1.G_fn(q) - G0)
 
     @property
     def n(self) -> int:
@@ -223,10 +232,10 @@ def model_terms(cm: ControllerModel, qhat, qdhat, m) -> tuple:
     return Hm[arm, :n0], Cm[arm, :n0], B
 
 
-def gravity_torque(cm: ControllerModel, theta_m, pitch, roll) -> ca.SX:
+def gravity_torque(cm: ControllerModel, p: dict, theta_m, pitch, roll) -> ca.SX:
     """``cos(roll) G_arm([0, 0, pitch, theta_m])`` [N m]: gravity compensation at a measured pose
     (the torque held before the first sample)."""
-    G = cm.dyn.G_fn(ca.vertcat(0.0, 0.0, pitch, theta_m))
+    G = cm.gravity(p, ca.vertcat(0.0, 0.0, pitch, theta_m))
     return ca.cos(roll) * cm.coords.split(G)["arm"]
 
 
@@ -258,7 +267,7 @@ def control_torque(cm: ControllerModel, p: dict, meas: Measurements, e, z, w, pr
     gatt = p["gatt"]
     qhat = measured_pose(p, meas.theta, meas.pitch)
     s_hat = gatt * ca.cos(meas.roll) + (1 - gatt)
-    Gc = s_hat * cm.coords.split(cm.dyn.G_fn(qhat))["arm"]
+    Gc = s_hat * cm.coords.split(cm.gravity(p, qhat))["arm"]
     qdhat = ca.vertcat(meas.velocity, meas.rate, w)
     Fv, fv, B = model_terms(cm, qhat, qdhat, p["m_model"])
     tau_rest = p["kp"] * e + p["ki"] * z - p["kd"] * w + Gc
@@ -339,7 +348,7 @@ def sampled_rest_state(cm: ControllerModel, p: dict, c: dict, sig: VehicleSignal
     the first sample is the gravity compensation, and the accelerometer and the reaction
     prediction start consistent with it (``sig`` depends on ``c["taup"]`` on a free vehicle)."""
     quant = encoder(p, theta)
-    tau0 = gravity_torque(cm, quant, sig.pitch, sig.roll)
+    tau0 = gravity_torque(cm, p, quant, sig.pitch, sig.roll)
     sig0 = VehicleSignals(accel=ca.substitute(sig.accel, c["taup"], tau0), rate=sig.rate, pitch=sig.pitch,
                           roll=sig.roll, ang_accel=sig.ang_accel, velocity=sig.velocity)
     u0 = raw_samples(sig0, p)
@@ -351,9 +360,10 @@ def sampled_rest_state(cm: ControllerModel, p: dict, c: dict, sig: VehicleSignal
     else:
         ut0 = ca.SX.zeros(N_VEHICLE)
     if cm.free and ne:
-        # the tracking filter at rest on the external acceleration's angular part, -(B tau)[theta]
+        # the tracking filter at rest on its input: the reaction-aware law's external acceleration,
+        # whose angular part is -(B tau)[theta]; the measured one (zero at rest) otherwise
         Ae, Be = cm.estimator[0], cm.estimator[1]
-        est0 = ca.solve(ca.DM.eye(ne) - Ae, Be) * (-VEHICLE.split(ut0)["theta"])
+        est0 = ca.solve(ca.DM.eye(ne) - Ae, Be) * (-p["aware"] * VEHICLE.split(ut0)["theta"])
     return dict(z=c["z"], thp=quant, lpy=u0, lpu=u0, buf=ca.repmat(u0, D, 1), gyp=ch["rate"], rlp=ch["roll"],
                 vel=sig.velocity, taup=tau0, tly=ut0, tlu=ut0, tbuf=ca.repmat(ut0, D, 1),
                 aep=ca.vertcat(ch["accel"], 0.0) - ut0, est=est0)

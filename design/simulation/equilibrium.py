@@ -56,12 +56,20 @@ def newton_fixed_point(step: Callable[[np.ndarray, np.ndarray], np.ndarray],
     it = 0
     while it < max_iter and np.any(_unconverged(r, moved, tol)):
         k = np.flatnonzero(_unconverged(r, moved, tol))
-        delta = np.einsum("kij,jk->ik", np.linalg.pinv(eye - jacobian(X[:, k], k), rcond=RCOND), r[:, k])
+        delta = _newton_step(eye - jacobian(X[:, k], k), r[:, k])
         X[:, k], r[:, k] = _damped(step, X[:, k], r[:, k], delta, k, nd, tol)
         moved[k] = np.max(np.abs(delta), axis=0)
         it += 1
     residual = np.max(np.abs(r), axis=0)
     return X, residual, ~_unconverged(r, moved, tol), it
+
+
+def _newton_step(M: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``M^+ r`` per point (M (K, nd, nd), r (nd, K)): LU where every ``M`` is well conditioned,
+    else the least-squares (pseudo-inverse) solution at all points."""
+    if np.all(np.linalg.cond(M) < 1.0 / RCOND):
+        return np.linalg.solve(M, r.T[:, :, None])[:, :, 0].T
+    return np.einsum("kij,jk->ik", np.linalg.pinv(M, rcond=RCOND), r)
 
 
 #: How many times a Newton step is halved at most.

@@ -22,7 +22,9 @@ _UNLIMITED = 1e12
 def parameter_layout(n: int) -> Layout:
     """The parameter vector of a robot with ``n`` joints.
 
-    ``motion`` (:data:`design.simulation.motion.MOTION`); switches ``ddc``, ``aware`` (reaction-aware
+    ``motion`` (:data:`design.simulation.motion.MOTION`); ``payload`` the plant's payload mass [kg]
+    (read only by a plant built with the payload as a parameter, :class:`design.simulation.plant.
+    Plant`); switches ``ddc``, ``aware`` (reaction-aware
     DDC), ``ideal`` (sensors), ``gatt`` (gravity compensation at the measured attitude); ``lead``
     the external-acceleration predictor's latency per vehicle channel in samples; ``m_model`` the
     DDC model's payload [kg]; ``enc`` the encoder step [rad] (0: not quantised); ``abias``,
@@ -30,7 +32,7 @@ def parameter_layout(n: int) -> Layout:
     ``kp``, ``kd``, ``ki`` the PID gains; ``tauf`` the derivative filter [s]; ``abw``, ``gbw`` the
     accelerometer's and gyro's bandwidths [Hz]; ``tlat`` the attitude predictor's horizon [s].
     """
-    return Layout([("motion", MOTION.size), ("ddc", 1), ("aware", 1), ("lead", N_VEHICLE), ("ideal", 1),
+    return Layout([("motion", MOTION.size), ("payload", 1), ("ddc", 1), ("aware", 1), ("lead", N_VEHICLE), ("ideal", 1),
                    ("gatt", 1), ("m_model", 1), ("enc", 1), ("abias", 1), ("gbias", 1), ("tlim", n),
                    ("thd", n), ("kp", n), ("kd", n), ("ki", n), ("tauf", 1), ("abw", 1), ("gbw", 1),
                    ("tlat", 1)])
@@ -58,7 +60,7 @@ def parameter_vector(robot: linmodel.Robot, vehicle: str, sampled: bool, dt: flo
     lead = (reaction_latency_s(dataclasses.replace(r.sensors, ideal=bool(ideal)), dt) / dt
             if (mode == "reaction" and sampled) else np.zeros(N_VEHICLE))
     return parameter_layout(r.n).join(
-        motion=motion.vector(), ddc=float(mode != "off"), aware=float(aware), lead=lead, ideal=float(ideal),
+        motion=motion.vector(), payload=r.payload.mass, ddc=float(mode != "off"), aware=float(aware), lead=lead, ideal=float(ideal),
         gatt=1.0 if options.gravity_attitude == "measured" else 0.0, m_model=m_model, enc=enc,
         abias=bias * r.sensors.accel_bias, gbias=bias * r.sensors.gyro_bias, tlim=tlim, thd=thd,
         kp=r.controller.kp, kd=r.controller.kd, ki=r.controller.ki, tauf=r.controller.derivative_filter_s,

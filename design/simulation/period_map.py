@@ -32,19 +32,19 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from linmodel import Layout
+from linmodel import Layout, compile_function
 
 from .controller import NOISE, ControllerModel, measurement_layout, sampled_step, sensor_readings
-from .plant import Plant
+from .plant import Plant, plant_parameters
 
-__all__ = ["PeriodMap"]
+__all__ = ["PeriodMap", "JacobianParts"]
 
 #: The tip force on the robot, world axes: ``F_x, F_y`` [N], ``M_z`` [N m].
 FORCE = Layout([("force", 2), ("moment", 1)])
 
 
 @dataclass
-class _JacobianParts:
+class JacobianParts:
     """The Jacobians of the three Functions at ``K`` points, NumPy ``(K, rows, cols)``."""
 
     measure: np.ndarray      # d m / d (x, tau_prev)
@@ -71,7 +71,8 @@ class PeriodMap:
         self.controller_step = self._controller_step()
         self.plant_step = self._plant_step()
         self._parts: ca.Function | None = None
-        self._maps: dict[int, ca.Function] = {}
+        self._compiled_parts: ca.Function | None = None
+        self._maps: dict[tuple[int, bool], ca.Function] = {}
 
     # -- the three Functions ----------------------------------------------------------------------
     def _measure(self) -> ca.Function:
@@ -80,7 +81,7 @@ class PeriodMap:
         t, noise, F = ca.SX.sym("t"), ca.SX.sym("noise", NOISE.size), ca.SX.sym("F", FORCE.size)
         P = ca.SX.sym("P", self.parameters.size)
         p = self.parameters.split(P)
-        sig = plant.vehicle_signals(t, x, tau, F, p["motion"])
+        sig = plant.vehicle_signals(t, x, tau, F, plant_parameters(p))
         m = sensor_readings(sig, plant.joints(x), p, noise)
         return ca.Function("measure", [x, tau, t, noise, F, P], [m],
                            ["x", "tau_prev", "t", "noise", "F", "P"], ["m"])
@@ -98,14 +99,14 @@ class PeriodMap:
         plant = self.plant
         x, tau = ca.SX.sym("x", plant.state.size), ca.SX.sym("tau", self.model.n)
         t, F, P = ca.SX.sym("t"), ca.SX.sym("F", FORCE.size), ca.SX.sym("P", self.parameters.size)
-        pm = self.parameters.split(P)["motion"]
+        pm = plant_parameters(self.parameters.split(P))
         xs, power = plant.hold(t, x, tau, F, pm, self.T / self.substeps, self.substeps)
         return ca.Function("plant_step", [x, tau, t, F, P], [plant.pin(t + self.T, xs, pm), power],
                            ["x", "tau", "t", "F", "P"], ["x_next", "power"])
 
     # -- the Jacobian -----------------------------------------------------------------------------
     def _jacobian_parts(self) -> ca.Function:
-        """``(x, c, t, P) ->`` the three Jacobians of :class:`_JacobianParts` at zero noise and
+        """``(x, c, t, P) ->`` the three Jacobians of :class:`JacobianParts` at zero noise and
         tip force, each of one Function at its own operating point along the period."""
         if self._parts is None:
             n, nx = self.model.n, self.plant.state.size
@@ -131,29 +132,43 @@ class PeriodMap:
 
     def _plant_jacobian(self, x, tau, t, P) -> ca.SX:
         """``d x_next / d (x, tau)`` of ``plant_step`` at zero tip force (:meth:`Plant.hold_jacobian`)."""
-        pm = self.parameters.split(P)["motion"]
+        pm = plant_parameters(self.parameters.split(P))
         return self.plant.hold_jacobian(t, x, tau, ca.DM.zeros(FORCE.size), pm, self.T / self.substeps,
                                         self.substeps)
 
-    def _batch(self, K: int) -> ca.Function:
-        if K not in self._maps:
-            self._maps[K] = self._jacobian_parts().map(K)
-        return self._maps[K]
+    def _batch(self, K: int, compiled: bool = False) -> ca.Function:
+        """The three Jacobians mapped over ``K`` points; ``compiled``: through C (once per machine,
+        cached by :func:`linmodel.compile_function`; the virtual machine where no compiler works),
+        about five times faster to evaluate, worth it for a certificate's thousand points."""
+        if (K, compiled) not in self._maps:
+            fn = self._jacobian_parts()
+            if compiled:
+                if self._compiled_parts is None:
+                    self._compiled_parts = compile_function(fn, ("-O1",))
+                fn = self._compiled_parts
+            self._maps[(K, compiled)] = fn.map(K)
+        return self._maps[(K, compiled)]
 
-    def jacobian(self, x: np.ndarray, c: np.ndarray, P: np.ndarray, t: float = 0.0) -> np.ndarray:
+    def jacobian(self, x: np.ndarray, c: np.ndarray, P: np.ndarray, t: float = 0.0,
+                 compiled: bool = False) -> np.ndarray:
         """The period map's Jacobian ``d d_next / d d`` (K, nd, nd), ``d = (x, c)`` laid out as
         :attr:`dynamic`, at ``K`` points: ``x`` (nx, K), ``c`` (nc, K), ``P`` (nP, K), at time ``t``
         [s] with zero noise and tip force. By the chain rule through ``measure``,
         ``controller_step`` and ``plant_step`` (module docstring); ``P`` must have ``enc = 0``."""
+        return self.compose(self.jacobian_parts(x, c, P, t, compiled))
+
+    def jacobian_parts(self, x: np.ndarray, c: np.ndarray, P: np.ndarray, t: float = 0.0,
+                       compiled: bool = False) -> JacobianParts:
+        """The Jacobians of the three Functions at ``K`` points (arguments as :meth:`jacobian`),
+        each at its own operating point along the period."""
         K = x.shape[1]
         if np.any(self.parameters.split(P)["enc"] != 0):
             raise ValueError("the encoder's quantiser has derivative zero: linearise with quantisation off "
                              "(enc = 0, SimulationOptions(quantise=False))")
-        outs = _evaluate(self._batch(K), [x, c, np.full((1, K), float(t)), P])
-        parts = _JacobianParts(*(o.reshape(K, -1, o.shape[1]).transpose(0, 2, 1) for o in outs))
-        return self._compose(parts)
+        outs = _evaluate(self._batch(K, compiled), [x, c, np.full((1, K), float(t)), P])
+        return JacobianParts(*(o.reshape(K, -1, o.shape[1]).transpose(0, 2, 1) for o in outs))
 
-    def _compose(self, j: _JacobianParts) -> np.ndarray:
+    def compose(self, j: JacobianParts) -> np.ndarray:
         """``A = [[dx], [dc]]`` with ``dm = [m_x, m_tau E_taup]``, ``dc = [0, c_c] + c_m dm``,
         ``dtau = dc[taup]`` and ``dx = [x_x, 0] + x_tau dtau`` (batched over the first axis)."""
         K, nx, nc = j.measure.shape[0], self.plant.state.size, self.controller_state.size

@@ -29,6 +29,12 @@ from linmodel.frames import rotation
 VEHICLE = Layout([("xy", 2), ("theta", 1)])
 
 
+def plant_parameters(p: dict) -> ca.SX:
+    """The plant's run-time parameters ``pm`` from the split parameter vector ``p``: the base
+    motion's (:data:`design.simulation.motion.MOTION`), then the payload mass [kg]."""
+    return ca.vertcat(p["motion"], p["payload"])
+
+
 @dataclass
 class VehicleSignals:
     """The true vehicle motion that the vehicle-motion sensors see, at one instant (SX).
@@ -50,17 +56,53 @@ class Plant:
 
     The state ``x`` is laid out as :attr:`state` (``q``, ``qd``), the coordinates as
     :attr:`coords` (``vehicle``, ``arm``). ``motion_fn`` is the prescribed motion's Function
-    (:func:`design.simulation.motion.motion_function`), ``pm`` its parameters.
+    (:func:`design.simulation.motion.motion_function`); ``pm`` the plant's parameters
+    (:func:`plant_parameters`: the motion's, then the payload mass).
+
+    ``payload_affine = (dyn0, dyn1)``, the robot's dynamics with a 0 kg and a 1 kg payload, makes
+    the payload mass ``m`` a run-time parameter: the payload is a point mass at the tip, so ``H``,
+    ``C qd``, ``G`` and the energies are exactly ``X0 + m (X1 - X0)`` (one compiled loop for every
+    payload of a certificate's grid). Otherwise ``dyn`` (the robot's own payload) is used and the
+    payload parameter is ignored.
     """
 
-    def __init__(self, robot: linmodel.Robot, dyn: linmodel.Dynamics, free: bool, motion_fn: ca.Function):
-        self.dyn, self.free, self.motion_fn = dyn, free, motion_fn
+    def __init__(self, robot: linmodel.Robot, dyn: linmodel.Dynamics, free: bool, motion_fn: ca.Function,
+                 payload_affine: tuple[linmodel.Dynamics, linmodel.Dynamics] | None = None):
+        self.dyn, self.free, self.motion_fn, self.affine = dyn, free, motion_fn, payload_affine
         n, nq = robot.n, robot.n + N_VEHICLE
         self.n, self.nq = n, nq
         self.state = Layout([("q", nq), ("qd", nq)])
         self.coords = Layout([("vehicle", N_VEHICLE), ("arm", n)])
+        self.parameters = Layout([("motion", motion_fn.numel_in(1)), ("payload", 1)])
+        self.g = robot.world.gravity
+        self.M_without_payload = robot.total_mass - robot.payload.mass
         self.Mg = robot.total_mass * robot.world.gravity
         self.K, self.Dm = (ca.DM(m) for m in robot.vehicle.planar_matrices())
+
+    def _motion(self, t, pm) -> list:
+        return self.motion_fn(t, self.parameters.split(pm)["motion"])
+
+    def _weight(self, pm):
+        """``M g`` [N], the whole robot's weight."""
+        if self.affine is None:
+            return self.Mg
+        return (self.M_without_payload + self.parameters.split(pm)["payload"]) * self.g
+
+    def _hcg(self, q, qd, pm) -> tuple:
+        """``(H, C qd, G)`` of Eq. 2 at the plant's payload."""
+        if self.affine is None:
+            return self.dyn.HCG_fn(q, qd)
+        m = self.parameters.split(pm)["payload"]
+        a, b = self.affine[0].HCG_fn(q, qd), self.affine[1].HCG_fn(q, qd)
+        return tuple(x0 + m * (x1 - x0) for x0, x1 in zip(a, b))
+
+    def _energies(self, q, qd, pm) -> tuple:
+        """``(T, V)`` [J] at the plant's payload."""
+        if self.affine is None:
+            return self.dyn.energy_fn(q, qd)
+        m = self.parameters.split(pm)["payload"]
+        a, b = self.affine[0].energy_fn(q, qd), self.affine[1].energy_fn(q, qd)
+        return tuple(x0 + m * (x1 - x0) for x0, x1 in zip(a, b))
 
     def split(self, x) -> tuple:
         """``(q_vehicle, theta, qd_vehicle, theta_dot)`` of a plant state ``x``."""
@@ -74,7 +116,7 @@ class Plant:
 
     def coordinates(self, t, x, pm) -> tuple[ca.SX, ca.SX]:
         """``(q, qd)``; on a prescribed vehicle its coordinates are the motion's at ``t``."""
-        return self._coordinates(x, self.motion_fn(t, pm))
+        return self._coordinates(x, self._motion(t, pm))
 
     def _coordinates(self, x, motion: list) -> tuple[ca.SX, ca.SX]:
         """:meth:`coordinates` with the motion's outputs at ``t`` already evaluated."""
@@ -90,24 +132,24 @@ class Plant:
         q, qd = self.coordinates(t, x, pm)
         return self.state.join(q=q, qd=qd)
 
-    def _gravity_potential(self, q, V):
+    def _gravity_potential(self, q, V, Mg):
         """``V_g`` [J]: the potential ``V`` without the suspension spring, plus ``M g y_v`` (zero at rest)."""
         qv = self.coords.split(q)["vehicle"]
         spring = 0.5 * ca.dot(qv, self.K @ qv)
-        return V - spring + self.Mg * VEHICLE.split(qv)["xy"][1], spring
+        return V - spring + Mg * VEHICLE.split(qv)["xy"][1], spring
 
     def rhs(self, t, x, tau, F3, pm) -> tuple[ca.SX, ca.SX, ca.SX]:
         """``(xdot, power, qdd)``: Eq. 2 under the joint torque ``tau`` [N m] and the tip force
         ``F3`` (world, on the robot) [N, N m]; ``power`` [W] enters ``E`` (module docstring)."""
-        dyn, K, Dm, Mg = self.dyn, self.K, self.Dm, self.Mg
+        dyn, K, Dm, Mg = self.dyn, self.K, self.Dm, self._weight(pm)
         arm = self.coords.slices["arm"]
-        motion = self.motion_fn(t, pm)
+        motion = self._motion(t, pm)
         q, qd = self._coordinates(x, motion)
         _, qdv, qddv, r, rd = motion
         s, sdot = ca.cos(r), -ca.sin(r) * rd
-        H, Cqd, G = dyn.HCG_fn(q, qd)
+        H, Cqd, G = self._hcg(q, qd, pm)
         JF = dyn.J_fn(q).T @ F3
-        Vg, _ = self._gravity_potential(q, dyn.energy_fn(q, qd)[1])
+        Vg, _ = self._gravity_potential(q, self._energies(q, qd, pm)[1], Mg)
         if not self.free:
             rhs = tau - H[arm, :N_VEHICLE] @ qddv - Cqd[arm] - s * G[arm] + JF[arm]
             qdd = ca.vertcat(qddv, ca.solve(H[arm, arm], rhs))
@@ -115,7 +157,7 @@ class Plant:
             power = ca.dot(qd[arm], tau + JF[arm]) + ca.dot(qdv, Qv) + sdot * Vg
         else:
             qv, qdv = self.coords.split(q)["vehicle"], self.coords.split(qd)["vehicle"]
-            S = -K @ qv - Dm @ qdv + s * ca.DM([0.0, Mg, 0.0])
+            S = -K @ qv - Dm @ qdv + s * ca.vertcat(0.0, Mg, 0.0)
             Q = ca.vertcat(S, tau) + JF - Cqd - s * G
             qdd = ca.solve(H, Q)
             y_v = VEHICLE.split(qv)["xy"][1]
@@ -128,22 +170,23 @@ class Plant:
         taken back out, on a free vehicle)."""
         parts = self.state.split(x)
         q, qd = parts["q"], parts["qd"]
-        s = ca.cos(self.motion_fn(t, pm)[3])
-        T_kin, V = self.dyn.energy_fn(q, qd)
-        Vg, spring = self._gravity_potential(q, V)
+        s = ca.cos(self._motion(t, pm)[3])
+        T_kin, V = self._energies(q, qd, pm)
+        Mg = self._weight(pm)
+        Vg, spring = self._gravity_potential(q, V, Mg)
         if not self.free:
             return T_kin + s * Vg
         y_v = VEHICLE.split(self.coords.split(q)["vehicle"])["xy"][1]
-        return T_kin + s * Vg + spring - s * self.Mg * y_v
+        return T_kin + s * Vg + spring - s * Mg * y_v
 
     def vehicle_signals(self, t, x, tau_prev, F3, pm) -> VehicleSignals:
         """The true vehicle motion at ``t``: the prescribed motion, or a free vehicle's under the
         torque ``tau_prev`` [N m] (the one held over the last period, or zero)."""
         if not self.free:
-            qv, qdv, qddv, r, _ = self.motion_fn(t, pm)
+            qv, qdv, qddv, r, _ = self._motion(t, pm)
         else:
             qv, _, qdv, _ = self.split(x)
-            r = self.motion_fn(t, pm)[3]
+            r = self._motion(t, pm)[3]
             qddv = self.coords.split(self.rhs(t, x, tau_prev, F3, pm)[2])["vehicle"]
         a, v, qs = VEHICLE.split(qddv), VEHICLE.split(qdv), VEHICLE.split(qv)
         return VehicleSignals(accel=a["xy"], rate=v["theta"], pitch=qs["theta"], roll=r, ang_accel=a["theta"],

@@ -39,7 +39,7 @@ from .motion import BaseMotion, motion_function
 from .options import SimulationOptions, SimulationResult
 from .parameters import parameter_layout, parameter_vector
 from .period_map import PeriodMap
-from .plant import Plant, work_integrals
+from .plant import Plant, plant_parameters, work_integrals
 
 __all__ = ["Simulator", "simulator", "simulate", "jit_available"]
 
@@ -84,11 +84,15 @@ class Simulator:
     (:mod:`design.simulation.period_map`); ``step_fn`` calls them (inlined) with ``ref = P["thd"]``.
     :meth:`period_jacobian` is the exact Jacobian of their composition, :meth:`equilibrium` its
     fixed point.
+
+    ``payload_parameter``: the plant's payload mass (and the gravity compensation's, the robot's
+    own model) is the run-time ``P["payload"]`` instead of ``robot.payload.mass`` (``H``, ``C``,
+    ``G`` and the energies are affine in it), so one build covers every payload of a certificate.
     """
 
     def __init__(self, robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True,
                  substeps: int = 2, chunk: int = 2000, jit: bool | None = None,
-                 dynamics: linmodel.Dynamics | None = None):
+                 dynamics: linmodel.Dynamics | None = None, payload_parameter: bool = False):
         if vehicle not in ("prescribed", "free"):
             raise ValueError(f"vehicle must be 'prescribed' or 'free' (got {vehicle!r})")
         if substeps < 1:
@@ -100,10 +104,13 @@ class Simulator:
         self.dt = 1.0 / robot.controller.sample_rate_hz
         self.delay_samples = int(round(robot.sensors.delay_s / self.dt)) if sampled else 0
         self.jit = jit_available() if jit is None else jit
-        self.plant = Plant(robot, self.dyn, vehicle == "free", motion_function())
-        self.model = ControllerModel(dyn=self.dyn, dyn0=linmodel.derive(robot.with_payload(0.0)),
-                                     dyn1=linmodel.derive(robot.with_payload(1.0)), free=vehicle == "free",
-                                     estimator=self._estimator(), T=self.dt, delay=self.delay_samples)
+        dyn0, dyn1 = linmodel.derive(robot.with_payload(0.0)), linmodel.derive(robot.with_payload(1.0))
+        self.payload_parameter = payload_parameter
+        self.plant = Plant(robot, self.dyn, vehicle == "free", motion_function(),
+                           (dyn0, dyn1) if payload_parameter else None)
+        self.model = ControllerModel(dyn=self.dyn, dyn0=dyn0, dyn1=dyn1, free=vehicle == "free",
+                                     estimator=self._estimator(), T=self.dt, delay=self.delay_samples,
+                                     payload_parameter=payload_parameter)
         self.parameters = parameter_layout(n)
         self.controller_state = (sampled_layout(self.model) if sampled
                                  else continuous_layout(self.model, robot.sensors.delay_s))
@@ -154,7 +161,7 @@ class Simulator:
         self.step_fn = ca.Function("ddc_step", [X, s.t, s.noise, s.F, s.P], [X_next, y_out],
                                    ["X", "t", "noise", "F", "P"], ["X_next", "Y"])
         # initial state: in the prescribed mode the vehicle part follows the motion at t; no tip force
-        pm = s.p["motion"]
+        pm = plant_parameters(s.p)
         x_fix = self.plant.pin(s.t, s.x, pm)
         xc0 = ca.vertcat(self.controller_state.join(symbolic=True, **c0),
                          ENERGY.join(symbolic=True, E0=self.plant.energy(s.t, s.x, pm)))
@@ -173,7 +180,7 @@ class Simulator:
     def _sampled_period(self, s: _Symbols) -> tuple:
         """One control period: the controller's update at ``t``, then the plant under the held
         torque. Returns ``(x_next, c_next, energy_next, outputs, controller state at rest)``."""
-        plant, pm, period = self.plant, s.p["motion"], self.period
+        plant, pm, period = self.plant, plant_parameters(s.p), self.period
         m = period.measure(s.x, s.cs["taup"], s.t, s.noise, s.F, s.P)
         c_next, tau, sat = period.controller_step(s.c, m, s.p["thd"], s.P)
         Ek = plant.energy(s.t, s.x, pm)
@@ -187,7 +194,7 @@ class Simulator:
     def _continuous_period(self, s: _Symbols) -> tuple:
         """One control period of the continuous closed loop: one RHS with the controller inside,
         RK4 over the plant, controller and energy states together. Returns as :meth:`_sampled_period`."""
-        plant, pm, delay_s = self.plant, s.p["motion"], self.robot.sensors.delay_s
+        plant, pm, delay_s = self.plant, plant_parameters(s.p), self.robot.sensors.delay_s
         zeros = ca.SX.zeros(self.n)
         loop = Layout([("x", plant.state.size), ("c", self.controller_state.size), *ENERGY.parts])
 
@@ -277,7 +284,8 @@ class Simulator:
             raise ValueError("the period map's Functions are built in the sampled mode (sampled=True)")
         return self.period
 
-    def period_jacobian(self, X: np.ndarray, P: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, Layout]:
+    def period_jacobian(self, X: np.ndarray, P: np.ndarray, t: float = 0.0,
+                        compiled: bool = False) -> tuple[np.ndarray, Layout]:
         """The exact Jacobian of the period map ``d_{k+1} = F(d_k)`` with respect to the dynamic
         state ``d = (x, c)`` (plant and controller, laid out by part as the returned Layout; the
         energy integrals do not act on it) at ``K`` states ``X`` (nX, K) (:attr:`state`) and
@@ -287,15 +295,16 @@ class Simulator:
         :attr:`controller_step` and :attr:`plant_step` (:class:`design.simulation.period_map.
         PeriodMap`), batched. ``P`` must have the encoder's quantiser off (``enc = 0``:
         ``SimulationOptions(quantise=False)``; ``floor`` has derivative zero). Inside the torque
-        limits the torque passes through. Returns ``(A (K, nd, nd), layout of d)``.
+        limits the torque passes through. ``compiled``: evaluate through C (:meth:`design.simulation.
+        period_map.PeriodMap.jacobian`). Returns ``(A (K, nd, nd), layout of d)``.
         """
         period = self._period_map()
         X2, P2 = self._batch_args(X, P)
         s = self.state.split(X2)
-        return period.jacobian(s["x"], s["c"], P2, t), period.dynamic
+        return period.jacobian(s["x"], s["c"], P2, t, compiled), period.dynamic
 
     def equilibrium(self, q_guess: np.ndarray, P: np.ndarray, tol: float = 1e-9,
-                    max_iter: int = 30) -> Equilibrium:
+                    max_iter: int = 30, compiled: bool = False) -> Equilibrium:
         """The closed loop's equilibrium near ``q_guess`` (nq,) or (nq, K) under ``P`` (nP,) or
         (nP, K) (quantisation off): Newton on ``d = F(d)`` over the dynamic state
         (:func:`design.simulation.equilibrium.newton_fixed_point`, the Jacobian of
@@ -310,7 +319,7 @@ class Simulator:
         init = self.init_fn.map(K)
         X0 = init(X2, 0.0, P2).full()
         X, res, ok, it = newton_fixed_point(lambda Xk, k: self._step_at_rest(Xk, P2[:, k]),
-                                            lambda Xk, k: self.period_jacobian(Xk, P2[:, k])[0],
+                                            lambda Xk, k: self.period_jacobian(Xk, P2[:, k], 0.0, compiled)[0],
                                             X0, self.period.dynamic.size, tol, max_iter)
         E0 = self.state.split(init(X, 0.0, P2).full())["E0"]
         X[self.state.slices["W"]], X[self.state.slices["absP"]], X[self.state.slices["E0"]] = 0.0, 0.0, E0
@@ -416,12 +425,13 @@ _CLEANUP: list[bool] = []
 
 
 def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True, substeps: int = 2,
-              chunk: int = 2000, jit: bool | None = None) -> Simulator:
+              chunk: int = 2000, jit: bool | None = None, payload_parameter: bool = False) -> Simulator:
     """The compiled :class:`Simulator` for this robot and structure (built once per process)."""
-    key = (robot, vehicle, sampled, substeps, chunk, jit)
+    key = (robot, vehicle, sampled, substeps, chunk, jit, payload_parameter)
     with _LOCK:
         if key not in _CACHE:
-            _CACHE[key] = Simulator(robot, vehicle, sampled, substeps, chunk, jit)
+            _CACHE[key] = Simulator(robot, vehicle, sampled, substeps, chunk, jit,
+                                    payload_parameter=payload_parameter)
             if not _CLEANUP:
                 # registered after the compiler's temp-dir removal, so it runs first: the compiled
                 # functions release their files before the directory goes

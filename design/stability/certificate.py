@@ -9,20 +9,23 @@ numbers, a verdict and a signed margin: > 0 passed by that much, < 0 failed by t
     along nonlinear simulations (non-increasing, Eq. 18's energy balance, LaSalle's
     convergence).
 ``sampled``
-    The loop actually used, PID with integral action sampled at
-    ``controller.sample_rate_hz`` (:mod:`design.stability.sampled_loop`, prescribed base motion):
-    eigenvalues ``|z| < 1`` at every grid point, a Lyapunov matrix ``P > 0`` from
-    ``control.dlyap`` at every grid point, gain and phase margins per joint loop (at the
-    vertices and the nominal pose), and a robust certificate: one quadratic Lyapunov
-    function for all vertices (:mod:`design.stability.lmi`), checked a posteriori on the
-    whole grid. Frozen-parameter stability (the eigenvalues) is what the exit status
+    The loop that runs, with the vehicle prescribed at rest: the exact linearisation of the
+    simulator's sampled period map (:mod:`design.stability.period_loop`: sensors, PID with
+    integral action, gravity compensation, DDC, torque limits, sampled at
+    ``controller.sample_rate_hz``) about its equilibrium at every grid point: eigenvalues
+    ``|z| < 1``, a Lyapunov matrix ``P > 0`` from ``control.dlyap`` on the pose-dependent part of
+    the loop (the arm's strongly connected states; the rest, the sensor chain of the vehicle's
+    motion, is the same at every point and checked by its eigenvalues), gain and phase margins
+    per joint loop broken at the plant input (nominal pose, every payload), and a robust
+    certificate: one quadratic Lyapunov function of the pose-dependent part for all vertices
+    (:mod:`design.stability.lmi`), checked a posteriori on the whole grid. Frozen-parameter stability (the eigenvalues) is what the exit status
     requires by default; the common Lyapunov function (stability under arbitrarily fast
     pose and payload changes) is reported, and required with ``require_robust=True``.
 ``coupled``
     The free compliant vehicle with the sensors and the package's DDC in the loop (the
-    reaction-aware law of :mod:`design.blocks.ddc`, ``options.ddc``; the linearisation of
-    :mod:`design.simulation`'s sampled controller, :mod:`design.stability.coupled_loop`):
-    eigenvalues and ``dlyap`` at every grid point (required). For information, not counted in the verdict: the per-sample gain of the
+    reaction-aware law of :mod:`design.blocks.ddc`, ``options.ddc``): the exact linearisation of
+    the simulator's period map about the closed loop's equilibrium (Newton, its residual checked)
+    at every grid point, eigenvalues and ``dlyap`` (required). For information, not counted in the verdict: the per-sample gain of the
     *naive* DDC's reaction loop (:func:`ddc_loop_gain`) and the eigenvalues of the coupled loop
     with the naive law (Eq. 16 with the measured acceleration as it is) and with the
     reaction-aware law without its latency predictor, which show why the package does not
@@ -46,9 +49,9 @@ from ..blocks.ddc import ddc_mode
 from .checks import Certificate, Check, _check, _point
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
-from .coupled_loop import coupled_loop
 from .statics import ddc_torque_check, statics_checks
-from .sampled_loop import LoopOptions, SampledLoop, _model_pieces, broken_loop, ddc_loop_gain, prescribed_loop
+from .period_loop import (EQUILIBRIUM_STEP_TOL, LoopOptions, PeriodLoop, broken_loop, coupled_blocks, ddc_loop_gain,
+                          period_loop)
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
 
@@ -118,14 +121,13 @@ def loop_margins(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, Ts:
             "phase_crossover_rad_s": wpc, "gain_crossover_rad_s": wgc}
 
 
-def sampled_joint_margins(loop: SampledLoop, points: Sequence[int]) -> list[dict]:
+def sampled_joint_margins(loop: PeriodLoop, points: Sequence[int]) -> list[dict]:
     """Gain (ratio and dB) and phase [deg] margins per joint loop at grid ``points``, one
-    SISO loop at a time with the others closed (:func:`loop_margins`)."""
-    n = loop.Bd.shape[2]
+    SISO loop at a time broken at the plant input with the others closed (:func:`loop_margins`)."""
     out = []
     for k in points:
-        for j in range(n):
-            A, B, C, D = broken_loop(loop, int(k), j)
+        for j in range(loop.n):
+            A, B, C, D = broken_loop(loop, int(k), [j])
             out.append({"point": int(k), "joint": j + 1, **loop_margins(A, B, C, D, loop.Ts)})
     return out
 
@@ -144,6 +146,18 @@ def _eig_check(name: str, part: str, A: np.ndarray, grid: CertificationGrid, Ts:
                    "slowest_decay_rate_1_per_s": sigma, "unstable_points": int((rho >= 1).sum()),
                    "states": int(A.shape[1]), "worst_point": _point(grid, k),
                    "margin_unit": "1 - max|z|"})
+
+
+def _equilibrium_check(name: str, part: str, loop: PeriodLoop, grid: CertificationGrid) -> Check:
+    """The closed loop's equilibrium about which ``loop`` is linearised: Newton's residual."""
+    k = int(loop.residual.argmax())
+    bad = int((~loop.converged).sum())
+    return _check(name, part, f"all {grid.size} grid points (worst at point {k})", bad == 0,
+                  EQUILIBRIUM_STEP_TOL - float(loop.residual.max()),
+                  {"max_residual": float(loop.residual.max()), "tolerance": EQUILIBRIUM_STEP_TOL,
+                   "points_without_equilibrium": bad, "worst_point": _point(grid, k),
+                   "margin_unit": "tolerance - max |F(d) - d| (the state's units)"},
+                  note="fixed point d = F(d) of the simulator's period map, by Newton's method")
 
 
 def _lyap_check(name: str, part: str, A: np.ndarray, grid: CertificationGrid) -> Check:
@@ -211,44 +225,59 @@ def _simulation_checks(runs: list) -> list[Check]:
     ]
 
 
+def _pose_dependent(A: np.ndarray) -> np.ndarray:
+    """The states of the loop's pose-dependent part (the union of its strongly connected blocks
+    that change over the grid, in block order): with the others, which are the same at every
+    point, the loop is block-triangular."""
+    blocks = coupled_blocks(A)
+    return np.sort(np.concatenate(blocks)) if blocks else np.arange(A.shape[1])
+
+
 def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
                     require_robust: bool, extras: dict) -> list[Check]:
-    """The sampled PID loop with prescribed base motion: eigenvalues, dlyap, margins, robust LMI."""
-    loop = prescribed_loop(robot, data, options)
+    """The simulator's sampled loop with the vehicle prescribed at rest: equilibrium, eigenvalues,
+    dlyap, margins, robust LMI."""
+    loop = period_loop(robot, data, "prescribed", options)
     A = loop.A
-    extras["sampled_A"] = A
-    checks = [_eig_check("sampled_eigenvalues", "sampled", A, grid, loop.Ts, extras, "sampled_eigs"),
-              _lyap_check("sampled_lyapunov_matrix", "sampled", A, grid)]
+    idx = _pose_dependent(A)
+    extras["sampled_loop"], extras["sampled_A"] = loop, A
+    extras["sampled_states"] = [loop.states[i] for i in idx]
+    Ap = A[:, idx][:, :, idx]
+    lyap = _lyap_check("sampled_lyapunov_matrix", "sampled", Ap, grid)
+    lyap.numbers["states"] = extras["sampled_states"]
+    checks = [_equilibrium_check("sampled_equilibrium", "sampled", loop, grid),
+              _eig_check("sampled_eigenvalues", "sampled", A, grid, loop.Ts, extras, "sampled_eigs"), lyap]
     near = np.flatnonzero(grid.nominal_mask())
     pts = np.array([near[grid.masses[near] == m][0] for m in grid.payloads])
     mg = sampled_joint_margins(loop, pts)
     gm_db = min(x["gain_margin_db"] for x in mg)
     pm = min(x["phase_margin_deg"] for x in mg)
     checks.append(_check("joint_margins", "sampled",
-                         f"{len(pts)} points (nominal pose, every payload), each joint loop",
+                         f"{len(pts)} points (nominal pose, every payload), each joint loop broken at the "
+                         "plant input (its torque), the others closed; sampled loop",
                          gm_db > 0 and pm > 0, min(gm_db, pm),
                          {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
-                          "min_phase_margin_deg": pm, "loops": mg,
-                          "margin_unit": "min(dB, deg) above 0"}))
-    return checks + [_robust_check(robot, grid, loop, require_robust, extras)]
+                          "min_phase_margin_deg": pm, "loops": mg, "broken_at": "plant input",
+                          "loop": "sampled", "margin_unit": "min(dB, deg) above 0"}))
+    return checks + [_robust_check(robot, grid, Ap, loop.Ts, require_robust, extras)]
 
 
-def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledLoop, require_robust: bool,
-                  extras: dict) -> Check:
-    """One quadratic Lyapunov function for the box vertices (LMI), checked on the whole grid."""
-    A = extras["sampled_A"]
+def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, A: np.ndarray, Ts: float,
+                  require_robust: bool, extras: dict) -> Check:
+    """One quadratic Lyapunov function of the pose-dependent part ``A`` for the box vertices
+    (LMI), checked on the whole grid."""
     vidx = np.flatnonzero(grid.vertex_mask())
     used = "box vertices"
     if vidx.size == 0:  # a grid too coarse to hold the box's corners (one point per axis): its points
         vidx, used = np.arange(grid.size), "grid points (the grid holds no box vertex)"
     centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
-    lmi: LMIResult = robust_lmi(A[vidx], loop.Ts, centre=centre)
+    lmi: LMIResult = robust_lmi(A[vidx], Ts, centre=centre)
     extras["lmi"] = lmi
-    nums = {**lmi.summary(), "lmi_margin_1_per_s": lmi.margin,
+    nums = {**lmi.summary(), "lmi_margin_1_per_s": lmi.margin, "states": int(A.shape[1]),
             "margin_unit": "1/s (checked common decay rate)"}
     ok = lmi.certified
     if lmi.P is not None:
-        post = check_common_lyapunov(lmi.P, A, loop.Ts)
+        post = check_common_lyapunov(lmi.P, A, Ts)
         nums["a_posteriori_max_eig"] = float(post.max())
         nums["a_posteriori_points"] = grid.size
         ok = ok and bool(post.max() < 0)
@@ -263,15 +292,19 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
     """The free vehicle with sensors and the package's DDC (required), and for information the
     naive DDC's self-loop gain and the loops with the naive and the lagged reaction-aware laws."""
     mode = ddc_mode(options.ddc)
-    cl = coupled_loop(robot, data, options)
+    cl = period_loop(robot, data, "free", options)
     Ac = cl.A
+    extras["coupled_loop"] = cl
     c = _eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs")
     c.numbers["ddc"] = mode
     c.note = f"free vehicle, sensors and the {mode} DDC in the loop"
-    checks = [c, _lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid)]
+    checks = [_equilibrium_check("coupled_equilibrium", "coupled", cl, grid), c,
+              _lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid)]
     if mode == "off":
         return checks
-    model_H = None if options.model_payload is None else _model_pieces(robot, data, options, "eq")[0]
+    model_H = None
+    if options.model_payload is not None:
+        model_H = _model_inertia(robot, data, float(options.model_payload))
     g = ddc_loop_gain(data, model_H)
     checks.append(_check("naive_ddc_self_loop_gain", "coupled", f"all {grid.size} grid points",
                          g.max() < 1, 1 - float(g.max()),
@@ -283,7 +316,7 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
     for variant, key in (("naive", "coupled_naive_eigs"), ("reaction_lagged", "coupled_lagged_eigs")):
         if variant == mode:
             continue
-        alt = coupled_loop(robot, data, replace(options, ddc=variant))
+        alt = period_loop(robot, data, "free", replace(options, ddc=variant))
         ci = _eig_check(f"coupled_eigenvalues_{variant}_ddc", "coupled", alt.A, grid, alt.Ts, extras, key)
         ci.required = False
         ci.numbers["ddc"] = variant
@@ -292,6 +325,12 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
                     "the reaction-aware DDC without its latency predictor"))
         checks.append(ci)
     return checks
+
+
+def _model_inertia(robot: linmodel.Robot, data: GridData, payload: float) -> np.ndarray:
+    """``H`` (K, nq, nq) of the DDC's model with ``payload`` [kg] at the free vehicle's equilibria."""
+    from .grid import _pieces
+    return _pieces(linmodel.derive(robot.with_payload(payload)), data.q_eq)[0]
 
 
 def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,

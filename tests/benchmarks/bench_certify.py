@@ -1,7 +1,8 @@
 """Benchmark: the default `ddc certify` run on the paper's robot (1,296 grid points).
 
 Run: pytest tests/benchmarks/bench_certify.py
-The peer in the same process is the sampled-loop eigenvalue sweep alone (assembly + eigvals).
+The peer in the same process is the sampled loop alone: the period map linearised about its
+equilibrium at every grid point, and its eigenvalues.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import linmodel
 from design.stability.certificate import certify
 from design.stability.grid import certification_grid, evaluate_grid
-from design.stability.sampled_loop import prescribed_loop
+from design.stability.period_loop import period_loop
 
 
 def test_certify_default(benchmark):
@@ -29,6 +30,6 @@ def test_sampled_eigen_sweep(benchmark):
 
     def sweep():
         d = evaluate_grid(robot, certification_grid(robot))
-        return np.abs(np.linalg.eigvals(prescribed_loop(robot, d).A)).max()
+        return np.abs(np.linalg.eigvals(period_loop(robot, d).A)).max()
 
     assert benchmark.pedantic(sweep, rounds=3, iterations=1) < 1
