@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 __all__ = ["OutputError", "SIGNATURE", "MARKER", "check_file", "write_bytes", "write_text",
-           "check_report_dir", "report_dir", "atomic_dir", "png_is_ours", "svg_is_ours"]
+           "check_report_dir", "report_dir", "EXPORT_WRITTEN_BY", "atomic_dir", "png_is_ours", "svg_is_ours"]
 
 #: What the package's figures carry as their creator (PNG ``Software``, SVG ``dc:creator``).
 SIGNATURE = "mobile-ddc"
@@ -37,6 +37,8 @@ SIGNATURE = "mobile-ddc"
 #: The marker file of a report folder: JSON ``{"written_by": ..., "files": [top-level names]}``.
 MARKER = ".mobile-ddc-report"
 _WRITTEN_BY = "mobile-ddc report"
+#: The marker's ``written_by`` of a ``ddc export`` source tree (same marker file, same rules).
+EXPORT_WRITTEN_BY = "mobile-ddc export"
 
 #: Bytes of an existing file read to tell whether the package wrote it.
 _HEAD_BYTES = 1 << 20
@@ -152,51 +154,57 @@ def _umask() -> int:
     return umask
 
 
-def _report_files(path: Path) -> set[str] | None:
-    """The names an earlier report in ``path`` wrote (its marker's list), None if it is not one."""
+def _report_files(path: Path, written_by: str = _WRITTEN_BY) -> set[str] | None:
+    """The names an earlier output of ``written_by`` in ``path`` wrote (its marker's list), None if
+    it is not one."""
     try:
         doc = json.loads((path / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if not isinstance(doc, dict) or doc.get("written_by") != _WRITTEN_BY or not isinstance(doc.get("files"), list):
+    if not isinstance(doc, dict) or doc.get("written_by") != written_by or not isinstance(doc.get("files"), list):
         return None
     return {str(f) for f in doc["files"]}
 
 
-def check_report_dir(path: str | Path, force: bool = False) -> None:
+def check_report_dir(path: str | Path, force: bool = False, written_by: str = _WRITTEN_BY) -> None:
     """Raise :class:`OutputError` unless ``path`` may hold a new report: new or empty, or (with
-    ``force``) an earlier report holding only what that report wrote."""
+    ``force``) an earlier report holding only what that report wrote. ``written_by`` names the kind
+    of folder in its marker (:data:`EXPORT_WRITTEN_BY` for ``ddc export``'s source trees)."""
     path = Path(path)
+    command = "ddc " + written_by.removeprefix("mobile-ddc ")
+    kind = "an earlier " + written_by.removeprefix("mobile-ddc ")
     _missing_parents(path)
     if not os.path.lexists(path):
         return
     if path.is_symlink() or not path.is_dir():
-        raise OutputError(f"{path}: is not a directory; name a new directory for the report")
+        raise OutputError(f"{path}: is not a directory; name a new directory for the "
+                          f"{written_by.removeprefix('mobile-ddc ')}")
     entries = sorted(p.name for p in path.iterdir())
     if not entries:
         return
-    written = _report_files(path)
+    written = _report_files(path, written_by)
     if written is None:
-        raise OutputError(f"{path}: a directory that ddc report did not make (it holds {_few(entries)}); "
+        raise OutputError(f"{path}: a directory that {command} did not make (it holds {_few(entries)}); "
                           f"name a new directory")
     added = [e for e in entries if e != MARKER and e not in written]
     if added:
-        raise OutputError(f"{path}: an earlier report, but it also holds {_few(added)}, which ddc report "
+        raise OutputError(f"{path}: {kind}, but it also holds {_few(added)}, which {command} "
                           f"did not write; move them or name a new directory")
     if not force:
-        raise OutputError(f"{path}: holds an earlier report; --force replaces it")
+        raise OutputError(f"{path}: holds {kind}; --force replaces it")
 
 
 @contextlib.contextmanager
-def report_dir(path: str | Path, force: bool = False) -> Iterator[Path]:
-    """:func:`atomic_dir` for a report: checked first (:func:`check_report_dir`) and again just
-    before the swap (the folder may have changed during the run); the marker written last."""
-    check_report_dir(path, force)
+def report_dir(path: str | Path, force: bool = False, written_by: str = _WRITTEN_BY) -> Iterator[Path]:
+    """:func:`atomic_dir` for a report (or, ``written_by``, another marked folder): checked first
+    (:func:`check_report_dir`) and again just before the swap (the folder may have changed during
+    the run); the marker written last."""
+    check_report_dir(path, force, written_by)
     with atomic_dir(path) as tmp:
         yield tmp
         names = sorted(p.name for p in tmp.iterdir())
-        (tmp / MARKER).write_text(json.dumps({"written_by": _WRITTEN_BY, "files": names}) + "\n", encoding="utf-8")
-        check_report_dir(path, force)
+        (tmp / MARKER).write_text(json.dumps({"written_by": written_by, "files": names}) + "\n", encoding="utf-8")
+        check_report_dir(path, force, written_by)
 
 
 @contextlib.contextmanager

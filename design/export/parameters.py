@@ -1,0 +1,152 @@
+"""What the exported controller keeps of the simulator's parameter vector, and what it bakes in.
+
+The sampled controller ``controller_step(c, m, ref, P) -> (c_next, tau, sat)`` of
+:class:`design.simulation.period_map.PeriodMap` (paper Eq. 16 with the sensor chain, Table 1's
+gains) reads a parameter vector ``P`` laid out for the whole simulation: base motion, sensor
+biases and the set-point are the simulator's, never read by the controller. The export keeps
+
+- **in a parameter struct** (``ddc_parameters``, filled by ``ddc_init`` with the design's values,
+  changeable between steps): every part of ``P`` the step reads, found from the Function's own
+  dependency structure (gains ``kp``, ``kd``, ``ki`` [N m/rad, N m s/rad, N m/(rad s)], the
+  derivative filter ``tauf`` [s], the torque limits ``tlim`` [N m], the sensors' bandwidths
+  ``abw``, ``gbw`` [Hz], the encoder step ``enc`` [rad], the attitude predictor's horizon ``tlat``
+  [s], the DDC switches and the DDC model's payload ``m_model`` [kg]);
+- **baked in**: the robot's dynamics (the CasADi expressions of Eqs. 2-7, the DDC's model), the
+  sample period, the sensor delay in whole samples, the tracking filter's matrices, and the
+  ``ideal``-sensors switch (:data:`BAKED`). Baking ``ideal`` removes the true-signal channels from
+  the measurement: a deployed controller reads only its encoders, accelerometer, gyro and
+  attitude (:meth:`ControllerExport.measurement`).
+
+Both are from the same Function: the exported step is ``controller_step`` with the baked values
+substituted (SX constant folding), never a second controller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+import linmodel
+from linmodel import Layout
+
+from ..simulation.motion import BaseMotion
+from ..simulation.options import SimulationOptions
+from ..simulation.simulator import Simulator
+
+__all__ = ["BAKED", "ControllerExport", "ExportMismatch", "controller_export", "robot_fingerprint"]
+
+#: Parts of the simulator's parameter vector baked into the export (the rest that the step reads
+#: goes into the parameter struct).
+BAKED = ("ideal",)
+
+
+class ExportMismatch(ValueError):
+    """An export used for a run it was not made for (robot, vehicle mode or a baked parameter)."""
+
+
+def robot_fingerprint(robot: linmodel.Robot) -> str:
+    """SHA-256 of the robot file without its nominal pose (the set-point is an input of the step,
+    everything else of the file may be baked into the controller)."""
+    text = linmodel.robot_to_toml(dataclasses.replace(robot, nominal=linmodel.Nominal()))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _used_parts(layout: Layout, symbol: ca.SX, outputs: ca.SX) -> list[tuple[str, int]]:
+    """The parts of ``layout`` (of which ``symbol`` is the vector) that ``outputs`` depends on."""
+    used = []
+    for name, size in layout.parts:
+        sl = layout.slices[name]
+        if size and any(ca.depends_on(outputs, symbol[i]) for i in range(sl.start, sl.stop)):
+            used.append((name, size))
+    return used
+
+
+@dataclass(frozen=True)
+class ControllerExport:
+    """The controller step of one robot and vehicle mode, reduced for deployment.
+
+    ``step(c, m, ref, p) -> (c_next, tau, sat)``: ``c`` the controller state (:attr:`state`),
+    ``m`` the readings the step uses (:attr:`measurement`), ``ref`` the joint set-point [rad],
+    ``p`` the parameter struct (:attr:`parameters`, design values :attr:`defaults`);
+    ``rest_state`` the state ``ddc_init`` sets (every filter settled at the nominal pose, vehicle
+    at rest); ``baked`` the values of :data:`BAKED`; ``full_parameters``, ``full_measurement`` the
+    simulator's layouts these are cut from.
+    """
+
+    robot: linmodel.Robot
+    vehicle: str
+    step: ca.Function
+    state: Layout
+    measurement: Layout
+    parameters: Layout
+    defaults: np.ndarray
+    rest_state: np.ndarray
+    baked: dict[str, float]
+    full_parameters: Layout
+    full_measurement: Layout
+
+    @property
+    def n(self) -> int:
+        return self.robot.n
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return float(self.robot.controller.sample_rate_hz)
+
+    @property
+    def fingerprint(self) -> str:
+        return robot_fingerprint(self.robot)
+
+    def reduce_measurement(self, m: np.ndarray) -> np.ndarray:
+        """The step's readings cut from the simulator's measurement vector ``m``."""
+        parts = self.full_measurement.split(np.asarray(m, dtype=float))
+        return self.measurement.join(**{k: parts[k] for k in self.measurement.slices})
+
+    def reduce_parameters(self, P: np.ndarray) -> np.ndarray:
+        """The parameter struct's values cut from the simulator's ``P``; :class:`ExportMismatch`
+        when ``P`` differs from a baked value."""
+        parts = self.full_parameters.split(np.asarray(P, dtype=float))
+        for name, value in self.baked.items():
+            if not np.array_equal(parts[name], np.atleast_1d(value)):
+                raise ExportMismatch(f"parameter {name} is baked into the export as {value:g} "
+                                     f"(the run has {parts[name].tolist()}); export again for this run")
+        return self.parameters.join(**{k: parts[k] for k in self.parameters.slices})
+
+
+def controller_export(robot: linmodel.Robot, vehicle: str = "free",
+                      simulator: Simulator | None = None) -> ControllerExport:
+    """The deployable form of the sampled controller of ``robot`` on a ``vehicle`` ("free": on its
+    suspension, the reaction-aware DDC; "prescribed": a vehicle whose motion is imposed, Eq. 16
+    as printed), built from the simulator's ``controller_step`` (``simulator``: reuse one)."""
+    sim = simulator if simulator is not None else Simulator(robot, vehicle, sampled=True, jit=False)
+    if sim.vehicle != vehicle or not sim.sampled:
+        raise ValueError(f"the simulator must be sampled on a {vehicle} vehicle (got {sim.vehicle})")
+    period = sim._period_map()
+    full_p, full_m, state = period.parameters, period.measurement, period.controller_state
+    options = SimulationOptions()
+    P0 = sim.params(BaseMotion(), options)
+    c, m = ca.SX.sym("c", state.size), ca.SX.sym("m", full_m.size)
+    ref, P = ca.SX.sym("ref", robot.n), ca.SX.sym("P", full_p.size)
+    p0 = full_p.split(P0)
+    baked = {k: float(p0[k][0]) for k in BAKED}
+    P_baked = full_p.join(**{k: (ca.DM(p0[k]) if k in baked else P[full_p.slices[k]]) for k in full_p.slices})
+    outs = period.controller_step(c, m, ref, P_baked)
+    every = ca.vertcat(*outs)
+    params = Layout([(k, s) for k, s in _used_parts(full_p, P, every) if k not in baked])
+    meas = Layout(_used_parts(full_m, m, every))
+    p_red, m_red = ca.SX.sym("p", params.size), ca.SX.sym("m", meas.size)
+    # the unused entries of P and m are zeros: the step does not depend on them
+    P_in = ca.substitute(P_baked, P, full_p.join(symbolic=True, **params.split(p_red)))
+    m_in = full_m.join(symbolic=True, **meas.split(m_red))
+    step = ca.Function("ddc_casadi_step", [c, m_red, ref, p_red], list(period.controller_step(c, m_in, ref, P_in)),
+                       ["c", "m", "ref", "p"], ["c_next", "tau", "sat"])
+    X0 = sim.initial_state(BaseMotion(), options)
+    rest = sim.state.split(X0)["c"]
+    defaults = params.join(**{k: p0[k] for k in params.slices})
+    return ControllerExport(robot=robot, vehicle=vehicle, step=step, state=state, measurement=meas, parameters=params,
+                            defaults=defaults, rest_state=np.asarray(rest, dtype=float), baked=baked,
+                            full_parameters=full_p, full_measurement=full_m)
