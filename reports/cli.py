@@ -23,7 +23,8 @@ from . import commands
 from .output import OutputError
 
 __all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument", "add_force_argument",
-           "add_quiet_argument", "INTERNAL_ERROR", "build_parser", "seed"]
+           "add_quiet_argument", "INTERNAL_ERROR", "build_parser", "seed", "add_controller_argument",
+           "load_controller_arg"]
 
 #: Exit status of an internal error (a bug or a failed library call, not the user's input).
 INTERNAL_ERROR = 3
@@ -53,6 +54,29 @@ def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
     """``--quiet``: no progress bar on stderr."""
     parser.add_argument("--quiet", action="store_true",
                         help="no progress on stderr (the stage running and the time left)")
+
+
+def add_controller_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--controller {casadi,c} [DIR]``: the CasADi controller (default) or a compiled export."""
+    parser.add_argument("--controller", nargs="+", metavar=("{casadi,c}", "DIR"), default=["casadi"],
+                        help=f"casadi (default): the CasADi controller; c DIR: the C of `ddc export --out DIR` "
+                             f"(compiled with the system C compiler, called through ctypes) {what}")
+
+
+def load_controller_arg(values: Sequence[str]):
+    """None for ``casadi``, the compiled controller (:class:`design.export.CompiledController`) for
+    ``c DIR``; :class:`InputError` otherwise (a folder that is not an export included)."""
+    kind, rest = values[0], list(values[1:])
+    if kind == "casadi" and not rest:
+        return None
+    if kind != "c" or len(rest) != 1:
+        raise InputError(f"--controller must be 'casadi' or 'c DIR' (got {' '.join(values)!r})")
+    from design.export import CompiledController, ExportError
+
+    try:
+        return CompiledController(rest[0])
+    except ExportError as e:
+        raise InputError(f"--controller: {e}") from None
 
 
 def seed(text: str) -> int:

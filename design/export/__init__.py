@@ -1,8 +1,10 @@
 """Deployment: the sampled controller as dependency-free C99, and the compiled C in the loop."""
 
 from .parameters import (BAKED, ControllerExport, ExportMismatch, controller_export, robot_fingerprint)
+from .software_in_loop import (STRICT_FLAGS, CompiledController, ExportError, compile_export, run_in_loop)
 from .c_export import (FORMAT, MEASUREMENT_DOCS, PARAMETER_DOCS, export_metadata, export_sources,
                        generated_step_c)
 
 __all__ = ["BAKED", "ControllerExport", "ExportMismatch", "controller_export", "robot_fingerprint",
-           "FORMAT", "MEASUREMENT_DOCS", "PARAMETER_DOCS", "export_metadata", "export_sources", "generated_step_c"]
+           "FORMAT", "MEASUREMENT_DOCS", "PARAMETER_DOCS", "export_metadata", "export_sources", "generated_step_c",
+           "STRICT_FLAGS", "CompiledController", "ExportError", "compile_export", "run_in_loop"]

@@ -188,8 +188,10 @@ def _windows(frequency_hz: float, scenario: Table2Scenario) -> tuple[float, int,
 
 def run_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: float, ddc: bool,
              options: SimulationOptions | None = None, keep: bool = False,
-             rng: np.random.Generator | None = None) -> Amplitude:
-    """One Table 2 run (``robot`` already carrying the scenario's payload and pose)."""
+             rng: np.random.Generator | None = None, controller=None) -> Amplitude:
+    """One Table 2 run (``robot`` already carrying the scenario's payload and pose). ``controller``:
+    None (the CasADi controller) or a compiled export (:class:`design.export.CompiledController`,
+    run in the loop by :func:`design.export.run_in_loop`)."""
     sim = simulator(robot, "prescribed", True, scenario.substeps)
     base = options or SimulationOptions()
     opts = dataclasses.replace(base, ddc=ddc, gravity_attitude=scenario.gravity_attitude)
@@ -197,7 +199,11 @@ def run_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: floa
     period, periods, duration = _windows(frequency_hz, scenario)
     X0 = sim.periodic_start(motion, opts) if scenario.periodic_start else None
     rng = rng if rng is not None else np.random.default_rng([scenario.seed, int(round(frequency_hz * 1e3)), int(ddc)])
-    res = sim.run(duration, motion, opts, rng=rng, X0=X0)
+    if controller is None:
+        res = sim.run(duration, motion, opts, rng=rng, X0=X0)
+    else:
+        from ..export.software_in_loop import run_in_loop  # design.export builds on this package
+        res = run_in_loop(sim, controller, duration, motion, opts, rng=rng, X0=X0)
     err = res.error if scenario.error_frame == "vehicle" else res.error_world
     w1 = scenario.settle_s
     w2 = w1 + periods * period
@@ -217,19 +223,22 @@ _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotat
 
 
 def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
-               options: SimulationOptions | None = None, keep: bool | set[float] = False) -> Table2Result:
+               options: SimulationOptions | None = None, keep: bool | set[float] = False,
+               controller=None) -> Table2Result:
     """Table 2 by nonlinear simulation: every frequency with and without DDC.
 
     ``robot``: the robot file's description (the scenario sets payload and nominal pose).
     ``options``: sensor/model settings (default: the robot file's sensors, exact DDC model).
     ``keep``: keep the time series (True, or the set of frequencies to keep) for plots.
+    ``controller``: as :func:`run_case` (the compiled export of a prescribed vehicle in the loop).
     """
     scenario = scenario or Table2Scenario()
     r = scenario_robot(robot, scenario)
     rows = []
     for f in scenario.frequencies_hz:
         k = keep if isinstance(keep, bool) else (f in keep)
-        rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k), run_case(r, scenario, f, True, options, k)))
+        rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k, controller=controller),
+                              run_case(r, scenario, f, True, options, k, controller=controller)))
     notes = {"reading": _READING,
              "error": f"end-effector error in the {scenario.error_frame} frame "
                       + ("(tip relative to the vehicle CG, vehicle axes, minus its nominal value)"

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import paper
-from ..cli import add_quiet_argument, add_robot_argument, load_robot_arg
+from ..cli import InputError, add_controller_argument, add_quiet_argument, add_robot_argument, load_controller_arg, load_robot_arg
 from ..progress import Progress
 
 NAME = "table2"
@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario TOML with a [table2] table (amplitudes, centre of rotation, pose, ...)")
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper"}], "scenario"} (mm)')
+    add_controller_argument(p, "in the loop, exported with --vehicle prescribed")
     add_quiet_argument(p)
 
 
@@ -47,20 +48,41 @@ def table2_json(result) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from design.simulation.table2 import Table2Scenario, load_table2_scenario, run_table2
+    from design.simulation.table2 import Table2Scenario, load_table2_scenario, run_table2, scenario_robot
 
     robot = load_robot_arg(args.robot)
     scenario = load_table2_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
+    controller = load_controller_arg(args.controller)
+    if controller is not None:
+        _check_export(controller, scenario_robot(robot, scenario), scenario.substeps)
     label = f"simulating {len(scenario.frequencies_hz)} frequencies with and without DDC"
-    with Progress("table2", [(label, 0.5 + SECONDS_PER_FREQUENCY * len(scenario.frequencies_hz))],
+    per = SECONDS_PER_FREQUENCY if controller is None else C_SECONDS_PER_FREQUENCY
+    with Progress("table2", [(label, 0.5 + per * len(scenario.frequencies_hz))],
                   enabled=not args.quiet) as bar, bar.stage(label):
-        result = run_table2(robot, scenario)
+        result = run_table2(robot, scenario, controller=controller)
     if args.json:
         json.dump(table2_json(result), sys.stdout, indent=1)
         sys.stdout.write("\n")
         return 0
     _print(result)
     return 0
+
+
+#: Seconds per frequency with the compiled export in the loop (a Python loop over the samples).
+C_SECONDS_PER_FREQUENCY = 3.0
+
+
+def _check_export(controller, robot, substeps: int) -> None:
+    """One line, exit 2, when the export was not made for Table 2's robot on a prescribed vehicle."""
+    from design.export import ExportMismatch
+    from design.simulation import BaseMotion, SimulationOptions, simulator
+
+    try:
+        sim = simulator(robot, "prescribed", True, substeps)   # the one run_table2 runs (cached)
+        controller.check(sim)
+        controller.load_parameters(sim, sim.params(BaseMotion(), SimulationOptions()))
+    except ExportMismatch as e:
+        raise InputError(f"--controller: {e}") from None
 
 
 def _fmt(v: float | None) -> str:

@@ -1,0 +1,41 @@
+"""ddc export: the designed controller as a dependency-free C99 source tree (CasADi-generated step)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..cli import add_force_argument, add_robot_argument, load_robot_arg
+from ..output import EXPORT_WRITTEN_BY, MARKER, check_report_dir, report_dir
+
+NAME = "export"
+HELP = ("write the sampled joint controller (sensor filters, estimators, PID, gravity compensation, DDC, "
+        "torque limits) as C99: ddc.h API, CasADi-generated step, example main.c, CMakeLists.txt, README.md")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_robot_argument(p)
+    p.add_argument("--out", metavar="DIR", type=Path, default=Path("ddc-controller"),
+                   help="output directory (default: ddc-controller/), written atomically: a new or empty "
+                        f"directory, or one an earlier ddc export wrote (marker file {MARKER}) with --force; any "
+                        "other directory or a file is refused (exit 2), never overwritten")
+    add_force_argument(p, "replace an earlier export in --out DIR (only a directory ddc export wrote, holding "
+                          "nothing added since, e.g. no build/ folder; never another directory or a file)")
+    p.add_argument("--vehicle", choices=("free", "prescribed"), default="free",
+                   help="free (default): the robot on its compliant vehicle, reaction-aware DDC; prescribed: a "
+                        "vehicle whose motion is imposed, Eq. 16 as printed (what `ddc table2 --controller c DIR` "
+                        "runs)")
+
+
+def run(args: argparse.Namespace) -> int:
+    check_report_dir(args.out, args.force, EXPORT_WRITTEN_BY)        # refused before anything is computed
+    from design.export import controller_export, export_sources
+
+    robot = load_robot_arg(args.robot)
+    files = export_sources(controller_export(robot, args.vehicle))
+    with report_dir(args.out, args.force, EXPORT_WRITTEN_BY) as tmp:
+        for name, text in files.items():
+            (tmp / name).write_text(text, encoding="utf-8")
+    print(f"wrote {args.out}/ ({args.vehicle} vehicle, {robot.n} joints, {robot.controller.sample_rate_hz:g} Hz): "
+          f"cmake -S {args.out} -B {args.out}/build && cmake --build {args.out}/build && {args.out}/build/example")
+    return 0
