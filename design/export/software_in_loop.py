@@ -189,23 +189,40 @@ def _plant_side(sim: Simulator) -> ca.Function:
     return ca.Function("sil_plant_side", [x, e, tau, sat, t, F, P], [xs, ENERGY.join(W=W, absP=absP, E0=es["E0"]), y])
 
 
+class _Buffered:
+    """``fn`` evaluated by CasADi's virtual machine on fixed NumPy buffers (no conversions per
+    call): the uncompiled twin of :class:`linmodel.compile.NativeCall`."""
+
+    def __init__(self, fn: ca.Function, inputs: list[np.ndarray], outputs: list[np.ndarray]):
+        self._buf, self._run = fn.buffer()
+        self._keep = (inputs, outputs)
+        for i, a in enumerate(inputs):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(outputs):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self) -> None:
+        self._run()
+
+
 class _LoopIO:
-    """The simulator's ``measure`` and plant side, compiled, on shared NumPy buffers."""
+    """The simulator's ``measure`` and plant side on shared NumPy buffers: compiled when the
+    simulator is (``sim.jit``), CasADi's virtual machine otherwise (no build time: short runs)."""
 
     def __init__(self, sim: Simulator):
         side = _plant_side(sim)
-        lib, reason = build_library([sim.measure, side], ("-O1",))
-        if lib is None:
-            raise ExportError(f"software in the loop needs the simulator compiled: {reason}")
+        lib = build_library([sim.measure, side], ("-O1",))[0] if sim.jit else None
         z = np.zeros
         self.x, self.taup, self.t = z(sim.plant.state.size), z(sim.n), z(1)
         self.noise, self.F, self.P = z(3), z(3), z(sim.parameters.size)
         self.m, self.e, self.tau, self.sat = z(sim.measurement.size), z(3), z(sim.n), z(1)
         self.x_next, self.e_next, self.y = z(self.x.size), z(3), z(sim.nY)
-        self.measure = NativeCall(lib, sim.measure.name(), [self.x, self.taup, self.t, self.noise, self.F, self.P],
-                                  [self.m])
-        self.plant = NativeCall(lib, side.name(), [self.x, self.e, self.tau, self.sat, self.t, self.F, self.P],
-                                [self.x_next, self.e_next, self.y])
+        calls = []
+        for fn, ins, outs in ((sim.measure, [self.x, self.taup, self.t, self.noise, self.F, self.P], [self.m]),
+                              (side, [self.x, self.e, self.tau, self.sat, self.t, self.F, self.P],
+                               [self.x_next, self.e_next, self.y])):
+            calls.append(NativeCall(lib, fn.name(), ins, outs) if lib is not None else _Buffered(fn, ins, outs))
+        self.measure, self.plant = calls
 
 
 _IO: dict[int, tuple[Simulator, _LoopIO]] = {}
