@@ -2,9 +2,9 @@
 
 from .parameters import (BAKED, ControllerExport, ExportMismatch, controller_export, robot_fingerprint)
 from .software_in_loop import (STRICT_FLAGS, CompiledController, ExportError, compile_export, run_in_loop)
-from .c_export import (FORMAT, MEASUREMENT_DOCS, PARAMETER_DOCS, export_metadata, export_sources,
+from .c_export import (EXPORT_FORMAT, MEASUREMENT_DOCS, PARAMETER_DOCS, export_metadata, export_sources,
                        generated_step_c)
 
 __all__ = ["BAKED", "ControllerExport", "ExportMismatch", "controller_export", "robot_fingerprint",
-           "FORMAT", "MEASUREMENT_DOCS", "PARAMETER_DOCS", "export_metadata", "export_sources", "generated_step_c",
+           "EXPORT_FORMAT", "MEASUREMENT_DOCS", "PARAMETER_DOCS", "export_metadata", "export_sources", "generated_step_c",
            "STRICT_FLAGS", "CompiledController", "ExportError", "compile_export", "run_in_loop"]

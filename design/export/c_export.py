@@ -23,10 +23,10 @@ import linmodel
 from .parameters import ControllerExport
 
 __all__ = ["export_sources", "export_metadata", "generated_step_c", "MEASUREMENT_DOCS", "PARAMETER_DOCS",
-           "FORMAT"]
+           "EXPORT_FORMAT"]
 
 #: Version of ``export.json``'s layout.
-FORMAT = 1
+EXPORT_FORMAT = 1
 
 #: What each measurement field is (units, frames).
 MEASUREMENT_DOCS = {
@@ -102,7 +102,7 @@ def export_metadata(export: ControllerExport) -> dict[str, Any]:
     def layout(lay, values=None):
         return [{"name": n, "offset": lay.slices[n].start, "size": s,
                  **({"value": values[lay.slices[n]].tolist()} if values is not None else {})} for n, s in lay.parts]
-    return {"format": FORMAT, "written_by": "mobile-ddc " + linmodel.__version__, "casadi": ca.__version__,
+    return {"format": EXPORT_FORMAT, "written_by": "mobile-ddc " + linmodel.__version__, "casadi": ca.__version__,
             "robot_fingerprint": export.fingerprint, "vehicle": export.vehicle, "n": export.n,
             "sample_rate_hz": export.sample_rate_hz, "baked": export.baked,
             "measurement": layout(export.measurement), "parameters": layout(export.parameters, export.defaults),
@@ -125,7 +125,7 @@ def _context(export: ControllerExport) -> dict[str, Any]:
             "parameters": _fields(export.parameters, PARAMETER_DOCS, export.defaults),
             "state": _fields(export.state, {}), "delay": export.state.sizes()["buf"] // 5,
             "sensors_text": "ideal sensors" if export.baked.get("ideal") else "real sensors",
-            "step_us": "a microsecond", "zmp_filter": False}
+            "zmp_filter": False}
 
 
 def _environment() -> jinja2.Environment:

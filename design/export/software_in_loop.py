@@ -27,7 +27,7 @@ from ..simulation.motion import BaseMotion
 from ..simulation.options import SimulationOptions, SimulationResult
 from ..simulation.plant import work_integrals
 from ..simulation.simulator import Simulator
-from .c_export import FORMAT
+from .c_export import EXPORT_FORMAT
 from .parameters import ExportMismatch, robot_fingerprint
 
 __all__ = ["CompiledController", "ExportError", "compile_export", "run_in_loop", "STRICT_FLAGS"]
@@ -46,9 +46,9 @@ def _metadata(folder: Path) -> dict:
         meta = json.loads((folder / "export.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
         raise ExportError(f"{folder}: not a ddc export (export.json unreadable: {e})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
         raise ExportError(f"{folder}: export.json has format {meta.get('format') if isinstance(meta, dict) else '?'}, "
-                          f"this package reads format {FORMAT}; export again")
+                          f"this package reads format {EXPORT_FORMAT}; export again")
     return meta
 
 
