@@ -143,6 +143,30 @@ def test_c_api_is_reentrant_and_keeps_its_state_on_non_finite_input(tmp_path):
     assert np.array_equal(a.x, before) and np.array_equal(a.tau, held)
 
 
+def test_reset_settles_the_state_on_the_readings(tmp_path):
+    """ddc_reset is the generated rest state (CasADi's, exactly); at the nominal pose it is
+    ddc_init's; elsewhere the next steps on the same readings hold the same torque."""
+    robot = linmodel.paper_robot()
+    export = controller_export(robot, "free", simulator(robot, "free", True, 2))
+    ctl = CompiledController(_write(tmp_path, robot, "free"))
+    ctl.m[:] = 0.0
+    ctl.m[:3] = robot.nominal_joints
+    assert ctl.reset() == 0
+    assert np.allclose(ctl.x, export.rest_state, rtol=0, atol=1e-9)
+    enc = 2 * np.pi / 2 ** robot.sensors.encoder_bits
+    pose = enc * np.round((robot.nominal_joints + np.array([0.2, -0.3, 0.1])) / enc)   # on the encoder's grid
+    ctl.m[:3], ctl.m[export.measurement.slices["pitch"]] = pose, 0.01     # and a pitch of 0.01 rad
+    ctl.ref[:] = pose
+    assert ctl.reset() == 0
+    want = export.rest(ctl.m.copy(), ctl.p.copy()).full().ravel()
+    assert np.array_equal(ctl.x, want)
+    held = ctl.x[export.state.slices["taup"]].copy()
+    assert np.min(np.abs(held)) > 1.0                                    # the gravity torque, not zeros
+    for _ in range(50):
+        assert ctl.step() == 0
+        assert np.allclose(ctl.tau, held, rtol=1e-9, atol=1e-9)
+
+
 def _cli(argv, capsys):
     rc = main(argv)
     return rc, capsys.readouterr()

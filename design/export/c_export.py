@@ -60,12 +60,14 @@ PARAMETER_DOCS = {
 }
 
 
-def generated_step_c(step: ca.Function) -> str:
-    """CasADi's C of ``step``. Its entry points take work arrays (``iw``, ``w``, ``mem``) that an
-    SX function of this kind leaves unused: a pragma keeps ``-Wextra -Werror`` quiet about them."""
+def generated_step_c(*functions: ca.Function) -> str:
+    """CasADi's C of ``functions`` (the step, the rest state). Their entry points take work arrays
+    (``iw``, ``w``, ``mem``) that SX functions of this kind leave unused: a pragma keeps ``-Wextra
+    -Werror`` quiet about them."""
     cg = ca.CodeGenerator("ddc_casadi", {"casadi_real": "double", "casadi_int": "long long int",
                                          "with_header": False, "with_export": False})
-    cg.add(step)
+    for fn in functions:
+        cg.add(fn)
     pragma = ("/* CasADi's entry points take work arrays (iw, w, mem) this function does not use. */\n"
               "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunused-parameter\"\n#endif\n")
     return pragma + cg.dump()
@@ -118,7 +120,7 @@ def _context(export: ControllerExport) -> dict[str, Any]:
             "rate_hz": export.sample_rate_hz, "n": robot.n, "state_size": export.state.size,
             "m_size": export.measurement.size, "p_size": export.parameters.size,
             "taup_offset": export.state.slices["taup"].start,
-            "sz_arg": step.sz_arg(), "sz_res": step.sz_res(), "sz_iw": step.sz_iw(), "sz_w": step.sz_w(),
+            **{k: max(getattr(f, k)() for f in (step, export.rest)) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")},
             "rest_state": export.rest_state, "defaults": export.defaults,
             "nominal": [float(v) for v in robot.nominal_joints],
             "measurement": _fields(export.measurement, MEASUREMENT_DOCS),
@@ -140,7 +142,7 @@ def _environment() -> jinja2.Environment:
 def export_sources(export: ControllerExport) -> dict[str, str]:
     """The C99 source tree of ``export``: ``{file name: text}``."""
     env, context = _environment(), _context(export)
-    files = {"ddc_casadi.c": generated_step_c(export.step)}
+    files = {"ddc_casadi.c": generated_step_c(export.step, export.rest)}
     for name in ("ddc.h", "ddc.c", "main.c", "CMakeLists.txt", "README.md"):
         files[name] = env.get_template(name + ".j2").render(**context)
     files["export.json"] = json.dumps(export_metadata(export), indent=1) + "\n"

@@ -33,8 +33,10 @@ import numpy as np
 import linmodel
 from linmodel import Layout
 
+from ..simulation.controller import sampled_rest_state
 from ..simulation.motion import BaseMotion
 from ..simulation.options import SimulationOptions
+from ..simulation.plant import VehicleSignals
 from ..simulation.simulator import Simulator
 
 __all__ = ["BAKED", "ControllerExport", "ExportMismatch", "controller_export", "robot_fingerprint"]
@@ -72,6 +74,9 @@ class ControllerExport:
     ``step(c, m, ref, p) -> (c_next, tau, sat)``: ``c`` the controller state (:attr:`state`),
     ``m`` the readings the step uses (:attr:`measurement`), ``ref`` the joint set-point [rad],
     ``p`` the parameter struct (:attr:`parameters`, design values :attr:`defaults`);
+    ``rest(m, p) -> c``: the state at rest at the readings ``m`` (the simulator's
+    ``sampled_rest_state``: every filter settled on them, the gravity compensation at the measured
+    pose held, the integrals zero; ``ddc_reset``);
     ``rest_state`` the state ``ddc_init`` sets (every filter settled at the nominal pose, vehicle
     at rest); ``baked`` the values of :data:`BAKED`; ``full_parameters``, ``full_measurement`` the
     simulator's layouts these are cut from.
@@ -80,6 +85,7 @@ class ControllerExport:
     robot: linmodel.Robot
     vehicle: str
     step: ca.Function
+    rest: ca.Function
     state: Layout
     measurement: Layout
     parameters: Layout
@@ -144,9 +150,23 @@ def controller_export(robot: linmodel.Robot, vehicle: str = "free",
     m_in = full_m.join(symbolic=True, **meas.split(m_red))
     step = ca.Function("ddc_casadi_step", [c, m_red, ref, p_red], list(period.controller_step(c, m_in, ref, P_in)),
                        ["c", "m", "ref", "p"], ["c_next", "tau", "sat"])
+    rest_fn = _rest_function(period, m_red, p_red, full_m.split(m_in), full_p.split(P_in))
     X0 = sim.initial_state(BaseMotion(), options)
     rest = sim.state.split(X0)["c"]
     defaults = params.join(**{k: p0[k] for k in params.slices})
-    return ControllerExport(robot=robot, vehicle=vehicle, step=step, state=state, measurement=meas, parameters=params,
+    return ControllerExport(robot=robot, vehicle=vehicle, step=step, rest=rest_fn, state=state, measurement=meas, parameters=params,
                             defaults=defaults, rest_state=np.asarray(rest, dtype=float), baked=baked,
                             full_parameters=full_p, full_measurement=full_m)
+
+
+def _rest_function(period, m_red: ca.SX, p_red: ca.SX, m: dict, p: dict) -> ca.Function:
+    """``(m, p) -> c``: :func:`design.simulation.controller.sampled_rest_state` at the readings
+    ``m`` taken as the vehicle's motion (no noise; the readings carry their biases, so none is
+    added), the vehicle at rest, the integrals zero."""
+    n = period.model.n
+    sig = VehicleSignals(accel=m["accel"], rate=m["gyro"], pitch=m["pitch"], roll=m["roll"],
+                         ang_accel=ca.SX.zeros(1), velocity=ca.SX.zeros(2))
+    c = {"z": ca.SX.zeros(n), "taup": ca.SX.sym("taup", n)}   # the readings do not depend on the torque
+    c0 = sampled_rest_state(period.model, p, c, sig, m["theta"])
+    return ca.Function("ddc_casadi_rest", [m_red, p_red], [period.controller_state.join(symbolic=True, **c0)],
+                       ["m", "p"], ["c"])

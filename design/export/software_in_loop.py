@@ -122,6 +122,8 @@ class CompiledController:
         self._dll.ddc_step.argtypes = [ctypes.POINTER(State), ctypes.POINTER(Meas), ctypes.POINTER(Ref),
                                        ctypes.POINTER(Out)]
         self._dll.ddc_step.restype = ctypes.c_int
+        self._dll.ddc_reset.argtypes = [ctypes.POINTER(State), ctypes.POINTER(Meas)]
+        self._dll.ddc_reset.restype = ctypes.c_int
         self._args = tuple(ctypes.byref(s) for s in (self._state, self._m, self._ref, self._out))
         self.init()
 
@@ -136,6 +138,10 @@ class CompiledController:
     def init(self) -> None:
         """``ddc_init``: the design's parameters and the state at rest."""
         self._dll.ddc_init(self._args[0])
+
+    def reset(self) -> int:
+        """``ddc_reset`` at the readings :attr:`m`; returns its status."""
+        return self._dll.ddc_reset(*self._args[:2])
 
     def step(self) -> int:
         """``ddc_step`` on :attr:`m`, :attr:`ref`; returns its status (0 ``DDC_OK``)."""
