@@ -86,6 +86,13 @@ def test_export_compiles_strictly_and_its_example_runs(tmp_path):
     assert "malloc" not in source and "static double" not in source and "static casadi_real" not in source
 
 
+def test_a_one_link_export_compiles_strictly_with_arrays_per_joint(tmp_path):
+    out = _write(tmp_path, _robot(1), "prescribed", jit=False)
+    assert _strict_build(out, tmp_path).count("tau =") == 10
+    header = (out / "ddc.h").read_text()
+    assert "double theta[1];" in header and "double kp[1];" in header and "double tauf;" in header
+
+
 def test_table2_half_hertz_with_noise_c_equals_casadi_step_by_step(tmp_path):
     """10 s of Table 2's 0.5 Hz case, sensor noise drawn in Python: torques equal to 1e-12 relative."""
     sim = simulator(TABLE2_ROBOT, "prescribed", True, SCENARIO.substeps)

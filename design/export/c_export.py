@@ -87,12 +87,17 @@ def _c_array(values) -> str:
     return ",\n".join("    " + ", ".join(items[i:i + 4]) for i in range(0, len(items), 4)) or "    0.0"
 
 
+#: Fields with one entry per joint: arrays in C whatever the number of joints.
+PER_JOINT = frozenset({"theta", "tlim", "kp", "kd", "ki"})
+
+
 def _fields(layout: linmodel.Layout, docs: dict[str, str], values: np.ndarray | None = None) -> list[dict]:
     out = []
     for name, size in layout.parts:
         sl = layout.slices[name]
-        row = {"name": name, "size": size, "offset": sl.start, "dim": "" if size == 1 else f"[{size}]",
-               "doc": docs.get(name, "")}
+        scalar = size == 1 and name not in PER_JOINT
+        row = {"name": name, "size": size, "offset": sl.start, "dim": "" if scalar else f"[{size}]",
+               "scalar": scalar, "doc": docs.get(name, "")}
         if values is not None:
             row["value"] = ", ".join(f"{v:.6g}" for v in values[sl])
         out.append(row)

@@ -90,7 +90,8 @@ def _struct(name: str, fields: list[tuple[str, object]]) -> type:
 
 
 def _double_fields(layout: list[dict]) -> list[tuple[str, object]]:
-    return [(f["name"], ctypes.c_double if f["size"] == 1 else ctypes.c_double * f["size"]) for f in layout]
+    """ctypes fields of a struct of doubles (an array of one is laid out as a double)."""
+    return [(f["name"], ctypes.c_double * f["size"]) for f in layout]
 
 
 class CompiledController:
