@@ -79,7 +79,8 @@ class ControllerExport:
     pose held, the integrals zero; ``ddc_reset``);
     ``rest_state`` the state ``ddc_init`` sets (every filter settled at the nominal pose, vehicle
     at rest); ``baked`` the values of :data:`BAKED`; ``full_parameters``, ``full_measurement`` the
-    simulator's layouts these are cut from.
+    simulator's layouts these are cut from (by name: :class:`design.export.CompiledController`
+    fills the struct from a run's ``P`` and refuses one that differs from a baked value).
     """
 
     robot: linmodel.Robot
@@ -107,21 +108,6 @@ class ControllerExport:
     def fingerprint(self) -> str:
         return robot_fingerprint(self.robot)
 
-    def reduce_measurement(self, m: np.ndarray) -> np.ndarray:
-        """The step's readings cut from the simulator's measurement vector ``m``."""
-        parts = self.full_measurement.split(np.asarray(m, dtype=float))
-        return self.measurement.join(**{k: parts[k] for k in self.measurement.slices})
-
-    def reduce_parameters(self, P: np.ndarray) -> np.ndarray:
-        """The parameter struct's values cut from the simulator's ``P``; :class:`ExportMismatch`
-        when ``P`` differs from a baked value."""
-        parts = self.full_parameters.split(np.asarray(P, dtype=float))
-        for name, value in self.baked.items():
-            if not np.array_equal(parts[name], np.atleast_1d(value)):
-                raise ExportMismatch(f"parameter {name} is baked into the export as {value:g} "
-                                     f"(the run has {parts[name].tolist()}); export again for this run")
-        return self.parameters.join(**{k: parts[k] for k in self.parameters.slices})
-
 
 def controller_export(robot: linmodel.Robot, vehicle: str = "free",
                       simulator: Simulator | None = None) -> ControllerExport:
@@ -129,8 +115,8 @@ def controller_export(robot: linmodel.Robot, vehicle: str = "free",
     suspension, the reaction-aware DDC; "prescribed": a vehicle whose motion is imposed, Eq. 16
     as printed), built from the simulator's ``controller_step`` (``simulator``: reuse one)."""
     sim = simulator if simulator is not None else Simulator(robot, vehicle, sampled=True, jit=False)
-    if sim.vehicle != vehicle or not sim.sampled:
-        raise ValueError(f"the simulator must be sampled on a {vehicle} vehicle (got {sim.vehicle})")
+    if sim.vehicle != vehicle or not sim.sampled or sim.robot != robot:
+        raise ValueError(f"the simulator must be of this robot, sampled, on a {vehicle} vehicle (got {sim.vehicle})")
     period = sim._period_map()
     full_p, full_m, state = period.parameters, period.measurement, period.controller_state
     options = SimulationOptions()
