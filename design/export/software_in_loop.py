@@ -119,14 +119,20 @@ class CompiledController:
         self.m = self._view(self._m, meta["measurement"])
         self.ref = np.ctypeslib.as_array(self._ref.theta)
         self.tau = np.ctypeslib.as_array(self._out.tau)
+        try:
+            self._bind(State, Meas, Ref, Out)
+        except AttributeError as e:    # an entry point missing: another version's export
+            raise ExportError(f"{self.folder}: {e}; export again") from None
+        self._args = tuple(ctypes.byref(s) for s in (self._state, self._m, self._ref, self._out))
+        self.init()
+
+    def _bind(self, State, Meas, Ref, Out) -> None:
         self._dll.ddc_init.argtypes = [ctypes.POINTER(State)]
         self._dll.ddc_step.argtypes = [ctypes.POINTER(State), ctypes.POINTER(Meas), ctypes.POINTER(Ref),
                                        ctypes.POINTER(Out)]
         self._dll.ddc_step.restype = ctypes.c_int
         self._dll.ddc_reset.argtypes = [ctypes.POINTER(State), ctypes.POINTER(Meas)]
         self._dll.ddc_reset.restype = ctypes.c_int
-        self._args = tuple(ctypes.byref(s) for s in (self._state, self._m, self._ref, self._out))
-        self.init()
 
     @staticmethod
     def _view(struct: ctypes.Structure, layout: list[dict]) -> np.ndarray:

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 #: Seconds per frequency with the compiled export in the loop (a Python loop over the samples).
-C_SECONDS_PER_FREQUENCY = 3.0
+C_SECONDS_PER_FREQUENCY = 1.0
 
 
 def _check_export(controller, robot, substeps: int) -> None:
