@@ -24,6 +24,7 @@ import linmodel
 from linmodel.linearise import ERRORS, VEHICLE, joint_names
 
 from .closed_loop import Blocks, ClosedLoop, closed_loop, default_blocks, joint_loop
+from .disk_margins import disk_margin_summary, joint_loops_broken
 
 __all__ = ["TABLE2_HZ", "BodeData", "bode_data", "bode_json", "continuous_joint_margins", "frequency_gain"]
 
@@ -55,6 +56,9 @@ class BodeData:
     margins: list[dict[str, Any]]
     blocks: Blocks
     loops: dict[str, ClosedLoop]
+    #: Disk margins of the continuous loop broken at the plant input and at its output
+    #: (:func:`design.loops.disk_margins.disk_margin_summary`).
+    disk_margins: list[dict[str, Any]] | None = None
 
     def gain(self, key: str, output: str, input: str) -> np.ndarray:
         """Absolute gain [m/rad or m/m] over ``frequencies_hz``."""
@@ -150,9 +154,10 @@ def bode_data(robot: linmodel.Robot, frequencies_hz: Sequence[float] | None = No
         response[key] = cl.response(freqs)[rows]
     return BodeData(frequencies_hz=freqs, inputs=inputs, outputs=outputs, response=response,
                     requested_hz=req, marked=marked, margins=continuous_joint_margins(blocks),
-                    blocks=blocks, loops=loops)
+                    blocks=blocks, loops=loops,
+                    disk_margins=[disk_margin_summary(joint_loops_broken(blocks, at)) for at in ("input", "output")])
 
 
 def bode_json(data: BodeData) -> dict[str, Any]:
-    """``{"rows": [...], "margins": [...]}``: the ``ddc bode --json`` document."""
-    return {"rows": data.rows(), "margins": data.margins}
+    """``{"rows": [...], "margins": [...], "disk_margins": [...]}``: the ``ddc bode --json`` document."""
+    return {"rows": data.rows(), "margins": data.margins, "disk_margins": data.disk_margins}

@@ -51,6 +51,7 @@ from .statics import ddc_torque_check, statics_checks
 from .sampled_loop import LoopOptions, SampledLoop, _model_pieces, broken_loop, ddc_loop_gain, prescribed_loop
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
+from .disk_margin_check import disk_margin_check
 
 __all__ = ["certify", "SCOPES", "dlyap_certificates", "sampled_joint_margins", "loop_margins",
            "SKEW_TOL", "BALANCE_TOL", "CONVERGENCE_RATIO"]
@@ -230,6 +231,7 @@ def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
                          {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
                           "min_phase_margin_deg": pm, "loops": mg,
                           "margin_unit": "min(dB, deg) above 0"}))
+    checks.append(disk_margin_check(robot, grid, loop, pts, options))
     return checks + [_robust_check(robot, grid, loop, require_robust, extras)]
 
 
