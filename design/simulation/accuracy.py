@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 import linmodel
@@ -9,7 +11,7 @@ import linmodel
 from .motion import BaseMotion
 from .options import SimulationOptions
 
-__all__ = ["steady_amplitude", "step_halving_error"]
+__all__ = ["steady_amplitude", "step_halving_error", "SinusoidFit", "sinusoid_fit"]
 
 
 def energy_residual(dE: np.ndarray, W: np.ndarray, abs_work: float) -> tuple[np.ndarray, float]:
@@ -39,6 +41,59 @@ def steady_amplitude(t: np.ndarray, y: np.ndarray, period_s: float, start_s: flo
     w = 2 * np.pi / period_s
     c = 2 * np.mean(yy * np.exp(-1j * w * tt))
     return 0.5 * float(r.max() - r.min()), float(abs(c))
+
+
+@dataclass(frozen=True)
+class SinusoidFit:
+    """A least-squares fit ``y ~ c0 + c1 (t - t_mid) + sum_k a_k cos(k w t + phi_k)`` over a window.
+
+    ``amplitudes[k - 1]`` is ``a_k`` (``k = 1`` the fundamental, at the fitted frequency),
+    ``periodic`` half the peak-to-peak of the fitted periodic part (every harmonic),
+    ``residual_rms`` the RMS of what the fit leaves (the broadband part). Units of ``y``.
+    """
+
+    amplitudes: tuple[float, ...]
+    phases_rad: tuple[float, ...]
+    offset: float
+    trend_per_s: float
+    periodic: float
+    residual_rms: float
+    samples: int
+
+    @property
+    def amplitude(self) -> float:
+        """The fundamental's amplitude."""
+        return self.amplitudes[0]
+
+
+def sinusoid_fit(t: np.ndarray, y: np.ndarray, frequency_hz: float, start_s: float, periods: int,
+                 harmonics: int = 3) -> SinusoidFit:
+    """Fit a sinusoid at ``frequency_hz`` and its harmonics ``2..harmonics`` (those below the
+    Nyquist frequency of ``t``'s step), with an offset and a linear trend, to ``y`` over
+    ``periods`` whole periods from ``start_s`` (least squares, ``numpy.linalg.lstsq``).
+
+    The trend absorbs a slow drift (an integral mode) that would otherwise leak into the
+    fundamental of a short window; over whole periods the regressors are nearly orthogonal.
+    """
+    dt = t[1] - t[0]
+    k0 = int(round(start_s / dt))
+    m = int(round(periods / frequency_hz / dt))
+    tt, yy = t[k0:k0 + m], y[k0:k0 + m]
+    if yy.size < m or m < 4:
+        raise ValueError(f"window of {periods} periods from {start_s} s is outside the run")
+    w = 2 * np.pi * frequency_hz
+    ks = [k for k in range(1, max(1, harmonics) + 1) if k == 1 or k * frequency_hz < 0.5 / dt]
+    cols = [np.ones_like(tt), tt - tt.mean()]
+    for k in ks:
+        cols += [np.cos(k * w * tt), np.sin(k * w * tt)]
+    A = np.column_stack(cols)
+    c, *_ = np.linalg.lstsq(A, yy, rcond=None)
+    per = A[:, 2:] @ c[2:]
+    r = yy - A @ c
+    amp = tuple(float(np.hypot(c[2 + 2 * i], c[3 + 2 * i])) for i in range(len(ks)))
+    ph = tuple(float(np.arctan2(-c[3 + 2 * i], c[2 + 2 * i])) for i in range(len(ks)))
+    return SinusoidFit(amp, ph, float(c[0]), float(c[1]), 0.5 * float(per.max() - per.min()),
+                       float(np.sqrt(np.mean(r * r))), int(m))
 
 
 def step_halving_error(robot: linmodel.Robot, duration_s: float, motion: BaseMotion,

@@ -21,6 +21,14 @@ order in the amplitude; after ``settle_s`` two successive windows of whole perio
 peak-to-peak of the end-effector error (after removing a linear trend) in the last window; the
 fundamental (Fourier) amplitude is reported too.
 
+Forced response (``run_table2(forced=True)``, ``ddc table2``): that one window's amplitude
+mixes the forced response with sensor noise rung through the lightly damped modes, which with
+DDC is the larger part and changes with the seed and the window. The excitation-frequency
+component is therefore also measured by a least-squares fit over whole periods of a window of
+at least ``fit_window_s``, with the noise response of a paired run subtracted, over ``seeds``
+seeds, and the broadband residual reported apart as an RMS
+(:mod:`design.simulation.forced_response`).
+
 Scenario file: a TOML file with one ``[table2]`` table of the keys of :class:`Table2Scenario`
 (validated by :func:`linmodel.config.build`; errors are :class:`linmodel.RobotConfigError`).
 """
@@ -40,6 +48,7 @@ from linmodel.config import RobotConfigError, build, in_range, read_toml, spec
 from linmodel.discrete import MAX_SUBSTEPS
 
 from .accuracy import steady_amplitude
+from .forced_response import ForcedResponse, forced_responses
 from .motion import BaseMotion
 from .options import SimulationOptions, SimulationResult
 from .simulator import simulator
@@ -83,6 +92,12 @@ class Table2Scenario:
     substeps: int = spec(2, rule=in_range(1, MAX_SUBSTEPS, "RK4 steps per period: a bound on build time"),
                          doc="RK4 steps per control period")
     periodic_start: bool = spec(True, doc="start on the linearised periodic steady state")
+    seeds: int = spec(5, rule=in_range(1, 100, "runs per frequency: a bound on run time"),
+                      doc="noise seeds of the forced-response measurement")
+    fit_window_s: float = spec(20.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
+                               doc="minimum window of the forced-response fit (whole periods)", unit="s")
+    harmonics: int = spec(3, rule=in_range(1, 20, "a bound on the fit's columns"),
+                          doc="harmonics in the forced-response fit (1: the fundamental only)")
 
     def motion(self, frequency_hz: float) -> BaseMotion:
         return BaseMotion(frequency_hz=frequency_hz, pitch_rad=math.radians(self.pitch_deg),
@@ -148,6 +163,8 @@ class Table2Row:
     frequency_hz: float
     without_ddc: Amplitude
     with_ddc: Amplitude
+    #: ``{"without_ddc": ForcedResponse, "with_ddc": ...}`` when measured (``run_table2(forced=True)``).
+    forced: dict[str, ForcedResponse] | None = None
 
     @property
     def reduction(self) -> float:
@@ -166,9 +183,19 @@ class Table2Result:
         """Rows in mm, as ``ddc table2 --json`` prints them (without the paper's values, which reports add)."""
         def mm(a: Amplitude) -> dict[str, float]:
             return {"x_mm": 1e3 * a.x, "y_mm": 1e3 * a.y}
-        return {"rows": [{"frequency_hz": r.frequency_hz, "without_ddc": mm(r.without_ddc),
-                          "with_ddc": mm(r.with_ddc)} for r in self.rows],
-                "scenario": self.scenario_dict()}
+        rows = []
+        for r in self.rows:
+            row: dict[str, Any] = {"frequency_hz": r.frequency_hz, "without_ddc": mm(r.without_ddc),
+                                   "with_ddc": mm(r.with_ddc)}
+            if r.forced is not None:
+                row["forced"] = {k: v.to_dict() for k, v in r.forced.items()}
+            rows.append(row)
+        out: dict[str, Any] = {"rows": rows, "scenario": self.scenario_dict()}
+        if any(r.forced is not None for r in self.rows):
+            out["forced_response"] = {"method": FORCED_METHOD, "seeds": self.scenario.seeds,
+                                      "fit_window_s": self.scenario.fit_window_s,
+                                      "harmonics": self.scenario.harmonics, "settle_s": self.scenario.settle_s}
+        return out
 
     def scenario_dict(self) -> dict[str, Any]:
         d = self.scenario.to_dict()
@@ -216,20 +243,34 @@ _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotat
             "plane, scaling the in-plane gravity by cos(roll); both sinusoidal and in phase")
 
 
+#: How the forced response is measured (``ddc table2 --json``'s ``forced_response.method``).
+FORCED_METHOD = ("amplitude of the excitation-frequency component: least-squares fit of the fundamental, "
+                 "its harmonics, an offset and a linear trend over whole periods after settle_s, each run "
+                 "started on the periodic steady state, minus a run with the same noise draw and no base "
+                 "motion (the noise response cancels to first order); residual_rms: RMS of one run minus "
+                 "its fitted periodic part; mean, spread (max - min)/mean and values over the seeds")
+
+
 def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
-               options: SimulationOptions | None = None, keep: bool | set[float] = False) -> Table2Result:
+               options: SimulationOptions | None = None, keep: bool | set[float] = False,
+               forced: bool = False) -> Table2Result:
     """Table 2 by nonlinear simulation: every frequency with and without DDC.
 
     ``robot``: the robot file's description (the scenario sets payload and nominal pose).
     ``options``: sensor/model settings (default: the robot file's sensors, exact DDC model).
     ``keep``: keep the time series (True, or the set of frequencies to keep) for plots.
+    ``forced``: also measure the forced response and the residual over ``scenario.seeds``
+    seeds (:func:`design.simulation.forced_response.forced_responses`, in :attr:`Table2Row.forced`).
     """
     scenario = scenario or Table2Scenario()
     r = scenario_robot(robot, scenario)
     rows = []
-    for f in scenario.frequencies_hz:
+    fr = {key: forced_responses(r, scenario, ddc, options) for key, ddc in (("without_ddc", False), ("with_ddc", True))} \
+        if forced else None
+    for i, f in enumerate(scenario.frequencies_hz):
         k = keep if isinstance(keep, bool) else (f in keep)
-        rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k), run_case(r, scenario, f, True, options, k)))
+        rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k), run_case(r, scenario, f, True, options, k),
+                              None if fr is None else {key: v[i] for key, v in fr.items()}))
     notes = {"reading": _READING,
              "error": f"end-effector error in the {scenario.error_frame} frame "
                       + ("(tip relative to the vehicle CG, vehicle axes, minus its nominal value)"

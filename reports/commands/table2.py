@@ -21,12 +21,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
                    help="scenario TOML with a [table2] table (amplitudes, centre of rotation, pose, ...)")
     p.add_argument("--json", action="store_true",
-                   help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper"}], "scenario"} (mm)')
+                   help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper", "forced"}], "scenario", '
+                        '"forced_response"} (mm)')
     add_quiet_argument(p)
 
 
 #: Seconds per frequency of the sweep (with and without DDC) on the paper's robot, two cores.
 SECONDS_PER_FREQUENCY = 0.3
+#: Simulated seconds per wall-clock second of the forced-response runs (paper's robot, two cores).
+SIMULATED_PER_SECOND = 60.0
+
+
+def forced_seconds(scenario) -> float:
+    """Expected wall time of the forced-response runs: per DDC setting and seed, one run per
+    frequency and one noise-only run, each ``settle_s`` plus the longest fit window."""
+    from design.simulation.forced_response import fit_periods
+    longest = max(fit_periods(f, scenario.fit_window_s) / f for f in scenario.frequencies_hz)
+    runs = 2 * scenario.seeds * (len(scenario.frequencies_hz) + 1)
+    return runs * (scenario.settle_s + longest) / SIMULATED_PER_SECOND
 
 
 def paper_row(frequency_hz: float) -> dict[str, Any]:
@@ -51,10 +63,11 @@ def run(args: argparse.Namespace) -> int:
 
     robot = load_robot_arg(args.robot)
     scenario = load_table2_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
-    label = f"simulating {len(scenario.frequencies_hz)} frequencies with and without DDC"
-    with Progress("table2", [(label, 0.5 + SECONDS_PER_FREQUENCY * len(scenario.frequencies_hz))],
-                  enabled=not args.quiet) as bar, bar.stage(label):
-        result = run_table2(robot, scenario)
+    label = (f"simulating {len(scenario.frequencies_hz)} frequencies with and without DDC "
+             f"({scenario.seeds} seeds for the forced response)")
+    seconds = 0.5 + SECONDS_PER_FREQUENCY * len(scenario.frequencies_hz) + forced_seconds(scenario)
+    with Progress("table2", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
+        result = run_table2(robot, scenario, forced=True)
     if args.json:
         json.dump(table2_json(result), sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -82,4 +95,19 @@ def _print(result) -> None:
               f"{_fmt(p['with_ddc']['x_mm']):>11} {_fmt(p['with_ddc']['y_mm']):>5} | {taus:>20} "
               f"{100 * b.saturated_fraction:>4.0f}%")
     print("paper '*': down to simulated sensor resolution. sat: control steps with a joint at its torque limit.")
+    _print_forced(result)
     print(f"reading: {result.notes['reading']}.")
+
+
+def _print_forced(result) -> None:
+    sc = result.scenario
+    print(f"Forced response (excitation-frequency component, least-squares fit, noise response of a paired run "
+          f"removed) and residual RMS [mm], mean over {sc.seeds} seeds (spread (max - min)/mean):")
+    print(f"{'f [Hz]':>7} | {'without DDC x':>15} {'y':>15} | {'with DDC x':>15} {'y':>15} | "
+          f"{'residual RMS w/o x / y':>22} | {'with DDC x / y':>17}")
+    for row in result.rows:
+        a, b = row.forced["without_ddc"], row.forced["with_ddc"]
+        cell = lambda st: f"{1e3 * st.mean:.3g} ({100 * st.spread:.0f}%)"  # noqa: E731
+        print(f"{row.frequency_hz:>7g} | {cell(a.forced[0]):>15} {cell(a.forced[1]):>15} | {cell(b.forced[0]):>15} "
+              f"{cell(b.forced[1]):>15} | {1e3 * a.residual_rms[0].mean:>10.3g} / {1e3 * a.residual_rms[1].mean:<9.3g} | "
+              f"{1e3 * b.residual_rms[0].mean:>7.3g} / {1e3 * b.residual_rms[1].mean:<7.3g}")

@@ -1,0 +1,136 @@
+"""Table 2's forced response and broadband residual, measured so that they hold still.
+
+The amplitude of one window's peak-to-peak mixes the response forced by the base oscillation
+with the sensor noise rung through the arm's lightly damped modes; with DDC the second is
+the larger, and one window reads whatever that draw of the noise gives. Here, per frequency,
+with and without DDC and for each of ``scenario.seeds`` noise seeds:
+
+1. the run starts on the periodic steady state (:meth:`Simulator.periodic_start`) and lasts
+   ``settle_s`` plus a window of whole periods at least ``fit_window_s`` long (at least one);
+2. a second run with the *same* noise draw and no base motion (the noise alone) is subtracted:
+   to first order the noise response cancels exactly (common random numbers), leaving the
+   deterministic forced response and second-order cross terms;
+3. :func:`design.simulation.accuracy.sinusoid_fit` fits the fundamental, the harmonics up to
+   ``harmonics`` (the roll's ``cos`` is quadratic in the amplitude), an offset and a linear
+   trend over the window, to that difference (``forced``: the fundamental; ``periodic``: half
+   the peak-to-peak of every harmonic together) and to the excited run alone (``single_run``:
+   what one run's fit reads, noise leakage included);
+4. ``residual_rms`` is the RMS of the excited run minus its fitted periodic part, offset and
+   trend: the broadband (noise) part of the error.
+
+Each quantity is given as the mean over the seeds, its spread ``(max - min) / mean`` and the
+values. All runs of one DDC setting share one duration (the longest window), so one noise-only
+run per seed serves every frequency.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+import linmodel
+
+from .accuracy import SinusoidFit, sinusoid_fit
+from .options import SimulationOptions
+from .simulator import simulator
+
+if TYPE_CHECKING:
+    from .table2 import Table2Scenario
+
+__all__ = ["SeedStats", "ForcedResponse", "forced_responses", "fit_periods"]
+
+
+@dataclass(frozen=True)
+class SeedStats:
+    """One quantity over the seeds [m]: values, mean, relative spread ``(max - min) / mean``."""
+
+    values: tuple[float, ...]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.values))
+
+    @property
+    def spread(self) -> float:
+        m = self.mean
+        return float((max(self.values) - min(self.values)) / m) if m > 0 else 0.0
+
+    def to_dict(self, key: str) -> dict[str, Any]:
+        return {f"{key}_mm": 1e3 * self.mean, f"{key}_spread": self.spread,
+                f"{key}_mm_seeds": [1e3 * v for v in self.values]}
+
+
+@dataclass(frozen=True)
+class ForcedResponse:
+    """What :func:`forced_responses` measured at one frequency, one DDC setting (x, y axes)."""
+
+    frequency_hz: float
+    ddc: bool
+    periods: int
+    window_s: float
+    forced: tuple[SeedStats, SeedStats]
+    periodic: tuple[SeedStats, SeedStats]
+    single_run: tuple[SeedStats, SeedStats]
+    residual_rms: tuple[SeedStats, SeedStats]
+    harmonics_mm: tuple[tuple[float, ...], tuple[float, ...]]   # mean amplitude of each harmonic
+
+    def to_dict(self) -> dict[str, Any]:
+        """Millimetres; ``forced_x_mm``, ``forced_x_spread``, ... for x and y."""
+        d: dict[str, Any] = {"periods": self.periods, "window_s": self.window_s}
+        for i, ax in enumerate("xy"):
+            for key, st in (("forced", self.forced), ("periodic", self.periodic),
+                            ("single_run", self.single_run), ("residual_rms", self.residual_rms)):
+                d.update(st[i].to_dict(f"{key}_{ax}"))
+            d[f"harmonics_{ax}_mm"] = list(self.harmonics_mm[i])
+        return d
+
+
+def fit_periods(frequency_hz: float, window_s: float) -> int:
+    """Whole periods in at least ``window_s`` (at least one)."""
+    return max(1, math.ceil(window_s * frequency_hz - 1e-9))
+
+
+def _stats(fits: list[list[SinusoidFit]], attr: str) -> tuple[SeedStats, SeedStats]:
+    return tuple(SeedStats(tuple(getattr(f[i], attr) for f in fits)) for i in (0, 1))  # type: ignore[return-value]
+
+
+def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: bool,
+                     options: SimulationOptions | None = None,
+                     frequencies_hz: Sequence[float] | None = None) -> list[ForcedResponse]:
+    """The forced response and residual at each frequency (``robot`` already carrying the
+    scenario's payload and pose), over ``scenario.seeds`` noise seeds; see the module text."""
+    freqs = tuple(scenario.frequencies_hz if frequencies_hz is None else frequencies_hz)
+    sim = simulator(robot, "prescribed", True, scenario.substeps)
+    opts = dataclasses.replace(options or SimulationOptions(), ddc=ddc, gravity_attitude=scenario.gravity_attitude)
+    periods = {f: fit_periods(f, scenario.fit_window_s) for f in freqs}
+    duration = scenario.settle_s + max(p / f for f, p in periods.items()) + 2 * sim.dt
+    frame = 0 if scenario.error_frame == "vehicle" else 1
+
+    def error(res):
+        return res.error if frame == 0 else res.error_world
+
+    still = dataclasses.replace(scenario.motion(freqs[0]), pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0)
+    X_still = sim.periodic_start(still, opts)
+    seeds = [[scenario.seed, k, int(ddc), 15] for k in range(scenario.seeds)]
+    noise_only = [error(sim.run(duration, still, opts, rng=np.random.default_rng(s), X0=X_still)) for s in seeds]
+    out = []
+    for f in freqs:
+        motion = scenario.motion(f)
+        X0 = sim.periodic_start(motion, opts)
+        paired, single = [], []
+        for s, e0 in zip(seeds, noise_only):
+            res = sim.run(duration, motion, opts, rng=np.random.default_rng(s), X0=X0)
+            e = error(res)
+            fit = lambda y: sinusoid_fit(res.t, y, f, scenario.settle_s, periods[f], scenario.harmonics)  # noqa: E731
+            paired.append([fit(e[:, i] - e0[:, i]) for i in (0, 1)])
+            single.append([fit(e[:, i]) for i in (0, 1)])
+        harm = tuple(tuple(1e3 * float(np.mean([p[i].amplitudes[k] for p in paired]))
+                           for k in range(len(paired[0][i].amplitudes))) for i in (0, 1))
+        out.append(ForcedResponse(f, ddc, periods[f], periods[f] / f, _stats(paired, "amplitude"),
+                                  _stats(paired, "periodic"), _stats(single, "amplitude"),
+                                  _stats(single, "residual_rms"), harm))  # type: ignore[arg-type]
+    return out
