@@ -41,7 +41,7 @@ __all__ = ["ReportResults", "RequiredCheck", "Page", "compute_report", "build_pa
            "write_report", "section_modules", "report_time", "report_progress"]
 
 #: Seconds each section's computation takes on the paper's robot (two cores), for the time left.
-EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, table2_section: 1.9,
+EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, table2_section: 20.0,
               certify_section: 8.3, zmp_section: 0.5, contact_section: 1.3, cooperative_section: 2.0,
               summary_section: 0.01}
 DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"

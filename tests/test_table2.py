@@ -28,10 +28,18 @@ def table2_json():
 
 
 def test_json_structure_is_the_issues(table2_json):
-    assert set(table2_json) == {"rows", "scenario"}
+    assert set(table2_json) == {"rows", "scenario", "forced_response"}
+    assert table2_json["forced_response"]["seeds"] >= 5
     assert [r["frequency_hz"] for r in table2_json["rows"]] == [0.06, 0.1, 0.5, 1.0, 100.0]
     for row in table2_json["rows"]:
-        assert set(row) == {"frequency_hz", "without_ddc", "with_ddc", "paper"}
+        assert set(row) == {"frequency_hz", "without_ddc", "with_ddc", "paper", "forced"}
+        for k in ("without_ddc", "with_ddc"):
+            f = row["forced"][k]
+            for ax in "xy":
+                for q in ("forced", "periodic", "single_run", "residual_rms"):
+                    assert len(f[f"{q}_{ax}_mm_seeds"]) == table2_json["forced_response"]["seeds"]
+                    assert f[f"{q}_{ax}_mm"] == pytest.approx(np.mean(f[f"{q}_{ax}_mm_seeds"]), rel=1e-12)
+            assert f["window_s"] >= table2_json["scenario"]["fit_window_s"] - 1e-9
         for k in ("without_ddc", "with_ddc"):
             assert set(row[k]) == {"x_mm", "y_mm"}
             assert set(row["paper"][k]) == {"x_mm", "y_mm"}

@@ -52,7 +52,7 @@ def compute(robot: linmodel.Robot, table2: Table2Result | None = None) -> Table2
     seconds = float("nan")
     if table2 is None:
         t0 = time.perf_counter()
-        table2 = run_table2(robot, Table2Scenario(), keep={0.5, 0.06})
+        table2 = run_table2(robot, Table2Scenario(), keep={0.5, 0.06}, forced=True)
         seconds = time.perf_counter() - t0
     r, sc = table2.robot, table2.scenario
     accepted = tuple(row for row in table2.rows if row.frequency_hz in ACCEPT_HZ)

@@ -1,0 +1,67 @@
+"""Table 2's forced response (design.simulation.forced_response): the fit, and that it holds still."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import linmodel
+from design.simulation.accuracy import sinusoid_fit, steady_amplitude
+from design.simulation.forced_response import fit_periods, forced_responses
+from design.simulation.table2 import Table2Scenario, scenario_robot
+
+ROBOT = linmodel.paper_robot()
+
+
+@pytest.mark.parametrize("f, amp, noise", [(0.5, 2e-3, 1e-3), (0.06, 3e-4, 2e-4), (100.0, 5e-2, 5e-2)])
+def test_fit_recovers_a_sinusoid_in_noise_with_harmonics_and_drift(f, amp, noise):
+    """Fundamental, a 2nd harmonic, an offset, a slow drift and white noise: the fit returns the
+    fundamental's amplitude and phase, the harmonic and the noise RMS; the half peak-to-peak of a
+    detrended window (the old reading) does not."""
+    rng = np.random.default_rng(3)
+    dt = 1e-3
+    periods = fit_periods(f, 20.0)
+    t = np.arange(int(round((1.0 + periods / f) / dt) + 10)) * dt
+    phase = 0.7
+    y = (amp * np.cos(2 * np.pi * f * t + phase) + 0.3 * amp * np.cos(4 * np.pi * f * t - 1.0)
+         + 1e-3 + 2e-5 * t + noise * rng.standard_normal(t.size))
+    fit = sinusoid_fit(t, y, f, 1.0, periods, harmonics=3)
+    n = fit.samples
+    tol = 4 * noise * np.sqrt(2 / n)                    # 4 sigma of a least-squares amplitude
+    assert fit.amplitude == pytest.approx(amp, abs=tol)
+    assert fit.amplitudes[1] == pytest.approx(0.3 * amp, abs=tol)
+    assert fit.amplitudes[2] == pytest.approx(0.0, abs=tol)
+    assert np.angle(np.exp(1j * (fit.phases_rad[0] - phase))) == pytest.approx(0.0, abs=tol / amp)
+    assert fit.residual_rms == pytest.approx(noise, rel=0.05)
+    assert fit.trend_per_s == pytest.approx(2e-5, abs=10 * noise / (n * dt) ** 1.5 + 1e-12)
+    p2p = steady_amplitude(t, y, 1 / f, 1.0, periods)[0]
+    assert abs(p2p - amp) > 10 * tol                       # noise and the harmonic inflate it
+
+
+def test_fit_window_outside_the_run_is_refused():
+    t = np.arange(1000) * 1e-3
+    with pytest.raises(ValueError, match="outside the run"):
+        sinusoid_fit(t, np.zeros_like(t), 0.5, 0.5, 2)
+
+
+@pytest.mark.slow
+def test_forced_response_is_independent_of_settle_time_and_seed():
+    """Started on the periodic steady state, with the paired noise run removed, the forced response
+    at 0.5 and 1 Hz changes by at most 5 % between settle_s 2 s and 20 s and by at most 10 % between
+    seeds (without DDC both axes; with DDC y, and x at 1 Hz, the components above 0.1 mm)."""
+    freqs = (0.5, 1.0)
+    out = {}
+    for settle in (2.0, 20.0):
+        sc = Table2Scenario(settle_s=settle, seeds=3, fit_window_s=10.0)
+        r = scenario_robot(ROBOT, sc)
+        for ddc in (False, True):
+            out[settle, ddc] = forced_responses(r, sc, ddc, frequencies_hz=freqs)
+    for ddc in (False, True):
+        for a, b in zip(out[2.0, ddc], out[20.0, ddc]):
+            for i in (0, 1):
+                if ddc and a.forced[i].mean < 1e-4:
+                    continue
+                assert b.forced[i].mean == pytest.approx(a.forced[i].mean, rel=0.05), (a.frequency_hz, ddc, i)
+                assert a.forced[i].spread <= 0.10 and b.forced[i].spread <= 0.10, (a.frequency_hz, ddc, i)
