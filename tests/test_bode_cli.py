@@ -24,7 +24,9 @@ def data():
 def test_json_structure_and_values(capsys):
     assert main(["bode", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"rows", "margins"}
+    assert set(doc) == {"rows", "margins", "disk_margins"}
+    assert [(d["loop"], d["broken_at"].split(" (")[0]) for d in doc["disk_margins"]] == [
+        ("continuous", "plant input"), ("continuous", "plant output")]
     rows = doc["rows"]
     assert len(rows) == len(TABLE2_HZ) * 3 * 4
     assert {r["frequency_hz"] for r in rows} == set(TABLE2_HZ)

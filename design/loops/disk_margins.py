@@ -153,13 +153,26 @@ def _osborne(M: np.ndarray, sweeps: int = 50) -> np.ndarray:
 
 def _smax(M: np.ndarray, x: np.ndarray) -> float:
     d = np.exp(np.concatenate([[0.0], x]))
-    return float(np.linalg.norm(d[:, None] * M / d[None, :], 2))
+    return float(np.linalg.svd(d[:, None] * M / d[None, :], compute_uv=False)[0])
 
 
-def mu_upper(M: np.ndarray, refine: bool = True) -> tuple[float, np.ndarray]:
+def _log_smax_grad(M: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
+    """``log sigma_max(D M D^-1)`` and its gradient in ``x = log d[1:]``: ``|u_i|^2 - |v_i|^2``
+    (``u``, ``v`` the top singular vectors; exact where ``sigma_max`` is simple)."""
+    d = np.exp(np.concatenate([[0.0], x]))
+    U, s, Vh = np.linalg.svd(d[:, None] * M / d[None, :])
+    if s[0] <= 0:
+        return -700.0, np.zeros_like(x)
+    g = np.abs(U[:, 0]) ** 2 - np.abs(Vh[0]) ** 2
+    return float(np.log(s[0])), g[1:]
+
+
+def mu_upper(M: np.ndarray, refine: bool = True, d0: np.ndarray | None = None,
+             polish: bool = True) -> tuple[float, np.ndarray]:
     """Upper bound of ``mu(M)`` (diagonal complex structure): ``min_D sigma_max(D M D^-1)``.
 
-    Osborne's scaling, then (``refine``) Nelder-Mead over ``log D`` (the function is convex
+    Osborne's scaling (or ``d0``, e.g. the scaling at a nearby frequency, if it is better),
+    then (``refine``) BFGS and (``polish``) Nelder-Mead over ``log D`` (the function is convex
     there). Any ``D`` gives a valid bound. Returns the bound and ``d`` (``d[0] = 1``).
     """
     n = M.shape[0]
@@ -167,9 +180,21 @@ def mu_upper(M: np.ndarray, refine: bool = True) -> tuple[float, np.ndarray]:
         return float(abs(M[0, 0])), np.ones(1)
     x0 = np.log(np.maximum(_osborne(M), 1e-150))[1:]
     f0 = _smax(M, x0)
+    if d0 is not None:
+        x1 = np.log(np.asarray(d0, float) / d0[0])[1:]
+        if _smax(M, x1) < f0:
+            x0, f0 = x1, _smax(M, x1)
     if refine and f0 > 0:
+        # BFGS on the smooth part, then Nelder-Mead from there for the kink where the top
+        # singular value is repeated (typical at the optimum)
+        r = minimize(lambda x: _log_smax_grad(M, x), x0, jac=True, method="BFGS", options={"gtol": 1e-12})
+        if _smax(M, r.x) < f0:
+            x0, f0 = r.x, _smax(M, r.x)
+        if not polish:
+            return f0, np.exp(np.concatenate([[0.0], x0]))
+        simplex = x0 + np.vstack([np.zeros(n - 1), 1e-3 * np.eye(n - 1)])
         r = minimize(lambda x: _smax(M, x), x0, method="Nelder-Mead",
-                     options={"xatol": 1e-10, "fatol": 1e-14 * f0, "maxiter": 400 * n})
+                     options={"xatol": 1e-11, "fatol": 1e-15 * f0, "maxiter": 200 * n, "initial_simplex": simplex})
         if r.fun < f0:
             x0, f0 = r.x, float(r.fun)
     return f0, np.exp(np.concatenate([[0.0], x0]))
@@ -310,14 +335,17 @@ def _grid(loop: BrokenLoop, points: int) -> np.ndarray:
 
 
 def _peak_search(loop: BrokenLoop, coarse, fine, points: int, peaks: int) -> tuple[float, float]:
-    """``(w, fine(w))`` at the largest value: ``coarse`` (of the grid array) on a log grid
-    locates the ``peaks`` largest local maxima; around each, ``fine`` is maximised by bounded
+    """``(w, fine(w))`` at the largest value: ``coarse`` (of the grid array, ``>= fine``) on a
+    log grid ranks the local maxima; around each of the ``peaks`` largest, and any further one
+    whose coarse value exceeds the best fine value so far, ``fine`` is maximised by bounded
     ``minimize_scalar`` in ``log w`` between the neighbouring grid points."""
     w = _grid(loop, points)
     v = np.asarray(coarse(w))
     local = [k for k in range(len(w)) if (k == 0 or v[k] >= v[k - 1]) and (k == len(w) - 1 or v[k] >= v[k + 1])]
     best_w, best_v = -1.0, -math.inf
-    for k in sorted(local, key=lambda k: -v[k])[:peaks]:
+    for rank, k in enumerate(sorted(local, key=lambda k: -v[k])):
+        if rank >= peaks and v[k] <= best_v:
+            break
         val = fine(w[k])
         if val > best_v:
             best_w, best_v = float(w[k]), float(val)
@@ -326,7 +354,7 @@ def _peak_search(loop: BrokenLoop, coarse, fine, points: int, peaks: int) -> tup
         if k == 0 or b <= a:
             continue
         r = minimize_scalar(lambda u: -fine(math.exp(u)), bounds=(math.log(a), math.log(b)),
-                            method="bounded", options={"xatol": 1e-10})
+                            method="bounded", options={"xatol": 1e-8})
         if -r.fun > best_v:
             best_w, best_v = float(math.exp(r.x)), float(-r.fun)
     return best_w, best_v
@@ -372,7 +400,13 @@ def multiloop_disk_margin(loop: BrokenLoop, sigma: float = 0.0, points: int = 30
         Ms = sensitivity_response(loop, w) + shift * I
         return np.array([mu_upper(Mk, refine=False)[0] for Mk in Ms])
 
-    w, _ = _peak_search(loop, coarse, lambda x: mu_upper(M(x))[0], points, peaks)
+    last = {"d": None}                              # warm start along the frequency search
+
+    def fine(x: float) -> float:
+        val, last["d"] = mu_upper(M(x), d0=last["d"], polish=False)   # mu_bounds polishes at the peak
+        return val
+
+    w, _ = _peak_search(loop, coarse, fine, points, peaks)
     lo, up, delta = mu_bounds(M(w))
     return DiskMargin(loop.channels, 1 / up if up > 0 else math.inf, 1 / lo if lo > 0 else math.inf,
                       lo, up, w, sigma, delta, _factor(delta, sigma), loop.kind, loop.broken_at)
