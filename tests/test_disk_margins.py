@@ -214,3 +214,16 @@ def test_bode_json_carries_disk_margins_with_where_broken(capsys):
         assert d["loop"] == "continuous" and d["stable"]
         assert len(d["loop_at_a_time"]) == ROBOT.n
         assert d["multi_loop"]["mu_lower"] <= d["multi_loop"]["mu_upper"] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("dt", [None, 0.01])
+def test_perturbation_realisation_is_stable_and_equals_the_factor_at_its_frequency(dt):
+    for w in (0.3, 50.0, 300.0):
+        for ph in np.linspace(-math.pi + 1e-3, math.pi - 1e-3, 25):
+            f = 0.7 * np.exp(1j * ph)
+            F = perturbation_realisation(np.array([f, 1.2]), w, dt)
+            p = 1j * w if dt is None else np.exp(1j * w * dt)
+            G = F.C @ np.linalg.solve(p * np.eye(F.nstates) - F.A, F.B) + F.D if F.nstates else F.D
+            assert np.allclose(np.diag(G), [f, 1.2], atol=1e-9) and abs(G[0, 1]) < 1e-12
+            ev = np.linalg.eigvals(F.A) if F.nstates else np.zeros(0)
+            assert np.all(ev.real < 0) if dt is None else np.all(np.abs(ev) < 1)
