@@ -12,8 +12,9 @@ from hypothesis import assume, given, settings, strategies as st
 
 import linmodel
 from design.loops.closed_loop import default_blocks
+from design.loops.mu import mu_bounds
 from design.loops.disk_margins import (broken_loop_of, disk_gain_phase, joint_loops_broken,
-                                       loop_at_a_time_disk_margins, mu_bounds, multiloop_disk_margin,
+                                       loop_at_a_time_disk_margins, multiloop_disk_margin,
                                        perturbation_realisation, perturbed_closed_loop_poles,
                                        sensitivity_response)
 from design.loops.frequency import continuous_joint_margins
