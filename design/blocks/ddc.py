@@ -29,7 +29,7 @@ velocity terms, tip force). :func:`ddc_torque` implements two laws:
     ``lambda`` those of ``H_M^-1 F_v H_vv^-1 F_v^T`` (in [0, 1) since H > 0): the share of
     the arm's inertia that the vehicle's inertia cannot hold. For the paper's 10 kg vehicle
     carrying the arm and an 8 kg payload ``lambda`` reaches 0.90-0.97, the gain 9-35
-    (:func:`design.stability.sampled_loop.ddc_loop_gain`), so the torque is multiplied by about
+    (:func:`design.stability.period_loop.ddc_loop_gain`), so the torque is multiplied by about
     -10 to -35 every sample: the loop diverges at the highest frequencies the sampling can
     carry (period-map eigenvalue 2.81 near 237 Hz at the nominal pose with 8 kg, in the
     nonlinear simulation and its linearisation alike; 1.77 to 3.07 over the 1,296 points of

@@ -1,7 +1,7 @@
 """Robust certificate: one quadratic Lyapunov function for a set of sampled closed loops (LMI).
 
 For the discrete closed-loop matrices ``A_k`` of the vertices of the pose x payload box
-(:mod:`design.stability.sampled_loop`, sampled PID loop) we look for one ``P = P^T > 0`` with
+(:mod:`design.stability.period_loop`, the sampled loop) we look for one ``P = P^T > 0`` with
 ``A_k^T P A_k - P < 0`` for every k, and for the best common *decay rate* it certifies.
 
 Why the naive LMI fails here. The loops have poles within 3e-6 of the unit circle (the
