@@ -25,7 +25,7 @@ from linmodel.compile import NativeCall, build_library, cache_dir, find_compiler
 
 from ..simulation.motion import BaseMotion
 from ..simulation.options import SimulationOptions, SimulationResult
-from ..simulation.plant import work_integrals
+from ..simulation.plant import plant_parameters, work_integrals
 from ..simulation.simulator import Simulator
 from .c_export import EXPORT_FORMAT
 from .parameters import ExportMismatch, robot_fingerprint
@@ -195,7 +195,7 @@ def _plant_side(sim: Simulator) -> ca.Function:
     x, e = ca.SX.sym("x", plant.state.size), ca.SX.sym("e", ENERGY.size)
     tau, sat, t = ca.SX.sym("tau", n), ca.SX.sym("sat"), ca.SX.sym("t")
     F, P = ca.SX.sym("F", 3), ca.SX.sym("P", sim.parameters.size)
-    pm, es = sim.parameters.split(P)["motion"], ENERGY.split(e)
+    pm, es = plant_parameters(sim.parameters.split(P)), ENERGY.split(e)
     xs, power = sim.plant_step(x, tau, t, F, P)
     W, absP = work_integrals(power, sim.dt / sim.substeps, es["W"], es["absP"])
     y = plant.outputs(t, x, pm, tau, sat, plant.energy(t, x, pm) - es["E0"], es["W"])
