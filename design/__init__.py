@@ -5,7 +5,7 @@ blocks (sensors, PID, DDC) -> loops (closed loops, Bode) -> simulation (time dom
 Returns data; never plots, reads files other than scenarios, or parses command lines.
 """
 
-from . import blocks, contact, cooperative, loops, simulation, stability, zmp
+from . import blocks, contact, cooperative, loops, mpc, simulation, stability, zmp
 
 from .blocks import *  # noqa: F401,F403
 from .blocks import __all__ as _blocks_all
@@ -21,7 +21,9 @@ from .contact import *  # noqa: F401,F403
 from .contact import __all__ as _contact_all
 from .cooperative import *  # noqa: F401,F403
 from .cooperative import __all__ as _cooperative_all
+from .mpc import *  # noqa: F401,F403
+from .mpc import __all__ as _mpc_all
 
-__all__ = ["blocks", "contact", "cooperative", "loops", "simulation", "stability", "zmp"]
-for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all):
+__all__ = ["blocks", "contact", "cooperative", "loops", "mpc", "simulation", "stability", "zmp"]
+for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all, _mpc_all):
     __all__ += [n for n in _names if n not in __all__]

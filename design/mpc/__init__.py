@@ -1,0 +1,15 @@
+"""Model predictive control beside DDC: a constrained linear MPC with base-motion preview (QP on OSQP)."""
+
+from .problem import DenseQp, LinearModel, MpcWeights, QpStructure, QpVectors
+from .model import ScaledModel, arm_model, operating_point
+from .preview import HarmonicPredictor, HoldPredictor, predictor
+from .solvers import SOLVED, SOLVERS, DaqpMpc, OsqpMpc, ProxsuiteMpc, cvxpy_reference
+from .controller import MpcController, MpcSettings, MpcStep, mpc_weights
+from .table2 import MpcCase, MpcRunStats, run_mpc_case, simulate_mpc
+
+__all__ = ["DenseQp", "LinearModel", "MpcWeights", "QpStructure", "QpVectors",
+           "ScaledModel", "arm_model", "operating_point",
+           "HarmonicPredictor", "HoldPredictor", "predictor",
+           "SOLVED", "SOLVERS", "DaqpMpc", "OsqpMpc", "ProxsuiteMpc", "cvxpy_reference",
+           "MpcController", "MpcSettings", "MpcStep", "mpc_weights",
+           "MpcCase", "MpcRunStats", "run_mpc_case", "simulate_mpc"]

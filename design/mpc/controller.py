@@ -1,0 +1,259 @@
+r"""The MPC joint controller: the simulator's sensor chain, a constrained QP over the horizon, and
+a fallback, at every control sample (in place of the PID + DDC of Eq. 16).
+
+Per sample, from what the sensors read (``m``, :func:`design.simulation.controller.measurement_layout`):
+
+1. the sensor chain of the sampled controller (:func:`design.simulation.controller.sampled_sensors`:
+   low-passes, delay, angular-acceleration estimate; the encoder; the PID's filtered joint rate
+   ``w``), one CasADi Function :attr:`MpcController.frontend` built from the same functions the
+   simulator's controller is built from;
+2. the gravity compensation at the measured pose (Eq. 16's ``s_hat G_arm(qhat)``) plus the QP's
+   first input: ``tau = G_c + u_0``; the QP (:mod:`design.mpc.problem`) on the prediction model of
+   :func:`design.mpc.model.arm_model` from ``x_0 = [theta - theta_d, w, z]`` with the measured
+   vehicle accelerations predicted over the horizon (:mod:`design.mpc.preview`), hard bounds
+   ``-tau_max - G_c <= u <= tau_max - G_c``, soft joint-rate rows;
+3. the torque clipped to its limits.
+
+Cost: ``|C_tip e|^2`` per mm^2 of tip error (vehicle frame) times ``tip_weight``, small weights on
+the joint errors, rates and integrals, ``torque_weight`` on ``u`` and ``increment_weight`` on its
+increments, both per (torque limit)^2; the terminal weight is the Riccati solution of the same
+stage cost (the unconstrained MPC is then the LQR of the model, whatever the horizon).
+
+**Never raises in the loop.** A measurement that is not finite or out of range (:attr:`MpcSettings.
+max_accel`, angles beyond ``pi`` of the operating point) is replaced by the last good one (and the
+step flagged); a solver status other than solved, or any exception, gives the fallback command:
+the last plan's next input, or (no plan left) the gravity compensation alone, clipped. Every step
+returns an :class:`MpcStep` with the status, the solve time and the flags.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+
+from linmodel import N_VEHICLE
+from linmodel.discrete import tustin_derivative, tustin_lowpass
+
+from ..simulation.controller import (CHANNELS, channel_time_constants, encoder, estimate, gravity_torque,
+                                     sampled_sensors, select)
+from .model import ScaledModel, arm_model
+from .preview import predictor
+from .problem import MpcWeights, QpStructure, QpVectors
+from .solvers import SOLVED, SOLVERS
+
+__all__ = ["MpcSettings", "MpcStep", "MpcController", "mpc_weights"]
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """The MPC's tuning (checked on construction: ValueError naming the field).
+
+    ``horizon`` N samples; ``blocks`` move-blocking sample counts (None: none); ``tip_weight`` per
+    mm^2 of tip error; ``joint_weight``, ``rate_weight``, ``integral_weight`` per mrad^2, (rad/s)^2
+    and (mrad s)^2; ``torque_weight``, ``increment_weight`` per (torque limit)^2; ``rate_limit``
+    [rad/s] (soft); ``rho`` the soft rows' l1 penalty; ``preview`` "harmonic", "hold" or "none";
+    ``solver`` "osqp", "daqp" or "proxsuite"; ``max_accel`` [m/s^2, rad/s^2] beyond which a
+    vehicle-acceleration reading is out of range; ``constrained``: False drops the torque bounds
+    (the linear controller whose margins are reported)."""
+
+    horizon: int = 20
+    blocks: tuple[int, ...] | None = None
+    tip_weight: float = 1.0
+    joint_weight: float = 1e-3
+    rate_weight: float = 1e-3
+    integral_weight: float = 10.0
+    torque_weight: float = 1e-3
+    increment_weight: float = 1e-2
+    rate_limit: float = 3.0
+    rho: float = 1e3
+    preview: str = "harmonic"
+    solver: str = "osqp"
+    max_accel: float = 1e5
+    constrained: bool = True
+
+    def __post_init__(self) -> None:
+        positive = ("horizon", "tip_weight", "rate_limit", "rho", "max_accel")
+        for name in positive:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"MpcSettings.{name} must be > 0 (got {v!r})")
+        for name in ("joint_weight", "rate_weight", "integral_weight", "torque_weight", "increment_weight"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"MpcSettings.{name} must be >= 0 (got {v!r})")
+        if self.preview not in ("harmonic", "hold", "none"):
+            raise ValueError(f"MpcSettings.preview must be 'harmonic', 'hold' or 'none' (got {self.preview!r})")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"MpcSettings.solver must be one of {sorted(SOLVERS)} (got {self.solver!r})")
+
+
+@dataclass
+class MpcStep:
+    """One sample's answer: ``tau`` [N m] applied, ``status`` the solver's (or a negative fallback
+    code), ``solve_s`` [s], ``fallback`` and ``bad_measurement`` flags, ``u_plan`` the planned
+    inputs (Nb, n) [N m] beyond gravity compensation."""
+
+    tau: np.ndarray
+    status: int
+    solve_s: float
+    fallback: bool
+    bad_measurement: bool
+    u_plan: np.ndarray = field(repr=False, default=None)
+
+
+def mpc_weights(sm: ScaledModel, s: MpcSettings) -> MpcWeights:
+    """The settings' weights in the scaled model's units, the terminal one by the Riccati equation."""
+    n = sm.theta_op.size
+    Ct = sm.C_tip * sm.sx[None, :] / 1e-3            # tip error in mm per scaled state
+    Q = s.tip_weight * Ct.T @ Ct
+    unit = np.concatenate([np.full(n, 1e-3), np.ones(n), np.full(n, 1e-3)])   # mrad, rad/s, mrad s
+    w = np.concatenate([np.full(n, s.joint_weight), np.full(n, s.rate_weight), np.full(n, s.integral_weight)])
+    Q += np.diag(w * (sm.sx / unit) ** 2)
+    R = s.torque_weight * np.eye(n)
+    Rd = s.increment_weight * np.eye(n)
+    A, B = sm.model.A, sm.model.B
+    try:
+        QN = sla.solve_discrete_are(A, B, Q + 1e-9 * np.eye(Q.shape[0]), R + Rd)
+        QN = 0.5 * (QN + QN.T)
+    except (np.linalg.LinAlgError, ValueError):
+        QN = Q
+    return MpcWeights(Q=Q, QN=QN, R=R, Rd=Rd, rho=s.rho)
+
+
+class MpcController:
+    """The MPC for one simulator (sampled, prescribed vehicle) and parameter vector ``P``.
+
+    :meth:`reset` takes the simulator's controller state at rest; :meth:`step` maps a measurement
+    ``m`` to the torque (never raises)."""
+
+    def __init__(self, sim, P: np.ndarray, settings: MpcSettings | None = None,
+                 theta_op: np.ndarray | None = None):
+        self.sim, self.P, self.settings = sim, np.asarray(P, dtype=float), settings or MpcSettings()
+        s = self.settings
+        n = sim.n
+        self.n, self.T = n, sim.dt
+        p = sim.parameters.split(self.P)
+        self.tlim = np.asarray(p["tlim"], dtype=float).ravel()
+        self.ref = np.asarray(p["thd"], dtype=float).ravel()
+        self.theta_op = self.ref.copy() if theta_op is None else np.asarray(theta_op, dtype=float)
+        self.frontend = _frontend(sim)
+        self.refresh(self.theta_op)
+        lead = int(sim.delay_samples)
+        self.preview = predictor(s.preview, s.horizon, N_VEHICLE, self.T, lead)
+        self.reset(None)
+
+    def refresh(self, theta_op: np.ndarray) -> None:
+        """The operating point moved: the model and the QP's matrices are rebuilt (its vectors are
+        the sample's)."""
+        s = self.settings
+        P0 = self.P.copy()
+        P0[self.sim.parameters.slices["motion"]] = 0.0
+        self.scaled = arm_model(self.sim, P0, theta_op, self.tlim, np.full(self.n, s.rate_limit))
+        self.weights = mpc_weights(self.scaled, s)
+        structure = QpStructure(self.scaled.model, self.weights, s.horizon, s.blocks)
+        if getattr(self, "solver", None) is None:
+            self.solver = SOLVERS[s.solver](structure)
+        else:
+            self.solver.refresh(structure)
+        self.structure = structure
+
+    def reset(self, c0: np.ndarray | None) -> None:
+        """Start again from the controller state ``c0`` (the simulator's layout; None: zeros)."""
+        self.c = np.zeros(self.sim.controller_state.size) if c0 is None else np.array(c0, dtype=float)
+        self.z = np.zeros(self.n)
+        self.u_prev = np.zeros(self.n)
+        self._plan: list[np.ndarray] = []
+        self._last = None
+
+    def _read(self, m: np.ndarray) -> tuple[dict | None, bool]:
+        """The front end's outputs by name, or the last good ones (and True) for a bad reading."""
+        try:
+            out = self.frontend(self.c, m, self.P)
+            vals = {k: np.asarray(v).ravel() for k, v in zip(_FRONT_OUT, out)}
+        except Exception:
+            vals = None
+        ok = vals is not None and all(np.all(np.isfinite(v)) for v in vals.values())
+        if ok:
+            ok = (np.all(np.abs(vals["dd"]) <= self.settings.max_accel)
+                  and np.all(np.abs(vals["theta"] - self.theta_op) <= math.pi))
+        if ok:
+            self._last = vals
+            return vals, False
+        return self._last, True
+
+    def step(self, m: np.ndarray) -> MpcStep:
+        """The torque for the reading ``m`` (never raises; see the module docstring)."""
+        t0 = time.perf_counter()
+        vals, bad = self._read(np.asarray(m, dtype=float))
+        if vals is None:
+            tau = np.clip(self.sim.dyn.G_fn(np.r_[np.zeros(N_VEHICLE), self.theta_op]).full().ravel()[N_VEHICLE:],
+                          -self.tlim, self.tlim)
+            return self._finish(tau, -2, time.perf_counter() - t0, True, True, None)
+        if not bad:
+            self.c = vals["c_next"]
+        sm = self.scaled
+        e = vals["theta"] - self.ref
+        x0 = np.concatenate([e, vals["w"], self.z]) / sm.sx
+        d = self.preview.update(vals["dd"] if not bad else np.full(N_VEHICLE, np.nan))
+        Gc = vals["Gc"]
+        big = 1e6 if not self.settings.constrained else 1.0
+        u_lo, u_hi = (-big * self.tlim - Gc) / sm.su, (big * self.tlim - Gc) / sm.su
+        N = self.settings.horizon
+        v = QpVectors(x0=x0, d=d, r=np.zeros((N, x0.size)), u_prev=self.u_prev / sm.su, u_lo=u_lo, u_hi=u_hi,
+                      lo=-np.ones((N, self.n)), hi=np.ones((N, self.n)))
+        try:
+            U, status, solve_s = self.solver.solve(v)
+        except Exception:       # a solver's own wrapper failing: the fallback, never an exception
+            U, status, solve_s = np.full((1, self.n), np.nan), -3, 0.0
+        fallback = status not in SOLVED or not np.all(np.isfinite(U))
+        if not fallback:
+            plan = list(U * sm.su)
+            self._plan = plan[1:]
+            u = plan[0]
+        else:
+            u = self._plan.pop(0) if self._plan else np.zeros(self.n)
+        tau = np.clip(Gc + u, -self.tlim, self.tlim)
+        if not bad:
+            self.z = self.z + self.T * e
+        return self._finish(tau, status, solve_s, fallback, bad, None if fallback else U * sm.su)
+
+    def _finish(self, tau, status, solve_s, fallback, bad, plan) -> MpcStep:
+        self.c[self.sim.controller_state.slices["taup"]] = tau
+        Gc = self._last["Gc"] if self._last is not None else tau
+        self.u_prev = tau - Gc
+        return MpcStep(tau=tau, status=int(status), solve_s=float(solve_s), fallback=bool(fallback),
+                       bad_measurement=bool(bad), u_plan=plan)
+
+
+_FRONT_OUT = ("c_next", "theta", "w", "dd", "Gc")
+
+
+def _frontend(sim) -> ca.Function:
+    """``(c, m, P) -> (c_next, theta, w, dd, Gc)``: the sampled controller's sensor chain
+    (:func:`design.simulation.controller.sampled_sensors`, the encoder, the angular-acceleration
+    estimator, the PID's filtered rate) and the gravity compensation at the measured pose; ``c``
+    in the simulator's controller layout (its ``z`` and ``taup`` are not the MPC's and pass
+    through unchanged)."""
+    cm, lay = sim.model, sim.controller_state
+    c, m = ca.SX.sym("c", lay.size), ca.SX.sym("m", sim.measurement.size)
+    P = ca.SX.sym("P", sim.parameters.size)
+    p, cs, ms = sim.parameters.split(P), lay.split(c), sim.measurement.split(m)
+    T = cm.T
+    u = CHANNELS.join(accel=ms["accel"], rate=ms["gyro"], pitch=ms["pitch"], roll=ms["roll"])
+    a_lp, b_lp = tustin_lowpass(channel_time_constants(p), T)
+    meas, nxt = sampled_sensors(cm, p, cs, ms, u, (a_lp, b_lp))
+    theta = select(p, ms["theta"], encoder(p, ms["theta"]))
+    a_f, b_f = tustin_derivative(p["tauf"], T)
+    w = a_f * cs["w"] + b_f * (theta - cs["thp"])
+    dd, est_next = estimate(cm, p, meas.dd, cs["est"])
+    gatt = p["gatt"]
+    Gc = gatt * gravity_torque(cm, theta, meas.pitch, meas.roll) + (1 - gatt) * gravity_torque(cm, theta, 0.0, 0.0)
+    parts = dict(cs)
+    parts.update(nxt, w=w, thp=theta, est=est_next)
+    return ca.Function("mpc_frontend", [c, m, P], [lay.join(**parts), theta, w, dd, Gc],
+                       ["c", "m", "P"], list(_FRONT_OUT))

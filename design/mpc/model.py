@@ -1,0 +1,126 @@
+r"""The MPC's prediction model: the arm about an operating point, sampled exactly at the control period.
+
+**Prescribed vehicle** (Table 2, :func:`arm_model`). The simulator's own plant step
+(:attr:`design.simulation.Simulator.plant_step`: RK4 sub-steps of Eq. 2 under the torque held over
+the period ``T``) is differentiated with CasADi at the operating point ``(theta_op, 0)`` and the
+torque that holds it, ``tau_op = G_arm(q_op)``: its arm rows and columns are the sampled model
+``(theta, theta_dot)_{k+1} = A_p (theta, theta_dot)_k + B_p tau_k`` (exact for the simulated plant to
+first order). The controller adds the gravity compensation at the measured pose,
+``tau = s_hat G_arm(qhat) + u`` (Eq. 16's term, :func:`design.simulation.controller.gravity_torque`),
+so the model's input is ``u`` and its joint-angle columns gain ``B_p dG_arm/dtheta``. The vehicle's
+motion enters the arm rows of Eq. 2 as the torque ``-F_v(q) dd`` (``F_v = H[arm, vehicle]``, Eq. 3):
+``E = -B_p F_v(q_op)`` on the vehicle's accelerations ``dd = [x_v'', y_v'', theta_v'']`` held over
+the period. An integral of the joint error is appended (offset-free tracking under the model's
+errors)::
+
+    x = [e, theta_dot, z],  e = theta - theta_ref [rad],  z_{k+1} = z_k + T e_k [rad s].
+
+The tip error in the vehicle frame (the Table 2 error) is ``C_tip e``, ``C_tip = d tip / d theta``
+at ``theta_op`` (the tip relative to the vehicle CG, vehicle axes: :attr:`linmodel.Dynamics.tip_fn`
+with the vehicle at rest). The soft rows are the joint rates (their limits).
+
+**Scaling.** The QP works in scaled units: angles in mrad, rates in rad/s, integrals in mrad s,
+torques in units of their limits, so that every entry of the model is of order one (OSQP's
+convergence depends on it). :class:`ScaledModel` holds the scales and converts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from linmodel import N_VEHICLE
+
+from ..simulation.controller import gravity_torque
+from .problem import LinearModel
+
+__all__ = ["ScaledModel", "arm_model", "operating_point"]
+
+
+@dataclass
+class ScaledModel:
+    """A :class:`~design.mpc.problem.LinearModel` in scaled units and what it was built from.
+
+    ``model`` in scaled units: ``x = x_phys / sx``, ``u = u_phys / su``, soft rows ``/ sg``;
+    ``C_tip`` (2, nx) the tip error [m] of a *physical* state; ``theta_op`` [rad], ``tau_op``
+    [N m]; ``T`` [s]."""
+
+    model: LinearModel
+    sx: np.ndarray
+    su: np.ndarray
+    sg: np.ndarray
+    C_tip: np.ndarray
+    theta_op: np.ndarray
+    tau_op: np.ndarray
+    T: float
+
+    def physical(self) -> LinearModel:
+        """The same model in SI units (for margins and reports)."""
+        m, Sx, Su = self.model, np.diag(self.sx), np.diag(self.su)
+        Sxi = np.diag(1 / self.sx)
+        return LinearModel(A=Sx @ m.A @ Sxi, B=Sx @ m.B @ np.diag(1 / self.su), E=Sx @ m.E, f=Sx @ m.f,
+                           Gx=np.diag(self.sg) @ m.Gx @ Sxi, Gu=np.diag(self.sg) @ m.Gu @ np.diag(1 / self.su),
+                           names=m.names)
+
+
+def scale(A, B, E, f, Gx, Gu, sx, su, sg, names=()) -> LinearModel:
+    """``x = x_phys / sx``, ``u = u_phys / su``, rows ``/ sg`` (``d`` unscaled)."""
+    Sxi, Sgi = np.diag(1 / sx), np.diag(1 / sg)
+    return LinearModel(A=Sxi @ A @ np.diag(sx), B=Sxi @ B @ np.diag(su), E=Sxi @ E, f=Sxi @ f,
+                       Gx=Sgi @ Gx @ np.diag(sx), Gu=Sgi @ Gu @ np.diag(su), names=tuple(names))
+
+
+def operating_point(sim, theta_op: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plant state at rest at ``theta_op`` (vehicle at rest) and the torque that holds it
+    ``G_arm(q_op)`` [N m]."""
+    n, nq = sim.n, sim.nq
+    q = np.concatenate([np.zeros(N_VEHICLE), theta_op])
+    tau = np.asarray(sim.dyn.G_fn(q)).ravel()[N_VEHICLE:]
+    return np.concatenate([q, np.zeros(nq)]), tau
+
+
+def _plant_jacobian(sim, x_op: np.ndarray, tau_op: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``d x_next / d (x, tau)`` of the simulator's ``plant_step`` at ``t = 0``, zero tip force."""
+    x, tau = ca.SX.sym("x", x_op.size), ca.SX.sym("tau", tau_op.size)
+    xn = sim.plant_step(x, tau, 0.0, ca.DM.zeros(3), P)[0]
+    jac = ca.Function("mpc_plant_jacobian", [x, tau], [ca.jacobian(xn, ca.vertcat(x, tau))])
+    return np.asarray(jac(x_op, tau_op))
+
+
+def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray,
+              rate_limit: np.ndarray, angle_scale: float = 1e-3) -> ScaledModel:
+    """The prescribed-vehicle arm model of the module docstring for the simulator ``sim`` (sampled,
+    ``vehicle="prescribed"``) under parameters ``P`` (its motion's amplitude zero: the rest), at the
+    joint angles ``theta_op`` [rad]; ``torque_limit`` [N m] and ``rate_limit`` [rad/s] scale the
+    input and the soft rows; ``angle_scale`` [rad] the angles."""
+    n, nq, T = sim.n, sim.nq, sim.dt
+    theta_op = np.asarray(theta_op, dtype=float)
+    x_op, tau_op = operating_point(sim, theta_op)
+    J = _plant_jacobian(sim, x_op, tau_op, P)
+    arm = np.r_[N_VEHICLE:nq, nq + N_VEHICLE:2 * nq]
+    Ap, Bp = J[np.ix_(arm, arm)], J[arm, 2 * nq:]
+    th = ca.SX.sym("th", n)
+    Kg = np.asarray(ca.Function("dG", [th], [ca.jacobian(gravity_torque(sim.model, th, 0.0, 0.0), th)])(theta_op))
+    Ap = Ap.copy()
+    Ap[:, :n] += Bp @ Kg
+    q_op = x_op[:nq]
+    Fv = np.asarray(sim.dyn.H_fn(q_op))[N_VEHICLE:, :N_VEHICLE]
+    A = np.zeros((3 * n, 3 * n))
+    A[:2 * n, :2 * n] = Ap
+    A[2 * n:, :n] = T * np.eye(n)
+    A[2 * n:, 2 * n:] = np.eye(n)
+    B = np.vstack([Bp, np.zeros((n, n))])
+    E = np.vstack([-Bp @ Fv, np.zeros((n, N_VEHICLE))])
+    Gx = np.zeros((n, 3 * n))
+    Gx[:, n:2 * n] = np.eye(n)
+    sx = np.concatenate([np.full(n, angle_scale), np.ones(n), np.full(n, angle_scale)])
+    su = np.asarray(torque_limit, dtype=float)
+    sg = np.asarray(rate_limit, dtype=float) * np.ones(n)
+    names = [f"e{i + 1}" for i in range(n)] + [f"theta{i + 1}_dot" for i in range(n)] + [f"z{i + 1}" for i in range(n)]
+    model = scale(A, B, E, np.zeros(3 * n), Gx, np.zeros((n, n)), sx, su, sg, names)
+    tip = ca.Function("tip_j", [th], [ca.jacobian(sim.dyn.tip_fn(ca.vertcat(0, 0, 0, th)), th)])
+    C_tip = np.zeros((2, 3 * n))
+    C_tip[:, :n] = np.asarray(tip(theta_op))
+    return ScaledModel(model=model, sx=sx, su=su, sg=sg, C_tip=C_tip, theta_op=theta_op, tau_op=tau_op, T=T)

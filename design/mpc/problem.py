@@ -1,0 +1,293 @@
+r"""The MPC's quadratic program: a linear prediction model over a horizon, sparse and condensed.
+
+Model (deviations from an operating point, one sample ``T`` a step; :mod:`design.mpc.model`)::
+
+    x_{k+1} = A x_k + B u_{b(k)} + E d_k + f,        k = 0 .. N-1,
+
+``x`` the state, ``u`` the input held over the move block ``b(k)`` (move blocking: ``blocks``
+sample counts summing to ``N``; one block a sample by default), ``d`` the previewed disturbance
+(the vehicle's accelerations), ``f`` the model's affine residual at the operating point.
+
+Cost and constraints::
+
+    min  1/2 [sum_{k=1}^{N} |x_k - r_k|_Q^2 (Q_N at k = N) + sum_b n_b |u_b|_R^2
+              + sum_b |u_b - u_{b-1}|_Rd^2 + eps |s|^2] + rho sum s
+    s.t. u_lo <= u_b <= u_hi                                     (hard: the torque limits)
+         lo_k - s_k <= Gx x_k + Gu u_{b(k)} <= hi_k + s_k,  s_k >= 0,  k = 0 .. N-1   (soft)
+
+``u_{-1}`` the input applied at the last sample, ``n_b`` the block's length. The soft rows (joint
+rates, the ZMP) carry the exact (l1) penalty ``rho``: for ``rho`` above the largest multiplier of
+the hard-constrained problem, its solution is the hard one whenever that one exists; the problem
+is feasible for every state. ``eps |s|^2`` (tiny) keeps the Hessian positive definite for the dense
+active-set solver.
+
+:class:`QpStructure` stacks it in OSQP's form ``min 1/2 z' P z + q' z, l <= Az z <= u`` with
+``z = [u_0 .. u_{Nb-1}, x_1 .. x_N, s_0 .. s_{N-1}]`` (sparse; the matrices depend on the model only,
+the vectors on ``x_0``, ``d``, ``r``, ``u_{-1}`` and the bounds), and :meth:`QpStructure.condensed`
+the dense form in ``w = [U, S]`` after eliminating the states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["LinearModel", "MpcWeights", "QpStructure", "QpVectors", "DenseQp"]
+
+#: A bound that never binds (finite: cvxpy's Clarabel path fails on 1e20 rows).
+BIG = 1e9
+
+
+@dataclass
+class LinearModel:
+    """The sampled prediction model ``x+ = A x + B u + E d + f`` and its soft rows ``Gx x + Gu u``.
+
+    ``A`` (nx, nx), ``B`` (nx, nu), ``E`` (nx, nd), ``f`` (nx,); ``Gx`` (ns, nx), ``Gu`` (ns, nu).
+    ``names``: the state's names (for reports)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    E: np.ndarray
+    f: np.ndarray
+    Gx: np.ndarray
+    Gu: np.ndarray
+    names: tuple[str, ...] = ()
+
+    @property
+    def sizes(self) -> tuple[int, int, int, int]:
+        """``(nx, nu, nd, ns)``."""
+        return self.A.shape[0], self.B.shape[1], self.E.shape[1], self.Gx.shape[0]
+
+
+@dataclass
+class MpcWeights:
+    """``Q`` (nx, nx) stage, ``QN`` terminal, ``R`` and ``Rd`` (nu, nu) input and increment weights,
+    ``rho`` the l1 penalty of the soft rows (per unit of violation), ``eps`` their tiny quadratic."""
+
+    Q: np.ndarray
+    QN: np.ndarray
+    R: np.ndarray
+    Rd: np.ndarray
+    rho: float = 1e4
+    eps: float = 1e-3
+
+
+@dataclass
+class QpVectors:
+    """The data of one sample: ``x0`` (nx,), ``d`` (N, nd), ``r`` (N, nx) the state reference at
+    ``k = 1 .. N``, ``u_prev`` (nu,), ``u_lo``/``u_hi`` (nu,), soft bounds ``lo``/``hi`` (N, ns)."""
+
+    x0: np.ndarray
+    d: np.ndarray
+    r: np.ndarray
+    u_prev: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+@dataclass
+class DenseQp:
+    """The condensed QP ``min 1/2 w' H w + g' w``, ``lo <= C w <= up``, ``w = [U, S]``, with bounds
+    ``w_lo <= w <= w_hi`` (inputs and ``S >= 0``) apart from the general rows ``C`` (the soft rows
+    twice: ``G w + S >= lo``, ``G w - S <= hi``)."""
+
+    H: np.ndarray
+    g: np.ndarray
+    C: np.ndarray
+    lo: np.ndarray
+    up: np.ndarray
+    w_lo: np.ndarray
+    w_hi: np.ndarray
+
+
+def _block_index(N: int, blocks: tuple[int, ...] | None) -> np.ndarray:
+    """``b(k)`` for ``k = 0 .. N-1`` (ValueError when the blocks do not sum to N)."""
+    if not blocks:
+        return np.arange(N)
+    if any(b < 1 for b in blocks) or sum(blocks) != N:
+        raise ValueError(f"move blocks must be positive and sum to the horizon {N} (got {list(blocks)})")
+    return np.repeat(np.arange(len(blocks)), blocks)
+
+
+@dataclass
+class QpStructure:
+    """The stacked QP of one model, horizon and weights (module docstring); matrices built by
+    :meth:`matrices`, vectors by :meth:`vectors`."""
+
+    model: LinearModel
+    weights: MpcWeights
+    N: int
+    blocks: tuple[int, ...] | None = None
+    b_of_k: np.ndarray = field(init=False)
+    _cond: dict | None = field(init=False, default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.N < 1:
+            raise ValueError(f"horizon N must be >= 1 (got {self.N})")
+        self.b_of_k = _block_index(self.N, self.blocks)
+
+    # -- sizes --------------------------------------------------------------------------------
+    @property
+    def nb(self) -> int:
+        return int(self.b_of_k[-1]) + 1
+
+    @property
+    def n_vars(self) -> int:
+        nx, nu, _, ns = self.model.sizes
+        return self.nb * nu + self.N * nx + self.N * ns
+
+    @property
+    def slices(self) -> tuple[slice, slice, slice]:
+        """Of ``z``: the inputs, the states, the slacks."""
+        nx, nu, _, ns = self.model.sizes
+        a, b = self.nb * nu, self.nb * nu + self.N * nx
+        return slice(0, a), slice(a, b), slice(b, b + self.N * ns)
+
+    def _u_sel(self) -> np.ndarray:
+        """(N nu, Nb nu): the input of step k picked from the blocks."""
+        nu = self.model.sizes[1]
+        S = np.zeros((self.N, self.nb))
+        S[np.arange(self.N), self.b_of_k] = 1.0
+        return np.kron(S, np.eye(nu))
+
+    def _increment(self) -> np.ndarray:
+        """(Nb nu, Nb nu): ``D U = [u_0, u_1 - u_0, ...]`` (``u_{-1}`` enters the vector)."""
+        nu = self.model.sizes[1]
+        return np.kron(np.eye(self.nb) - np.eye(self.nb, k=-1), np.eye(nu))
+
+    def _input_hessian(self) -> np.ndarray:
+        w = self.weights
+        counts = np.bincount(self.b_of_k, minlength=self.nb)
+        D = self._increment()
+        return np.kron(np.diag(counts.astype(float)), w.R) + D.T @ np.kron(np.eye(self.nb), w.Rd) @ D
+
+    def _state_weight(self) -> np.ndarray:
+        nx = self.model.sizes[0]
+        Qb = np.kron(np.eye(self.N), self.weights.Q)
+        Qb[-nx:, -nx:] = self.weights.QN
+        return Qb
+
+    # -- the sparse form ----------------------------------------------------------------------
+    def matrices(self) -> tuple[sp.csc_matrix, np.ndarray]:
+        """``(P, Az)``: the upper triangle of the Hessian (CSC, its pattern fixed by the weights)
+        and the dense constraint matrix (rows: dynamics N nx, inputs Nb nu, soft lower N ns,
+        soft upper N ns, slacks N ns)."""
+        m, w = self.model, self.weights
+        nx, nu, _, ns = m.sizes
+        N, nz = self.N, self.n_vars
+        su, sx, ss = self.slices
+        P = np.zeros((nz, nz))
+        P[su, su] = self._input_hessian()
+        P[sx, sx] = self._state_weight()
+        P[ss, ss] = w.eps * np.eye(N * ns)
+        Az = np.zeros((self.n_rows, nz))
+        Us = self._u_sel()
+        # dynamics: x_{k+1} - A x_k - B u_b(k) = E d_k + f (+ A x0 at k = 0)
+        Az[:N * nx, sx] = np.eye(N * nx) - np.kron(np.eye(N, k=-1), m.A)
+        Az[:N * nx, su] = -np.kron(np.eye(N), m.B) @ Us
+        r0 = N * nx
+        Az[r0:r0 + self.nb * nu, su] = np.eye(self.nb * nu)
+        r1 = r0 + self.nb * nu
+        G = np.zeros((N * ns, nz))
+        G[:, sx] = np.kron(np.eye(N, k=-1), m.Gx)
+        G[:, su] = np.kron(np.eye(N), m.Gu) @ Us
+        Az[r1:r1 + N * ns] = G
+        Az[r1:r1 + N * ns, ss] = np.eye(N * ns)
+        Az[r1 + N * ns:r1 + 2 * N * ns] = G
+        Az[r1 + N * ns:r1 + 2 * N * ns, ss] = -np.eye(N * ns)
+        Az[r1 + 2 * N * ns:, ss] = np.eye(N * ns)
+        return sp.csc_matrix(np.triu(P)), Az
+
+    @property
+    def n_rows(self) -> int:
+        nx, nu, _, ns = self.model.sizes
+        return self.N * nx + self.nb * nu + 3 * self.N * ns
+
+    def vectors(self, v: QpVectors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, l, u)`` of one sample (the matrices unchanged)."""
+        m, w = self.model, self.weights
+        nx, nu, _, ns = m.sizes
+        N = self.N
+        su, sx, ss = self.slices
+        q = np.zeros(self.n_vars)
+        q[sx] = -(self._state_weight() @ v.r.ravel())
+        q[su.start:su.start + nu] = -(w.Rd @ v.u_prev)
+        q[ss] = w.rho
+        dyn = (v.d @ m.E.T + m.f).ravel()
+        dyn[:nx] += m.A @ v.x0
+        x0_soft = np.zeros(N * ns)
+        x0_soft[:ns] = m.Gx @ v.x0
+        lo_s, hi_s = v.lo.ravel() - x0_soft, v.hi.ravel() - x0_soft
+        big = np.full(N * ns, BIG)
+        ub_lo, ub_hi = np.tile(v.u_lo, self.nb), np.tile(v.u_hi, self.nb)
+        l = np.concatenate([dyn, ub_lo, lo_s, -big, np.zeros(N * ns)])
+        u = np.concatenate([dyn, ub_hi, big, hi_s, big])
+        return q, l, u
+
+    # -- the condensed form -------------------------------------------------------------------
+    def prediction(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``X = Sx x0 + Su U + Sw w`` with ``X = [x_1 .. x_N]``, ``w = [E d_k + f]_k``:
+        ``(Sx (N nx, nx), Su (N nx, Nb nu), Sw (N nx, N nx))``."""
+        m, N = self.model, self.N
+        nx = m.sizes[0]
+        powers = [np.eye(nx)]
+        for _ in range(N):
+            powers.append(m.A @ powers[-1])
+        Sx = np.vstack(powers[1:])
+        Sw = np.zeros((N * nx, N * nx))
+        for i in range(N):
+            for j in range(i + 1):
+                Sw[i * nx:(i + 1) * nx, j * nx:(j + 1) * nx] = powers[i - j]
+        Su = Sw @ np.kron(np.eye(N), m.B) @ self._u_sel()
+        return Sx, Su, Sw
+
+    def _condensed_matrices(self) -> dict:
+        """What the condensed form takes from the model only (cached: built once per structure)."""
+        if getattr(self, "_cond", None) is None:
+            m, wt = self.model, self.weights
+            nx, nu, _, ns = m.sizes
+            N, nU, nS = self.N, self.nb * nu, self.N * ns
+            Sx, Su, Sw = self.prediction()
+            Qb = self._state_weight()
+            H = np.zeros((nU + nS, nU + nS))
+            H[:nU, :nU] = Su.T @ Qb @ Su + self._input_hessian()
+            H[nU:, nU:] = wt.eps * np.eye(nS)
+            # soft rows: G_k = Gx x_k (k >= 1 from X; k = 0 from x0) + Gu u_b(k)
+            shift = np.kron(np.eye(N, k=-1), m.Gx)
+            Gu = shift @ Su + np.kron(np.eye(N), m.Gu) @ self._u_sel()
+            C = np.zeros((2 * nS, nU + nS))
+            C[:nS, :nU], C[:nS, nU:] = Gu, np.eye(nS)
+            C[nS:, :nU], C[nS:, nU:] = Gu, -np.eye(nS)
+            self._cond = dict(Sx=Sx, Sw=Sw, SuQ=Su.T @ Qb, H=0.5 * (H + H.T), C=C, shift=shift)
+        return self._cond
+
+    def condensed(self, v: QpVectors) -> DenseQp:
+        """The dense QP in ``w = [U, S]`` of the same problem (states eliminated); the matrices
+        are built once per structure, the vectors per sample."""
+        m, wt = self.model, self.weights
+        nx, nu, _, ns = m.sizes
+        nU, nS = self.nb * nu, self.N * ns
+        cm = self._condensed_matrices()
+        free = cm["Sx"] @ v.x0 + cm["Sw"] @ (v.d @ m.E.T + m.f).ravel()
+        g = np.empty(nU + nS)
+        g[:nU] = cm["SuQ"] @ (free - v.r.ravel())
+        g[:nu] -= wt.Rd @ v.u_prev
+        g[nU:] = wt.rho
+        g0 = cm["shift"] @ free
+        g0[:ns] += m.Gx @ v.x0
+        lo = np.concatenate([v.lo.ravel() - g0, np.full(nS, -BIG)])
+        up = np.concatenate([np.full(nS, BIG), v.hi.ravel() - g0])
+        w_lo = np.concatenate([np.tile(v.u_lo, self.nb), np.zeros(nS)])
+        w_hi = np.concatenate([np.tile(v.u_hi, self.nb), np.full(nS, BIG)])
+        return DenseQp(H=cm["H"], g=g, C=cm["C"], lo=lo, up=up, w_lo=w_lo, w_hi=w_hi)
+
+    def objective(self, z: np.ndarray, v: QpVectors) -> float:
+        """The sparse problem's cost at ``z`` (constants dropped), to compare solvers."""
+        P, _ = self.matrices()
+        q, _, _ = self.vectors(v)
+        Pf = P + sp.triu(P, 1).T
+        return float(0.5 * z @ (Pf @ z) + q @ z)

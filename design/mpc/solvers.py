@@ -1,0 +1,232 @@
+"""Solvers of the MPC's QP (:mod:`design.mpc.problem`): OSQP on the sparse form (the default), DAQP
+and ProxSuite on the condensed dense form (peers, and DAQP as an option), cvxpy as the reference.
+
+Every ``solve`` returns ``(inputs U (Nb, nu), status, solve time [s])`` and never raises: a refused
+update, a failed factorisation or an unsolved problem comes back as a status (:data:`SOLVED`
+holds the good ones) with ``U`` NaN, and the caller falls back (:mod:`design.mpc.controller`).
+
+OSQP (1.1.3): set up once per operating point; each sample updates only ``q, l, u`` and warm-starts
+from the last solution; an operating-point refresh updates ``P`` and ``A``'s values in place (same
+sparsity pattern: the model's blocks are stored dense). Its output is kept off ``stdout``
+(:class:`design.zmp.qp.silenced`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from ..zmp.qp import silenced
+from .problem import BIG, QpStructure, QpVectors
+
+__all__ = ["OsqpMpc", "DaqpMpc", "ProxsuiteMpc", "cvxpy_reference", "SOLVED", "SOLVERS"]
+
+#: Statuses of a usable answer: OSQP's solved (1) and solved inaccurate (2), DAQP's optimal (1) and
+#: soft-optimal (2); ProxSuite's solved is mapped to 1.
+SOLVED = frozenset({1, 2})
+#: Status of an update or a solve that raised or was refused (not a solver's own value).
+FAILED = -100
+#: OSQP's infinity (rows bounded by it are free; a finite large bound would be a constraint row).
+OSQP_INF = 1e30
+
+
+def _pattern(Az: np.ndarray) -> sp.csc_matrix:
+    """The CSC matrix of ``Az`` with every entry that can be nonzero for some model stored
+    (entries zero now but in a model block stay in the pattern, so refreshes keep it)."""
+    mask = Az != 0
+    return sp.csc_matrix((np.ones(int(mask.sum())), np.nonzero(mask)), shape=Az.shape)
+
+
+class OsqpMpc:
+    """OSQP on the sparse form. ``structure`` fixes the pattern: a model block is stored in full."""
+
+    name = "osqp"
+
+    def __init__(self, structure: QpStructure, eps: float = 1e-4, max_iter: int = 400, polish: bool = False):
+        self.structure = structure
+        self._settings = dict(verbose=False, warm_starting=True, polishing=polish, eps_abs=eps, eps_rel=eps,
+                              max_iter=max_iter, check_termination=10, adaptive_rho=True, scaling=10)
+        self._setup()
+
+    def _full_pattern(self) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+        """The constraint pattern with every model block dense: ones in A, B, Gx, Gu positions."""
+        s = self.structure
+        m = s.model
+        ones = type(m)(A=np.ones_like(m.A), B=np.ones_like(m.B), E=m.E, f=m.f, Gx=np.ones_like(m.Gx),
+                       Gu=np.ones_like(m.Gu))
+        _, Az1 = QpStructure(ones, s.weights, s.N, s.blocks).matrices()
+        pat = _pattern(Az1)
+        pat.sort_indices()
+        rows = pat.indices
+        cols = np.repeat(np.arange(pat.shape[1]), np.diff(pat.indptr))
+        return pat, rows, cols
+
+    def _setup(self) -> None:
+        P, Az = self.structure.matrices()
+        self._pat, self._rows, self._cols = self._full_pattern()
+        A = self._pat.copy()
+        A.data = Az[self._rows, self._cols]
+        self._P = P
+        self.problem = osqp.OSQP()
+        n, mrows = self.structure.n_vars, self.structure.n_rows
+        with silenced():
+            self.problem.setup(P, np.zeros(n), A, -np.ones(mrows), np.ones(mrows), **self._settings)
+        self.broken = False
+
+    def refresh(self, structure: QpStructure) -> int:
+        """New model matrices (same sizes and horizon): values updated in place; 0, or
+        :data:`FAILED` after which the problem is set up afresh."""
+        self.structure = structure
+        P, Az = structure.matrices()
+        try:
+            with silenced():
+                if P.nnz != self._P.nnz:
+                    raise ValueError("pattern changed")
+                self.problem.update(Px=P.data, Ax=Az[self._rows, self._cols])
+            self._P = P
+            return 0
+        except Exception:
+            self._setup()
+            return FAILED
+
+    def solve(self, v: QpVectors) -> tuple[np.ndarray, int, float]:
+        s = self.structure
+        nu = s.model.sizes[1]
+        t0 = time.perf_counter()
+        try:
+            q, l, u = s.vectors(v)
+            l, u = np.where(l <= -BIG, -OSQP_INF, l), np.where(u >= BIG, OSQP_INF, u)
+            with silenced():
+                solver = getattr(self.problem, "_solver", None)
+                if solver is not None and hasattr(solver, "update_data_vec"):
+                    if solver.update_data_vec(q=q, l=l, u=u):
+                        raise ValueError("update refused")
+                    solver.solve()
+                    x, status = np.array(solver.solution.x), int(solver.info.status_val)
+                else:
+                    self.problem.update(q=q, l=l, u=u)
+                    res = self.problem.solve(raise_error=False)
+                    x, status = np.array(res.x), int(res.info.status_val)
+        except Exception:
+            self._setup()
+            return np.full((s.nb, nu), np.nan), FAILED, time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        if status not in SOLVED or not np.all(np.isfinite(x)):
+            return np.full((s.nb, nu), np.nan), status, dt
+        self.z = x
+        return x[s.slices[0]].reshape(s.nb, nu), status, dt
+
+
+class DaqpMpc:
+    """DAQP (dual active set, dense) on the condensed form, warm-started from the last active set
+    is not exposed in its Python ``solve``; each sample condenses the vectors and solves."""
+
+    name = "daqp"
+
+    def __init__(self, structure: QpStructure):
+        import daqp
+        self._daqp = daqp
+        self.structure = structure
+        self._cache: dict = {}
+
+    def refresh(self, structure: QpStructure) -> int:
+        self.structure = structure
+        return 0
+
+    def solve(self, v: QpVectors) -> tuple[np.ndarray, int, float]:
+        s = self.structure
+        nu = s.model.sizes[1]
+        t0 = time.perf_counter()
+        try:
+            dq = s.condensed(v)
+            t0 = time.perf_counter()
+            n = dq.H.shape[0]
+            # DAQP: simple bounds are the first rows (A given for the rest only)
+            bu = np.concatenate([dq.w_hi, dq.up])
+            bl = np.concatenate([dq.w_lo, dq.lo])
+            sense = np.zeros(bu.size, dtype=np.int32)
+            x, _, flag, _ = self._daqp.solve(dq.H, dq.g, dq.C, bu, bl, sense)
+            dt = time.perf_counter() - t0
+        except Exception:
+            return np.full((s.nb, nu), np.nan), FAILED, time.perf_counter() - t0
+        if int(flag) not in SOLVED or not np.all(np.isfinite(x)):
+            return np.full((s.nb, nu), np.nan), int(flag), dt
+        return np.asarray(x)[:s.nb * nu].reshape(s.nb, nu), int(flag), dt
+
+
+class ProxsuiteMpc:
+    """ProxSuite's dense ProxQP on the condensed form, warm-started by ``update`` of the vectors."""
+
+    name = "proxsuite"
+
+    def __init__(self, structure: QpStructure):
+        self.structure = structure
+        self._qp = None
+
+    def refresh(self, structure: QpStructure) -> int:
+        self.structure, self._qp = structure, None
+        return 0
+
+    def solve(self, v: QpVectors) -> tuple[np.ndarray, int, float]:
+        from proxsuite import proxqp
+        s = self.structure
+        nu = s.model.sizes[1]
+        t0 = time.perf_counter()
+        try:
+            dq = s.condensed(v)
+            t0 = time.perf_counter()
+            n, mc = dq.H.shape[0], dq.C.shape[0]
+            if self._qp is None:
+                self._qp = proxqp.dense.QP(n, 0, mc, True)
+                self._qp.settings.eps_abs = 1e-6
+                self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+                self._qp.init(dq.H, dq.g, None, None, dq.C, dq.lo, dq.up, dq.w_lo, dq.w_hi)
+            else:
+                self._qp.update(g=dq.g, l=dq.lo, u=dq.up, l_box=dq.w_lo, u_box=dq.w_hi)
+            self._qp.solve()
+            x = np.array(self._qp.results.x)
+            ok = self._qp.results.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
+            dt = time.perf_counter() - t0
+        except Exception:
+            self._qp = None
+            return np.full((s.nb, nu), np.nan), FAILED, time.perf_counter() - t0
+        if not ok or not np.all(np.isfinite(x)):
+            return np.full((s.nb, nu), np.nan), 0, dt
+        return x[:s.nb * nu].reshape(s.nb, nu), 1, dt
+
+
+#: The solver options by name.
+SOLVERS = {"osqp": OsqpMpc, "daqp": DaqpMpc, "proxsuite": ProxsuiteMpc}
+
+
+def cvxpy_reference(structure: QpStructure, v: QpVectors, solver: str = "CLARABEL"):
+    """The same QP written in cvxpy (states, inputs and slacks as variables, the constraints as in
+    the module docstring of :mod:`design.mpc.problem`): ``(z, optimal value without constants)``."""
+    import cvxpy as cp
+    s, m, w = structure, structure.model, structure.weights
+    nx, nu, _, ns = m.sizes
+    N, nb = s.N, s.nb
+    U, X, S = cp.Variable((nb, nu)), cp.Variable((N, nx)), cp.Variable((N, ns))
+    cons, cost = [S >= 0], 0
+    x_prev = v.x0
+    for k in range(N):
+        ub = U[int(s.b_of_k[k])]
+        cons.append(X[k] == m.A @ x_prev + m.B @ ub + m.E @ v.d[k] + m.f)
+        g = m.Gx @ x_prev + m.Gu @ ub
+        cons += [g >= v.lo[k] - S[k], g <= v.hi[k] + S[k]]
+        Qk = w.QN if k == N - 1 else w.Q
+        cost += 0.5 * cp.quad_form(X[k] - v.r[k], 0.5 * (Qk + Qk.T))
+        x_prev = X[k]
+    counts = np.bincount(s.b_of_k, minlength=nb)
+    for b in range(nb):
+        du = U[b] - (v.u_prev if b == 0 else U[b - 1])
+        cost += 0.5 * (counts[b] * cp.quad_form(U[b], w.R) + cp.quad_form(du, w.Rd))
+        cons += [U[b] >= v.u_lo, U[b] <= v.u_hi]
+    cost += w.rho * cp.sum(S) + 0.5 * w.eps * cp.sum_squares(S)
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver=solver)
+    z = np.concatenate([U.value.ravel(), X.value.ravel(), S.value.ravel()])
+    return z, prob

@@ -1,0 +1,133 @@
+"""Table 2 with the MPC in place of the PID + DDC: the simulator's plant and sensors, a Python loop.
+
+The simulator's sampled period is three CasADi Functions (:class:`design.simulation.period_map.
+PeriodMap`); here ``measure`` and ``plant_step`` run as they are and only the controller is
+replaced by :class:`design.mpc.controller.MpcController`, one sample at a time: the same plant,
+sensors (noise drawn as the simulator draws it), torque limits and tip-error definition as
+:func:`design.simulation.table2.run_case`, so the two are compared on one footing. The run starts
+at rest with the filters settled (the MPC is not part of the period map, so the periodic start of
+the DDC runs does not apply); the scenario's settling time precedes the two windows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+import linmodel
+
+from ..simulation.accuracy import steady_amplitude
+from ..simulation.options import SimulationOptions, SimulationResult
+from ..simulation.simulator import simulator
+from ..simulation.table2 import Amplitude, Table2Scenario, _windows
+from .controller import MpcController, MpcSettings
+
+__all__ = ["MpcRunStats", "MpcCase", "run_mpc_case", "simulate_mpc"]
+
+
+@dataclass
+class MpcRunStats:
+    """What the MPC did over a run: per-sample solve times [s] and statuses, fallbacks, bad
+    readings, and the preview's relative prediction error (nan for no preview)."""
+
+    solve_s: np.ndarray
+    status: np.ndarray
+    fallbacks: int
+    bad_measurements: int
+    preview_error: float
+
+    def summary(self) -> dict:
+        s = self.solve_s * 1e6
+        return {"solve_us_median": float(np.median(s)), "solve_us_p99": float(np.percentile(s, 99)),
+                "solve_us_max": float(s.max()), "fallbacks": int(self.fallbacks),
+                "bad_measurements": int(self.bad_measurements), "preview_relative_error": self.preview_error}
+
+
+@dataclass
+class MpcCase:
+    """One Table 2 run with the MPC: the amplitudes (as :func:`design.simulation.table2.run_case`)
+    and the MPC's statistics."""
+
+    amplitude: Amplitude
+    stats: MpcRunStats
+    result: SimulationResult | None = field(default=None, repr=False)
+
+
+def _output_function(sim) -> ca.Function:
+    """``(x, tau, t, P) -> Y``: the simulator's per-step outputs (:meth:`Plant.outputs`) of a state."""
+    x, tau = ca.SX.sym("x", sim.plant.state.size), ca.SX.sym("tau", sim.n)
+    t, P = ca.SX.sym("t"), ca.SX.sym("P", sim.parameters.size)
+    pm = sim.parameters.split(P)["motion"]
+    lim = sim.parameters.split(P)["tlim"]
+    sat = ca.mmax(ca.fabs(tau) >= lim * (1 - 1e-9))
+    return ca.Function("mpc_outputs", [x, tau, t, P], [sim.plant.outputs(t, x, pm, tau, sat, 0.0, 0.0)])
+
+
+def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: SimulationOptions,
+                 rng: np.random.Generator, corrupt=None) -> tuple[SimulationResult, MpcRunStats]:
+    """Run the simulator's plant and sensors under ``ctrl`` for ``duration_s`` [s] from rest.
+
+    ``corrupt``: optional ``(k, m) -> m`` applied to the reading at step ``k`` (tests of bad
+    measurements). Returns the run as a :class:`SimulationResult` (no energy balance: the work
+    integrals belong to the compiled period) and the MPC's statistics."""
+    N = int(round(duration_s / sim.dt))
+    P = ctrl.P
+    X = sim.initial_state(motion, options)
+    st = sim.state.split(X)
+    x, c = st["x"].copy(), st["c"].copy()
+    ctrl.reset(c)
+    ctrl.preview.reset_error()
+    noise = sim._noise(options, rng, N)
+    F0 = np.zeros(3)
+    out = _output_function(sim)
+    Y = np.zeros((sim.nY, N))
+    solve, status = np.zeros(N), np.zeros(N, dtype=int)
+    fallbacks = bad = 0
+    tau = np.asarray(ctrl.c[sim.controller_state.slices["taup"]]).copy()
+    for k in range(N):
+        t = k * sim.dt
+        m = np.asarray(sim.measure(x, tau, t, noise[:, k], F0, P)).ravel()
+        if corrupt is not None:
+            m = corrupt(k, m)
+        r = ctrl.step(m)
+        tau = r.tau
+        solve[k], status[k] = r.solve_s, r.status
+        fallbacks += r.fallback
+        bad += r.bad_measurement
+        Y[:, k] = np.asarray(out(x, tau, t, P)).ravel()
+        x = np.asarray(sim.plant_step(x, tau, t, F0, P)[0]).ravel()
+    Xf = sim.state.join(x=x, c=ctrl.c)
+    res = sim._result(Y, Xf, options, motion)
+    err = ctrl.preview.relative_error() if ctrl.settings.preview != "none" else float("nan")
+    return res, MpcRunStats(solve, status, fallbacks, bad, err)
+
+
+def run_mpc_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: float,
+                 settings: MpcSettings | None = None, options: SimulationOptions | None = None,
+                 keep: bool = False, rng: np.random.Generator | None = None) -> MpcCase:
+    """One Table 2 run with the MPC (``robot`` already carrying the scenario's payload and pose),
+    measured as :func:`design.simulation.table2.run_case` measures the DDC's."""
+    sim = simulator(robot, "prescribed", True, scenario.substeps)
+    base = options or SimulationOptions()
+    opts = dataclasses.replace(base, ddc=False, gravity_attitude=scenario.gravity_attitude)
+    motion = scenario.motion(frequency_hz)
+    period, periods, duration = _windows(frequency_hz, scenario)
+    P = sim.params(motion, opts)
+    ctrl = MpcController(sim, P, settings)
+    rng = rng if rng is not None else np.random.default_rng([scenario.seed, int(round(frequency_hz * 1e3)), 2])
+    res, stats = simulate_mpc(sim, ctrl, duration, motion, opts, rng)
+    err = res.error if scenario.error_frame == "vehicle" else res.error_world
+    w1 = scenario.settle_s
+    w2 = w1 + periods * period
+    a1 = [steady_amplitude(res.t, err[:, i], period, w1, periods) for i in (0, 1)]
+    a2 = [steady_amplitude(res.t, err[:, i], period, w2, periods) for i in (0, 1)]
+    k0 = int(round(w1 / res.dt))
+    amp = Amplitude(x=a2[0][0], y=a2[1][0], x_previous=a1[0][0], y_previous=a1[1][0],
+                    x_fundamental=a2[0][1], y_fundamental=a2[1][1],
+                    max_torque=[float(v) for v in np.max(np.abs(res.tau[k0:]), axis=0)],
+                    saturated_fraction=float(np.mean(res.saturated[k0:])), energy_residual=float("nan"),
+                    result=res if keep else None)
+    return MpcCase(amp, stats, res if keep else None)
