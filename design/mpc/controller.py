@@ -67,11 +67,11 @@ class MpcSettings:
     joint_weight: float = 1e-3
     rate_weight: float = 1e-3
     integral_weight: float = 10.0
-    torque_weight: float = 1e-3
-    increment_weight: float = 1e-2
+    torque_weight: float = 0.1
+    increment_weight: float = 1.0
     rate_limit: float = 3.0
     rho: float = 1e3
-    preview: str = "harmonic"
+    preview: str = "hold"
     solver: str = "osqp"
     max_accel: float = 1e5
     constrained: bool = True
@@ -171,16 +171,26 @@ class MpcController:
         self._last = None
 
     def _read(self, m: np.ndarray) -> tuple[dict | None, bool]:
-        """The front end's outputs by name, or the last good ones (and True) for a bad reading."""
-        try:
-            out = self.frontend(self.c, m, self.P)
-            vals = {k: np.asarray(v).ravel() for k, v in zip(_FRONT_OUT, out)}
-        except Exception:
-            vals = None
-        ok = vals is not None and all(np.all(np.isfinite(v)) for v in vals.values())
+        """The front end's outputs by name, or the last good ones (and True) for a bad reading:
+        one not finite or out of range, checked on the raw reading before it enters the sensor
+        chain (whose low-passes and delay line would carry it on)."""
+        lay = self.sim.measurement
+        ok = m.size == lay.size and bool(np.all(np.isfinite(m)))
         if ok:
-            ok = (np.all(np.abs(vals["dd"]) <= self.settings.max_accel)
-                  and np.all(np.abs(vals["theta"] - self.theta_op) <= math.pi))
+            r = lay.split(m)
+            vehicle = np.concatenate([np.ravel(r[k]) for k in ("accel", "gyro", "accel_true", "rate_true",
+                                                                "ang_accel", "velocity")])
+            ok = (np.all(np.abs(vehicle) <= self.settings.max_accel)
+                  and np.all(np.abs(np.ravel(r["theta"]) - self.theta_op) <= math.pi)
+                  and np.all(np.abs(np.concatenate([np.ravel(r["pitch"]), np.ravel(r["roll"])])) <= math.pi / 2))
+        vals = None
+        if ok:
+            try:
+                out = self.frontend(self.c, m, self.P)
+                vals = {k: np.asarray(v).ravel() for k, v in zip(_FRONT_OUT, out)}
+            except Exception:
+                vals = None
+            ok = vals is not None and all(np.all(np.isfinite(v)) for v in vals.values())
         if ok:
             self._last = vals
             return vals, False

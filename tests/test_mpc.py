@@ -1,0 +1,121 @@
+"""The MPC (design.mpc): its QP against cvxpy, the dense solvers against OSQP, the harmonic preview on
+a sinusoid, constraint satisfaction in a closed loop, and no exception on bad measurements."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import linmodel
+from design.mpc import (DaqpMpc, HarmonicPredictor, HoldPredictor, MpcController, MpcSettings, OsqpMpc,
+                        ProxsuiteMpc, QpVectors, cvxpy_reference, simulate_mpc)
+from design.simulation import SimulationOptions, simulator
+from design.simulation.table2 import Table2Scenario, scenario_robot
+
+
+@pytest.fixture(scope="module")
+def paper_mpc():
+    sc = Table2Scenario()
+    robot = scenario_robot(linmodel.paper_robot(), sc)
+    sim = simulator(robot, "prescribed", True, sc.substeps, jit=False)
+    P = sim.params(sc.motion(1.0), SimulationOptions(ddc=False))
+    settings = MpcSettings(torque_weight=0.1, increment_weight=1.0, preview="hold")
+    return sim, P, settings, sc
+
+
+def _random_vectors(rng, N, n, nx):
+    x0 = np.concatenate([rng.normal(0, 0.5, n), rng.normal(0, 0.5, n), rng.normal(0, 0.05, n)])
+    shift = rng.uniform(-0.5, 0.5, n)
+    return QpVectors(x0=x0, d=np.tile(rng.normal(0, 3, 3), (N, 1)), r=np.zeros((N, nx)),
+                     u_prev=rng.normal(0, 0.2, n), u_lo=-1 - shift, u_hi=1 - shift,
+                     lo=-np.ones((N, n)), hi=np.ones((N, n)))
+
+
+def test_osqp_matches_cvxpy_on_random_states(paper_mpc):
+    sim, P, settings, _ = paper_mpc
+    ctrl = MpcController(sim, P, settings)
+    s = ctrl.structure
+    solver = OsqpMpc(s, eps=1e-8, max_iter=100000, polish=True)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        v = _random_vectors(rng, s.N, sim.n, s.model.sizes[0])
+        U, status, _ = solver.solve(v)
+        z_ref, prob = cvxpy_reference(s, v)
+        assert status == 1
+        f_osqp, f_ref = s.objective(solver.z, v), s.objective(z_ref, v)
+        assert abs(f_osqp - f_ref) <= 1e-5 * max(1.0, abs(f_ref))
+        assert np.max(np.abs(U.ravel() - z_ref[:U.size])) < 1e-3
+        # the hard torque bounds hold
+        assert np.all(U >= v.u_lo - 1e-6) and np.all(U <= v.u_hi + 1e-6)
+
+
+@pytest.mark.parametrize("cls", [DaqpMpc, ProxsuiteMpc])
+def test_dense_peers_solve_the_same_qp(paper_mpc, cls):
+    sim, P, settings, _ = paper_mpc
+    ctrl = MpcController(sim, P, settings)
+    s = ctrl.structure
+    rng = np.random.default_rng(5)
+    v = _random_vectors(rng, s.N, sim.n, s.model.sizes[0])
+    z_ref, _ = cvxpy_reference(s, v)
+    U, status, _ = cls(s).solve(v)
+    assert status == 1
+    assert np.max(np.abs(U.ravel() - z_ref[:U.size])) < 1e-3
+
+
+def test_harmonic_preview_on_a_sinusoid_is_below_one_percent():
+    T, N, f = 1e-3, 20, 3.0
+    p = HarmonicPredictor(N, 1, T)
+    k = np.arange(int(6.0 / T))
+    y = 0.2 + 1.3 * np.sin(2 * np.pi * f * k * T + 0.4)
+    for i, yk in enumerate(y):
+        p.update([yk])
+        if i == int(3.0 / T):       # settled after 3 s: measure the error from here on
+            p.reset_error()
+    assert abs(p.frequency_hz[0] - f) < 1e-3 * f
+    assert p.relative_error() < 0.01
+    # the hold predictor on the same signal is far worse over 20 ms at 3 Hz
+    h = HoldPredictor(N, 1)
+    for yk in y:
+        h.update([yk])
+    assert h.relative_error() > 5 * p.relative_error()
+
+
+def _short_run(sim, P, settings, sc, corrupt=None, duration=0.3):
+    ctrl = MpcController(sim, P, settings)
+    opts = SimulationOptions(ddc=False)
+    res, stats = simulate_mpc(sim, ctrl, duration, sc.motion(1.0), opts, np.random.default_rng(0), corrupt)
+    return ctrl, res, stats
+
+
+def test_closed_loop_meets_the_constraints_every_step(paper_mpc):
+    sim, P, settings, sc = paper_mpc
+    ctrl, res, stats = _short_run(sim, P, settings, sc)
+    lim = ctrl.tlim
+    assert np.all(np.abs(res.tau) <= lim + 1e-9)
+    # the soft joint-rate rows are met (no violation needed at 1 Hz)
+    assert np.max(np.abs(res.qd[:, 3:])) <= settings.rate_limit
+    assert np.all(np.isfinite(res.error)) and np.max(np.abs(res.error)) < 5e-3
+
+
+def test_no_exception_on_nan_or_out_of_range_measurements(paper_mpc):
+    sim, P, settings, sc = paper_mpc
+    lay = sim.measurement
+
+    def corrupt(k, m):
+        m = m.copy()
+        if k % 7 == 3:
+            m[:] = np.nan
+        elif k % 7 == 5:
+            m[lay.slices["accel"]] = 1e12
+        elif k % 7 == 6:
+            m[lay.slices["theta"]] = np.inf
+        return m
+
+    ctrl, res, stats = _short_run(sim, P, settings, sc, corrupt, duration=0.1)
+    assert stats.bad_measurements == sum(1 for k in range(100) if k % 7 in (3, 5, 6))
+    assert np.all(np.isfinite(res.tau)) and np.all(np.abs(res.tau) <= ctrl.tlim + 1e-9)
+    # a reading before any good one: the gravity compensation, clipped
+    ctrl.reset(None)
+    ctrl._last = None
+    r = ctrl.step(np.full(lay.size, np.nan))
+    assert r.bad_measurement and r.fallback and np.all(np.isfinite(r.tau))
