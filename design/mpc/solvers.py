@@ -121,8 +121,8 @@ class OsqpMpc:
 
 
 class DaqpMpc:
-    """DAQP (dual active set, dense) on the condensed form, warm-started from the last active set
-    is not exposed in its Python ``solve``; each sample condenses the vectors and solves."""
+    """DAQP (dual active set, dense) on the condensed form: each sample condenses the vectors and
+    solves from a cold start (its Python ``solve`` takes no previous active set)."""
 
     name = "daqp"
 
@@ -130,7 +130,6 @@ class DaqpMpc:
         import daqp
         self._daqp = daqp
         self.structure = structure
-        self._cache: dict = {}
 
     def refresh(self, structure: QpStructure) -> int:
         self.structure = structure
@@ -143,7 +142,6 @@ class DaqpMpc:
         try:
             dq = s.condensed(v)
             t0 = time.perf_counter()
-            n = dq.H.shape[0]
             # DAQP: simple bounds are the first rows (A given for the rest only)
             bu = np.concatenate([dq.w_hi, dq.up])
             bl = np.concatenate([dq.w_lo, dq.lo])
