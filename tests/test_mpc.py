@@ -19,16 +19,17 @@ def paper_mpc():
     robot = scenario_robot(linmodel.paper_robot(), sc)
     sim = simulator(robot, "prescribed", True, sc.substeps, jit=False)
     P = sim.params(sc.motion(1.0), SimulationOptions(ddc=False))
-    settings = MpcSettings(torque_weight=0.1, increment_weight=1.0, preview="hold")
+    settings = MpcSettings(torque_weight=0.1, increment_weight=1.0, preview="hold", rate_limit=3.0)
     return sim, P, settings, sc
 
 
-def _random_vectors(rng, N, n, nx):
+def _random_vectors(rng, structure):
+    N, (nx, n, nd, ns) = structure.N, structure.model.sizes
     x0 = np.concatenate([rng.normal(0, 0.5, n), rng.normal(0, 0.5, n), rng.normal(0, 0.05, n)])
     shift = rng.uniform(-0.5, 0.5, n)
-    return QpVectors(x0=x0, d=np.tile(rng.normal(0, 3, 3), (N, 1)), r=np.zeros((N, nx)),
+    return QpVectors(x0=x0, d=np.tile(rng.normal(0, 3, nd), (N, 1)), r=np.zeros((N, nx)),
                      u_prev=rng.normal(0, 0.2, n), u_lo=-1 - shift, u_hi=1 - shift,
-                     lo=-np.ones((N, n)), hi=np.ones((N, n)))
+                     lo=-np.ones((N, ns)), hi=np.ones((N, ns)), u_ref=rng.normal(0, 0.3, (structure.nb, n)))
 
 
 def test_osqp_matches_cvxpy_on_random_states(paper_mpc):
@@ -38,7 +39,7 @@ def test_osqp_matches_cvxpy_on_random_states(paper_mpc):
     solver = OsqpMpc(s, eps=1e-8, max_iter=100000, polish=True)
     rng = np.random.default_rng(3)
     for _ in range(4):
-        v = _random_vectors(rng, s.N, sim.n, s.model.sizes[0])
+        v = _random_vectors(rng, s)
         U, status, _ = solver.solve(v)
         z_ref, prob = cvxpy_reference(s, v)
         assert status == 1
@@ -55,7 +56,7 @@ def test_dense_peers_solve_the_same_qp(paper_mpc, cls):
     ctrl = MpcController(sim, P, settings)
     s = ctrl.structure
     rng = np.random.default_rng(5)
-    v = _random_vectors(rng, s.N, sim.n, s.model.sizes[0])
+    v = _random_vectors(rng, s)
     z_ref, _ = cvxpy_reference(s, v)
     U, status, _ = cls(s).solve(v)
     assert status == 1

@@ -15,8 +15,10 @@ Per sample, from what the sensors read (``m``, :func:`design.simulation.controll
 3. the torque clipped to its limits.
 
 Cost: ``|C_tip e|^2`` per mm^2 of tip error (vehicle frame) times ``tip_weight``, small weights on
-the joint errors, rates and integrals, ``torque_weight`` on ``u`` and ``increment_weight`` on its
-increments, both per (torque limit)^2; the terminal weight is the Riccati solution of the same
+the joint errors, rates and integrals, ``torque_weight`` on ``u - u_ref`` and ``increment_weight``
+on its increments, both per (torque limit)^2; ``u_ref`` the torque ``F_v dd_k`` that cancels the
+previewed vehicle acceleration (DDC's feed-forward along the horizon, scaled down where the limits
+could not deliver it: :meth:`MpcController._feedforward`); the terminal weight is the Riccati solution of the same
 stage cost (the unconstrained MPC is then the LQR of the model, whatever the horizon).
 
 **Never raises in the loop.** A measurement that is not finite or out of range (:attr:`MpcSettings.
@@ -56,10 +58,17 @@ class MpcSettings:
     ``horizon`` N samples; ``blocks`` move-blocking sample counts (None: none); ``tip_weight`` per
     mm^2 of tip error; ``joint_weight``, ``rate_weight``, ``integral_weight`` per mrad^2, (rad/s)^2
     and (mrad s)^2; ``torque_weight``, ``increment_weight`` per (torque limit)^2; ``rate_limit``
-    [rad/s] (soft); ``rho`` the soft rows' l1 penalty; ``preview`` "harmonic", "hold" or "none";
+    [rad/s] the joint-rate limit (soft rows; None: none, as the robot file gives none: at 100 Hz
+    in Table 2 the vehicle alone swings the joints at about 20 rad/s relative to it); ``rho`` the soft rows' l1 penalty; ``preview`` "harmonic", "hold" or "none";
     ``solver`` "osqp", "daqp" or "proxsuite"; ``max_accel`` [m/s^2, rad/s^2] beyond which a
     vehicle-acceleration reading is out of range; ``constrained``: False drops the torque bounds
-    (the linear controller whose margins are reported)."""
+    (the linear controller whose margins are reported); ``feedforward_room``: the fraction of the
+    torque left beside gravity compensation that the feed-forward reference may take (it is
+    scaled down as a whole beyond it).
+
+    The torque weight is on the torque beyond the feed-forward ``F_v dd`` of the previewed
+    vehicle motion (DDC's term along the horizon), so it sets the feedback's softness without
+    giving up the cancellation."""
 
     horizon: int = 20
     blocks: tuple[int, ...] | None = None
@@ -69,15 +78,16 @@ class MpcSettings:
     integral_weight: float = 10.0
     torque_weight: float = 0.1
     increment_weight: float = 1.0
-    rate_limit: float = 3.0
+    rate_limit: float | None = None
     rho: float = 1e3
     preview: str = "hold"
     solver: str = "osqp"
     max_accel: float = 1e5
     constrained: bool = True
+    feedforward_room: float = 1.0
 
     def __post_init__(self) -> None:
-        positive = ("horizon", "tip_weight", "rate_limit", "rho", "max_accel")
+        positive = ("horizon", "tip_weight", "rho", "max_accel") + (("rate_limit",) if self.rate_limit is not None else ())
         for name in positive:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -153,7 +163,8 @@ class MpcController:
         s = self.settings
         P0 = self.P.copy()
         P0[self.sim.parameters.slices["motion"]] = 0.0
-        self.scaled = arm_model(self.sim, P0, theta_op, self.tlim, np.full(self.n, s.rate_limit))
+        self.scaled = arm_model(self.sim, P0, theta_op, self.tlim, None if s.rate_limit is None
+                                else np.full(self.n, s.rate_limit))
         self.weights = mpc_weights(self.scaled, s)
         structure = QpStructure(self.scaled.model, self.weights, s.horizon, s.blocks)
         if getattr(self, "solver", None) is None:
@@ -169,6 +180,7 @@ class MpcController:
         self.u_prev = np.zeros(self.n)
         self._plan: list[np.ndarray] = []
         self._last = None
+        self.feedforward_scale = 1.0
 
     def _read(self, m: np.ndarray) -> tuple[dict | None, bool]:
         """The front end's outputs by name, or the last good ones (and True) for a bad reading:
@@ -209,13 +221,17 @@ class MpcController:
         sm = self.scaled
         e = vals["theta"] - self.ref
         x0 = np.concatenate([e, vals["w"], self.z]) / sm.sx
-        d = self.preview.update(vals["dd"] if not bad else np.full(N_VEHICLE, np.nan))
+        dd = self.preview.update(vals["dd"] if not bad else np.full(N_VEHICLE, np.nan))
+        fvd = vals["fvd"] if self.settings.preview != "none" else np.zeros(self.n)
+        d = np.hstack([dd, np.repeat(fvd[None, :], dd.shape[0], axis=0)])   # f_v d held
         Gc = vals["Gc"]
         big = 1e6 if not self.settings.constrained else 1.0
         u_lo, u_hi = (-big * self.tlim - Gc) / sm.su, (big * self.tlim - Gc) / sm.su
         N = self.settings.horizon
+        u_ref = self._feedforward(vals["Fv"].reshape(N_VEHICLE, self.n).T, d, Gc)
+        ns = sm.model.sizes[3]
         v = QpVectors(x0=x0, d=d, r=np.zeros((N, x0.size)), u_prev=self.u_prev / sm.su, u_lo=u_lo, u_hi=u_hi,
-                      lo=-np.ones((N, self.n)), hi=np.ones((N, self.n)))
+                      lo=-np.ones((N, ns)), hi=np.ones((N, ns)), u_ref=u_ref / sm.su)
         try:
             U, status, solve_s = self.solver.solve(v)
         except Exception:       # a solver's own wrapper failing: the fallback, never an exception
@@ -228,9 +244,30 @@ class MpcController:
         else:
             u = self._plan.pop(0) if self._plan else np.zeros(self.n)
         tau = np.clip(Gc + u, -self.tlim, self.tlim)
-        if not bad:
+        # conditional integration (anti-windup): the integral stops while a torque is at its limit
+        if not bad and np.all(np.abs(tau) < self.tlim * (1 - 1e-9)):
             self.z = self.z + self.T * e
         return self._finish(tau, status, solve_s, fallback, bad, None if fallback else U * sm.su)
+
+    def _feedforward(self, Fv: np.ndarray, d: np.ndarray, Gc: np.ndarray) -> np.ndarray:
+        """The input reference (Nb, n) [N m]: the torque ``F_v dd_k + f_v d`` that cancels the
+        previewed vehicle motion (DDC's terms of Eq. 16 along the horizon), block-averaged, scaled down
+        as a whole by ``alpha <= 1`` where it would exceed the torque left beside the gravity
+        compensation (a disturbance the actuators cannot cancel is not chased: at 100 Hz in
+        Table 2 it asks for about a thousand times the limits). ``alpha`` is kept in
+        :attr:`feedforward_scale`."""
+        ff = d[:, :N_VEHICLE] @ Fv.T + d[:, N_VEHICLE:]
+        b = self.structure.b_of_k
+        counts = np.bincount(b, minlength=self.structure.nb)[:, None]
+        blocks = np.zeros((self.structure.nb, self.n))
+        np.add.at(blocks, b, ff)
+        blocks /= counts
+        room = np.maximum(self.tlim - np.abs(Gc), 0.0)
+        peak = np.max(np.abs(blocks), axis=0)
+        alpha = float(np.min(np.where(peak > 0, np.minimum(1.0, self.settings.feedforward_room * room
+                                                              / np.maximum(peak, 1e-300)), 1.0)))
+        self.feedforward_scale = alpha
+        return alpha * blocks
 
     def _finish(self, tau, status, solve_s, fallback, bad, plan) -> MpcStep:
         self.c[self.sim.controller_state.slices["taup"]] = tau
@@ -240,13 +277,15 @@ class MpcController:
                        bad_measurement=bool(bad), u_plan=plan)
 
 
-_FRONT_OUT = ("c_next", "theta", "w", "dd", "Gc")
+_FRONT_OUT = ("c_next", "theta", "w", "dd", "Gc", "Fv", "fvd")
 
 
 def _frontend(sim) -> ca.Function:
-    """``(c, m, P) -> (c_next, theta, w, dd, Gc)``: the sampled controller's sensor chain
+    """``(c, m, P) -> (c_next, theta, w, dd, Gc, Fv, fvd)``: the sampled controller's sensor chain
     (:func:`design.simulation.controller.sampled_sensors`, the encoder, the angular-acceleration
-    estimator, the PID's filtered rate) and the gravity compensation at the measured pose; ``c``
+    estimator, the PID's filtered rate), the gravity compensation at the measured pose and
+    ``F_v = H[arm, vehicle]`` there (Eq. 3; column-major) and DDC's velocity term
+    ``f_v d = C[arm, vehicle] d`` [N m] at the measured vehicle velocity; ``c``
     in the simulator's controller layout (its ``z`` and ``taup`` are not the MPC's and pass
     through unchanged)."""
     cm, lay = sim.model, sim.controller_state
@@ -265,5 +304,8 @@ def _frontend(sim) -> ca.Function:
     Gc = gatt * gravity_torque(cm, theta, meas.pitch, meas.roll) + (1 - gatt) * gravity_torque(cm, theta, 0.0, 0.0)
     parts = dict(cs)
     parts.update(nxt, w=w, thp=theta, est=est_next)
-    return ca.Function("mpc_frontend", [c, m, P], [lay.join(**parts), theta, w, dd, Gc],
+    qhat = ca.vertcat(0.0, 0.0, gatt * meas.pitch, theta)
+    Fv = cm.dyn.H_fn(qhat)[N_VEHICLE:, :N_VEHICLE]
+    fvd = cm.dyn.C_fn(qhat, ca.vertcat(meas.d, w))[N_VEHICLE:, :N_VEHICLE] @ meas.d
+    return ca.Function("mpc_frontend", [c, m, P], [lay.join(**parts), theta, w, dd, Gc, ca.vec(Fv), fvd],
                        ["c", "m", "P"], list(_FRONT_OUT))

@@ -10,7 +10,9 @@ first order). The controller adds the gravity compensation at the measured pose,
 so the model's input is ``u`` and its joint-angle columns gain ``B_p dG_arm/dtheta``. The vehicle's
 motion enters the arm rows of Eq. 2 as the torque ``-F_v(q) dd`` (``F_v = H[arm, vehicle]``, Eq. 3):
 ``E = -B_p F_v(q_op)`` on the vehicle's accelerations ``dd = [x_v'', y_v'', theta_v'']`` held over
-the period. An integral of the joint error is appended (offset-free tracking under the model's
+the period; the velocity terms of the arm rows, ``-(C(q, qd) qd)_arm`` with the vehicle's velocity
+(DDC's ``f_v d``; at 100 Hz in Table 2 the vehicle's rate reaches 22 rad/s), enter as a torque:
+``d = [dd, f_v d]`` (3 + n), ``E = -B_p [F_v(q_op), I]``. An integral of the joint error is appended (offset-free tracking under the model's
 errors)::
 
     x = [e, theta_dot, z],  e = theta - theta_ref [rad],  z_{k+1} = z_k + T e_k [rad s].
@@ -90,11 +92,11 @@ def _plant_jacobian(sim, x_op: np.ndarray, tau_op: np.ndarray, P: np.ndarray) ->
 
 
 def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray,
-              rate_limit: np.ndarray, angle_scale: float = 1e-3) -> ScaledModel:
+              rate_limit: np.ndarray | None, angle_scale: float = 1e-3) -> ScaledModel:
     """The prescribed-vehicle arm model of the module docstring for the simulator ``sim`` (sampled,
     ``vehicle="prescribed"``) under parameters ``P`` (its motion's amplitude zero: the rest), at the
     joint angles ``theta_op`` [rad]; ``torque_limit`` [N m] and ``rate_limit`` [rad/s] scale the
-    input and the soft rows; ``angle_scale`` [rad] the angles."""
+    input and the soft rows (None: no rate rows); ``angle_scale`` [rad] the angles."""
     n, nq, T = sim.n, sim.nq, sim.dt
     theta_op = np.asarray(theta_op, dtype=float)
     x_op, tau_op = operating_point(sim, theta_op)
@@ -112,14 +114,15 @@ def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray
     A[2 * n:, :n] = T * np.eye(n)
     A[2 * n:, 2 * n:] = np.eye(n)
     B = np.vstack([Bp, np.zeros((n, n))])
-    E = np.vstack([-Bp @ Fv, np.zeros((n, N_VEHICLE))])
-    Gx = np.zeros((n, 3 * n))
-    Gx[:, n:2 * n] = np.eye(n)
+    E = np.vstack([np.hstack([-Bp @ Fv, -Bp]), np.zeros((n, N_VEHICLE + n))])
+    ns = 0 if rate_limit is None else n
+    Gx = np.zeros((ns, 3 * n))
+    Gx[:, n:2 * n] = np.eye(n)[:ns]
     sx = np.concatenate([np.full(n, angle_scale), np.ones(n), np.full(n, angle_scale)])
     su = np.asarray(torque_limit, dtype=float)
-    sg = np.asarray(rate_limit, dtype=float) * np.ones(n)
+    sg = np.ones(0) if rate_limit is None else np.asarray(rate_limit, dtype=float) * np.ones(n)
     names = [f"e{i + 1}" for i in range(n)] + [f"theta{i + 1}_dot" for i in range(n)] + [f"z{i + 1}" for i in range(n)]
-    model = scale(A, B, E, np.zeros(3 * n), Gx, np.zeros((n, n)), sx, su, sg, names)
+    model = scale(A, B, E, np.zeros(3 * n), Gx, np.zeros((ns, n)), sx, su, sg, names)
     tip = ca.Function("tip_j", [th], [ca.jacobian(sim.dyn.tip_fn(ca.vertcat(0, 0, 0, th)), th)])
     C_tip = np.zeros((2, 3 * n))
     C_tip[:, :n] = np.asarray(tip(theta_op))

@@ -10,12 +10,13 @@ sample counts summing to ``N``; one block a sample by default), ``d`` the previe
 
 Cost and constraints::
 
-    min  1/2 [sum_{k=1}^{N} |x_k - r_k|_Q^2 (Q_N at k = N) + sum_b n_b |u_b|_R^2
+    min  1/2 [sum_{k=1}^{N} |x_k - r_k|_Q^2 (Q_N at k = N) + sum_b n_b |u_b - u_ref,b|_R^2
               + sum_b |u_b - u_{b-1}|_Rd^2 + eps |s|^2] + rho sum s
     s.t. u_lo <= u_b <= u_hi                                     (hard: the torque limits)
          lo_k - s_k <= Gx x_k + Gu u_{b(k)} <= hi_k + s_k,  s_k >= 0,  k = 0 .. N-1   (soft)
 
-``u_{-1}`` the input applied at the last sample, ``n_b`` the block's length. The soft rows (joint
+``u_{-1}`` the input applied at the last sample, ``n_b`` the block's length, ``u_ref`` an input
+reference (the feed-forward that cancels the previewed disturbance, :mod:`design.mpc.controller`). The soft rows (joint
 rates, the ZMP) carry the exact (l1) penalty ``rho``: for ``rho`` above the largest multiplier of
 the hard-constrained problem, its solution is the hard one whenever that one exists; the problem
 is feasible for every state. ``eps |s|^2`` (tiny) keeps the Hessian positive definite for the dense
@@ -77,7 +78,8 @@ class MpcWeights:
 @dataclass
 class QpVectors:
     """The data of one sample: ``x0`` (nx,), ``d`` (N, nd), ``r`` (N, nx) the state reference at
-    ``k = 1 .. N``, ``u_prev`` (nu,), ``u_lo``/``u_hi`` (nu,), soft bounds ``lo``/``hi`` (N, ns)."""
+    ``k = 1 .. N``, ``u_prev`` (nu,), ``u_lo``/``u_hi`` (nu,), soft bounds ``lo``/``hi`` (N, ns),
+    ``u_ref`` (Nb, nu) the input reference (None: zero)."""
 
     x0: np.ndarray
     d: np.ndarray
@@ -87,6 +89,7 @@ class QpVectors:
     u_hi: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    u_ref: np.ndarray | None = None
 
 
 @dataclass
@@ -165,6 +168,13 @@ class QpStructure:
         D = self._increment()
         return np.kron(np.diag(counts.astype(float)), w.R) + D.T @ np.kron(np.eye(self.nb), w.Rd) @ D
 
+    def _input_reference_term(self, v: QpVectors) -> np.ndarray:
+        """``n_b R u_ref,b`` stacked (the linear cost of the input reference)."""
+        if v.u_ref is None:
+            return np.zeros(self.nb * self.model.sizes[1])
+        counts = np.bincount(self.b_of_k, minlength=self.nb).astype(float)
+        return (counts[:, None] * (np.asarray(v.u_ref) @ self.weights.R.T)).ravel()
+
     def _state_weight(self) -> np.ndarray:
         nx = self.model.sizes[0]
         Qb = np.kron(np.eye(self.N), self.weights.Q)
@@ -216,6 +226,7 @@ class QpStructure:
         q = np.zeros(self.n_vars)
         q[sx] = -(self._state_weight() @ v.r.ravel())
         q[su.start:su.start + nu] = -(w.Rd @ v.u_prev)
+        q[su] -= self._input_reference_term(v)
         q[ss] = w.rho
         dyn = (v.d @ m.E.T + m.f).ravel()
         dyn[:nx] += m.A @ v.x0
@@ -276,6 +287,7 @@ class QpStructure:
         g = np.empty(nU + nS)
         g[:nU] = cm["SuQ"] @ (free - v.r.ravel())
         g[:nu] -= wt.Rd @ v.u_prev
+        g[:nU] -= self._input_reference_term(v)
         g[nU:] = wt.rho
         g0 = cm["shift"] @ free
         g0[:ns] += m.Gx @ v.x0

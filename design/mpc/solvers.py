@@ -6,8 +6,8 @@ update, a failed factorisation or an unsolved problem comes back as a status (:d
 holds the good ones) with ``U`` NaN, and the caller falls back (:mod:`design.mpc.controller`).
 
 OSQP (1.1.3): set up once per operating point; each sample updates only ``q, l, u`` and warm-starts
-from the last solution; an operating-point refresh updates ``P`` and ``A``'s values in place (same
-sparsity pattern: the model's blocks are stored dense). Its output is kept off ``stdout``
+from the last solution; an operating-point refresh updates ``P`` and ``A``'s values in place when
+the new matrices keep the sparsity pattern (the model's nonzeros), and sets up afresh otherwise. Its output is kept off ``stdout``
 (:class:`design.zmp.qp.silenced`).
 """
 
@@ -34,14 +34,14 @@ OSQP_INF = 1e30
 
 
 def _pattern(Az: np.ndarray) -> sp.csc_matrix:
-    """The CSC matrix of ``Az`` with every entry that can be nonzero for some model stored
-    (entries zero now but in a model block stay in the pattern, so refreshes keep it)."""
+    """The CSC pattern (ones) of the nonzeros of ``Az``."""
     mask = Az != 0
     return sp.csc_matrix((np.ones(int(mask.sum())), np.nonzero(mask)), shape=Az.shape)
 
 
 class OsqpMpc:
-    """OSQP on the sparse form. ``structure`` fixes the pattern: a model block is stored in full."""
+    """OSQP on the sparse form; ``eps`` its absolute and relative tolerances, ``rho`` its initial
+    step (adaptive), ``max_iter`` its iteration limit (the p99 bound of a solve)."""
 
     name = "osqp"
 
@@ -51,22 +51,14 @@ class OsqpMpc:
                               max_iter=max_iter, check_termination=10, adaptive_rho=True, scaling=10)
         self._setup()
 
-    def _full_pattern(self) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
-        """The constraint pattern with every model block dense: ones in A, B, Gx, Gu positions."""
-        s = self.structure
-        m = s.model
-        ones = type(m)(A=np.ones_like(m.A), B=np.ones_like(m.B), E=m.E, f=m.f, Gx=np.ones_like(m.Gx),
-                       Gu=np.ones_like(m.Gu))
-        _, Az1 = QpStructure(ones, s.weights, s.N, s.blocks).matrices()
-        pat = _pattern(Az1)
-        pat.sort_indices()
-        rows = pat.indices
-        cols = np.repeat(np.arange(pat.shape[1]), np.diff(pat.indptr))
-        return pat, rows, cols
-
     def _setup(self) -> None:
+        """Set up at the structure's matrices; the constraint pattern is their nonzeros (a refresh
+        whose matrices leave it sets up again)."""
         P, Az = self.structure.matrices()
-        self._pat, self._rows, self._cols = self._full_pattern()
+        self._pat = _pattern(Az)
+        self._pat.sort_indices()
+        self._rows = self._pat.indices
+        self._cols = np.repeat(np.arange(self._pat.shape[1]), np.diff(self._pat.indptr))
         A = self._pat.copy()
         A.data = Az[self._rows, self._cols]
         self._P = P
@@ -74,7 +66,6 @@ class OsqpMpc:
         n, mrows = self.structure.n_vars, self.structure.n_rows
         with silenced():
             self.problem.setup(P, np.zeros(n), A, -np.ones(mrows), np.ones(mrows), **self._settings)
-        self.broken = False
 
     def refresh(self, structure: QpStructure) -> int:
         """New model matrices (same sizes and horizon): values updated in place; 0, or
@@ -83,7 +74,8 @@ class OsqpMpc:
         P, Az = structure.matrices()
         try:
             with silenced():
-                if P.nnz != self._P.nnz:
+                outside = np.count_nonzero(Az) != np.count_nonzero(Az[self._rows, self._cols])
+                if P.nnz != self._P.nnz or outside:
                     raise ValueError("pattern changed")
                 self.problem.update(Px=P.data, Ax=Az[self._rows, self._cols])
             self._P = P
@@ -160,8 +152,8 @@ class ProxsuiteMpc:
 
     name = "proxsuite"
 
-    def __init__(self, structure: QpStructure):
-        self.structure = structure
+    def __init__(self, structure: QpStructure, max_iter: int = 200):
+        self.structure, self.max_iter = structure, max_iter
         self._qp = None
 
     def refresh(self, structure: QpStructure) -> int:
@@ -180,6 +172,7 @@ class ProxsuiteMpc:
             if self._qp is None:
                 self._qp = proxqp.dense.QP(n, 0, mc, True)
                 self._qp.settings.eps_abs = 1e-6
+                self._qp.settings.max_iter = self.max_iter
                 self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
                 self._qp.init(dq.H, dq.g, None, None, dq.C, dq.lo, dq.up, dq.w_lo, dq.w_hi)
             else:
@@ -207,24 +200,28 @@ def cvxpy_reference(structure: QpStructure, v: QpVectors, solver: str = "CLARABE
     s, m, w = structure, structure.model, structure.weights
     nx, nu, _, ns = m.sizes
     N, nb = s.N, s.nb
-    U, X, S = cp.Variable((nb, nu)), cp.Variable((N, nx)), cp.Variable((N, ns))
-    cons, cost = [S >= 0], 0
+    U, X = cp.Variable((nb, nu)), cp.Variable((N, nx))
+    S = cp.Variable((N, ns)) if ns else None
+    cons, cost = ([S >= 0] if ns else []), 0
     x_prev = v.x0
     for k in range(N):
         ub = U[int(s.b_of_k[k])]
         cons.append(X[k] == m.A @ x_prev + m.B @ ub + m.E @ v.d[k] + m.f)
-        g = m.Gx @ x_prev + m.Gu @ ub
-        cons += [g >= v.lo[k] - S[k], g <= v.hi[k] + S[k]]
+        if ns:
+            g = m.Gx @ x_prev + m.Gu @ ub
+            cons += [g >= v.lo[k] - S[k], g <= v.hi[k] + S[k]]
         Qk = w.QN if k == N - 1 else w.Q
         cost += 0.5 * cp.quad_form(X[k] - v.r[k], 0.5 * (Qk + Qk.T))
         x_prev = X[k]
     counts = np.bincount(s.b_of_k, minlength=nb)
     for b in range(nb):
         du = U[b] - (v.u_prev if b == 0 else U[b - 1])
-        cost += 0.5 * (counts[b] * cp.quad_form(U[b], w.R) + cp.quad_form(du, w.Rd))
+        ur = np.zeros(nu) if v.u_ref is None else np.asarray(v.u_ref)[b]
+        cost += 0.5 * (counts[b] * cp.quad_form(U[b] - ur, w.R) + cp.quad_form(du, w.Rd))
         cons += [U[b] >= v.u_lo, U[b] <= v.u_hi]
-    cost += w.rho * cp.sum(S) + 0.5 * w.eps * cp.sum_squares(S)
+    if ns:
+        cost += w.rho * cp.sum(S) + 0.5 * w.eps * cp.sum_squares(S)
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver=solver)
-    z = np.concatenate([U.value.ravel(), X.value.ravel(), S.value.ravel()])
+    z = np.concatenate([U.value.ravel(), X.value.ravel(), S.value.ravel() if ns else np.zeros(0)])
     return z, prob

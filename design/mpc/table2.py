@@ -4,9 +4,13 @@ The simulator's sampled period is three CasADi Functions (:class:`design.simulat
 PeriodMap`); here ``measure`` and ``plant_step`` run as they are and only the controller is
 replaced by :class:`design.mpc.controller.MpcController`, one sample at a time: the same plant,
 sensors (noise drawn as the simulator draws it), torque limits and tip-error definition as
-:func:`design.simulation.table2.run_case`, so the two are compared on one footing. The run starts
-at rest with the filters settled (the MPC is not part of the period map, so the periodic start of
-the DDC runs does not apply); the scenario's settling time precedes the two windows.
+:func:`design.simulation.table2.run_case`, so the two are compared on one footing. The MPC is not
+part of the period map, so its own periodic start does not exist: with the scenario's
+``periodic_start`` the run starts on the periodic steady state of the loop *without* DDC (the PID
+alone, :meth:`design.simulation.Simulator.periodic_start`), the plant and sensor chain as they are
+there, and the MPC takes over at ``t = 0``; the scenario's settling time precedes the two windows.
+(From rest, the vehicle's 22 rad/s at the start of the 100 Hz case throws the arm whatever the
+controller: the PID alone loses it too.)
 """
 
 from __future__ import annotations
@@ -67,15 +71,17 @@ def _output_function(sim) -> ca.Function:
 
 
 def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: SimulationOptions,
-                 rng: np.random.Generator, corrupt=None) -> tuple[SimulationResult, MpcRunStats]:
-    """Run the simulator's plant and sensors under ``ctrl`` for ``duration_s`` [s] from rest.
+                 rng: np.random.Generator, corrupt=None, X0: np.ndarray | None = None
+                 ) -> tuple[SimulationResult, MpcRunStats]:
+    """Run the simulator's plant and sensors under ``ctrl`` for ``duration_s`` [s] from ``X0``
+    (the simulator's closed-loop state: its plant and sensor-chain parts are taken; None: at rest).
 
     ``corrupt``: optional ``(k, m) -> m`` applied to the reading at step ``k`` (tests of bad
     measurements). Returns the run as a :class:`SimulationResult` (no energy balance: the work
     integrals belong to the compiled period) and the MPC's statistics."""
     N = int(round(duration_s / sim.dt))
     P = ctrl.P
-    X = sim.initial_state(motion, options)
+    X = sim.initial_state(motion, options) if X0 is None else np.asarray(X0, dtype=float)
     st = sim.state.split(X)
     x, c = st["x"].copy(), st["c"].copy()
     ctrl.reset(c)
@@ -118,7 +124,8 @@ def run_mpc_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: 
     P = sim.params(motion, opts)
     ctrl = MpcController(sim, P, settings)
     rng = rng if rng is not None else np.random.default_rng([scenario.seed, int(round(frequency_hz * 1e3)), 2])
-    res, stats = simulate_mpc(sim, ctrl, duration, motion, opts, rng)
+    X0 = sim.periodic_start(motion, opts) if scenario.periodic_start else None
+    res, stats = simulate_mpc(sim, ctrl, duration, motion, opts, rng, X0=X0)
     err = res.error if scenario.error_frame == "vehicle" else res.error_world
     w1 = scenario.settle_s
     w2 = w1 + periods * period

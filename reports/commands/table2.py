@@ -22,6 +22,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario TOML with a [table2] table (amplitudes, centre of rotation, pose, ...)")
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper"}], "scenario"} (mm)')
+    p.add_argument("--controller", choices=("ddc", "mpc"), default="ddc",
+                   help="ddc: the paper's PID + DDC (with and without DDC); mpc: also the constrained MPC "
+                        "(design.mpc) beside DDC, its tip errors, peak torques and solve times")
+    p.add_argument("--mpc-solver", choices=("osqp", "proxsuite", "daqp"), default="proxsuite",
+                   help="the MPC's QP solver (default proxsuite: the fastest here, see README Performance)")
+    p.add_argument("--mpc-preview", choices=("hold", "harmonic", "none"), default="hold",
+                   help="the MPC's base-motion preview")
     add_quiet_argument(p)
 
 
@@ -55,12 +62,54 @@ def run(args: argparse.Namespace) -> int:
     with Progress("table2", [(label, 0.5 + SECONDS_PER_FREQUENCY * len(scenario.frequencies_hz))],
                   enabled=not args.quiet) as bar, bar.stage(label):
         result = run_table2(robot, scenario)
+    mpc = _mpc_rows(robot, scenario, args) if args.controller == "mpc" else None
     if args.json:
-        json.dump(table2_json(result), sys.stdout, indent=1)
+        data = table2_json(result)
+        if mpc is not None:
+            for row, m in zip(data["rows"], mpc):
+                row["mpc"] = m
+        json.dump(data, sys.stdout, indent=1)
         sys.stdout.write("\n")
         return 0
     _print(result)
+    if mpc is not None:
+        _print_mpc(result, mpc)
     return 0
+
+
+#: Seconds of simulated time per second of wall time of the MPC's Python loop (paper robot).
+MPC_SPEED = 0.25
+
+
+def _mpc_rows(robot, scenario, args) -> list[dict[str, Any]]:
+    """The MPC's row per frequency: tip error [mm], peak torques [N m], saturation, solve times."""
+    from design.mpc import MpcSettings, run_mpc_case
+    from design.simulation.table2 import _windows, scenario_robot
+
+    settings = MpcSettings(solver=args.mpc_solver, preview=args.mpc_preview)
+    r = scenario_robot(robot, scenario)
+    seconds = sum(_windows(f, scenario)[2] for f in scenario.frequencies_hz) / MPC_SPEED
+    rows = []
+    label = f"simulating {len(scenario.frequencies_hz)} frequencies with the MPC"
+    with Progress("table2", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
+        for f in scenario.frequencies_hz:
+            case = run_mpc_case(r, scenario, f, settings)
+            a = case.amplitude
+            rows.append({"x_mm": 1e3 * a.x, "y_mm": 1e3 * a.y, "max_torque_nm": a.max_torque,
+                         "saturated_fraction": a.saturated_fraction, **case.stats.summary()})
+    return rows
+
+
+def _print_mpc(result, mpc: list[dict[str, Any]]) -> None:
+    print("MPC beside DDC: tip error amplitude [mm], peak torques [N m], QP solve time [us]")
+    print(f"{'f [Hz]':>7} | {'DDC x':>8} {'y':>8} | {'MPC x':>8} {'y':>8} | {'max |tau| MPC':>16} {'sat':>5} | "
+          f"{'median':>7} {'p99':>8} {'fallbacks':>9}")
+    for row, m in zip(result.rows, mpc):
+        b = row.with_ddc
+        taus = "/".join(f"{t:.0f}" for t in m["max_torque_nm"])
+        print(f"{row.frequency_hz:>7g} | {1e3 * b.x:>8.3g} {1e3 * b.y:>8.3g} | {m['x_mm']:>8.3g} {m['y_mm']:>8.3g} | "
+              f"{taus:>16} {100 * m['saturated_fraction']:>4.0f}% | {m['solve_us_median']:>7.0f} "
+              f"{m['solve_us_p99']:>8.0f} {m['fallbacks']:>9d}")
 
 
 def _fmt(v: float | None) -> str:
