@@ -120,3 +120,37 @@ def test_no_exception_on_nan_or_out_of_range_measurements(paper_mpc):
     ctrl._last = None
     r = ctrl.step(np.full(lay.size, np.nan))
     assert r.bad_measurement and r.fallback and np.all(np.isfinite(r.tau))
+
+
+def test_unconstrained_mpc_is_the_linear_law_with_margins(paper_mpc):
+    from design.mpc import DaqpMpc, linear_mpc, mpc_margins
+    sim, P, settings, _ = paper_mpc
+    ctrl = MpcController(sim, P, MpcSettings(preview="hold"))
+    s = ctrl.structure
+    nx, nu, nd, ns = s.model.sizes
+    lin = linear_mpc(s)
+    rng = np.random.default_rng(2)
+    x0, up = rng.normal(0, 0.1, nx), rng.normal(0, 0.1, nu)
+    v = QpVectors(x0=x0, d=np.zeros((s.N, nd)), r=np.zeros((s.N, nx)), u_prev=up, u_lo=np.full(nu, -1e6),
+                  u_hi=np.full(nu, 1e6), lo=np.zeros((s.N, ns)), hi=np.zeros((s.N, ns)))
+    U, status, _ = DaqpMpc(s).solve(v)
+    assert status == 1
+    np.testing.assert_allclose(U[0], -lin.Kx @ x0 + lin.Ku @ up, rtol=1e-6, atol=1e-9)
+    mm = mpc_margins(s, sim.dt)
+    assert mm.stable
+    assert all(0 < d < 2 for d in mm.disk_margin) and 0 < mm.disk_margin_all <= min(mm.disk_margin) + 1e-12
+    assert all(0 < p < 180 for p in mm.phase_margin_deg)
+
+
+@pytest.mark.slow
+def test_zmp_swing_with_mpc_keeps_the_zmp_inside_with_the_margin():
+    from design.mpc import simulate_zmp_mpc
+    from design.zmp.point import footprint_world
+    dyn = linmodel.derive(linmodel.paper_robot())
+    m = simulate_zmp_mpc(dyn)
+    rear, front = footprint_world(dyn.robot)
+    margin, tol = 0.05, 2e-3
+    assert m.fallbacks == 0
+    assert np.all(np.isfinite(m.run.zmp))
+    assert m.run.zmp.min() >= rear + margin - tol and m.run.zmp.max() <= front - margin + tol
+    assert np.all(np.abs(m.run.tau) <= np.asarray(dyn.robot.actuators.torque_limit) + 1e-9)

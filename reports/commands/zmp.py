@@ -18,6 +18,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--json", action="store_true",
                    help='print {"footprint", "margin", "without_filter", "with_filter"} (metres, world frame)')
+    p.add_argument("--controller", choices=("filter", "mpc"), default="filter",
+                   help="filter: the tracker + one-step ZMP filter; mpc: also the MPC with the ZMP rows along "
+                        "its horizon (design.mpc.zmp), side by side")
     add_quiet_argument(p)
 
 
@@ -34,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
     with Progress("zmp", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
         res = run_zmp_scenario(linmodel.derive(robot))
     summary = res.summary()
+    mpc = _mpc(robot, res, not args.quiet) if args.controller == "mpc" else None
+    if mpc is not None:
+        summary["mpc"] = mpc
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:
@@ -48,4 +54,34 @@ def run(args: argparse.Namespace) -> int:
         print(f"filter tracking cost sum |a - a_cmd|_W^2 dt = {res.with_filter.tracking_cost:.4g} (rad/s^2)^2 s")
         print("ZMP kept inside the footprint with the filter" if res.inside_with_filter
               else "ZMP LEAVES the footprint with the filter")
+        if mpc is not None:
+            wi = res.with_filter
+            print(f"with MPC:       ZMP in [{mpc['zmp_min']:.3f}, {mpc['zmp_max']:.3f}] m, max joint tracking error "
+                  f"{mpc['max_error_rad']:.4f} rad, fallbacks {mpc['fallbacks']}, solve median "
+                  f"{mpc['solve_us_median']:.0f} us")
+            print(f"joint tracking cost sum |theta - theta_ref|^2 dt: filter {_joint_cost(wi):.3g}, MPC "
+                  f"{mpc['joint_cost']:.3g} rad^2 s; filter's cost sum |a - a_cmd|_W^2 dt: filter "
+                  f"{wi.tracking_cost:.4g}, MPC {mpc['tracking_cost']:.4g}")
     return 0 if res.inside_with_filter else 1
+
+
+def _joint_cost(run) -> float:
+    import numpy as np
+    return float(np.sum((run.joints - run.ref) ** 2) * (run.t[1] - run.t[0]))
+
+
+def _mpc(robot, res, progress: bool) -> dict:
+    """The swing with the MPC (design.mpc.zmp): ZMP range [m], tracking costs, solve times [us]."""
+    import numpy as np
+    import linmodel
+    from design.mpc.zmp import simulate_zmp_mpc
+
+    label = "simulating the swing with the MPC"
+    with Progress("zmp", [(label, 60.0)], enabled=progress) as bar, bar.stage(label):
+        m = simulate_zmp_mpc(linmodel.derive(robot), res.scenario)
+    r = m.run
+    return {"zmp_min": float(np.nanmin(r.zmp)), "zmp_max": float(np.nanmax(r.zmp)),
+            "max_error_rad": r.max_error_rad, "tracking_cost": r.tracking_cost, "joint_cost": m.joint_cost,
+            "joint_cost_filter": _joint_cost(res.with_filter), "fallbacks": m.fallbacks,
+            "solve_us_median": float(np.median(m.solve_s) * 1e6),
+            "solve_us_p99": float(np.percentile(m.solve_s, 99) * 1e6)}
