@@ -58,16 +58,17 @@ class MpcSettings:
     ``horizon`` N samples; ``blocks`` move-blocking sample counts (None: none); ``tip_weight`` per
     mm^2 of tip error; ``joint_weight``, ``rate_weight``, ``integral_weight`` per mrad^2, (rad/s)^2
     and (mrad s)^2; ``torque_weight``, ``increment_weight`` per (torque limit)^2; ``rate_limit``
-    [rad/s] the joint-rate limit (soft rows; None: none, as the robot file gives none: at 100 Hz
-    in Table 2 the vehicle alone swings the joints at about 20 rad/s relative to it); ``rho`` the soft rows' l1 penalty; ``preview`` "harmonic", "hold" or "none";
-    ``solver`` "osqp", "daqp" or "proxsuite"; ``max_accel`` [m/s^2, rad/s^2] beyond which a
-    vehicle-acceleration reading is out of range; ``constrained``: False drops the torque bounds
+    [rad/s] the joint-rate limit (soft rows; None: none, as the robot file gives none; at 100 Hz in
+    Table 2 the vehicle alone swings the joints at about 20 rad/s relative to it); ``rho`` the soft
+    rows' l1 penalty; ``preview`` "harmonic", "hold" or "none"; ``solver`` "daqp" (the fastest
+    here, see README Performance), "osqp" or "proxsuite"; ``max_accel`` [m/s^2, rad/s^2] beyond
+    which a vehicle-motion reading is out of range; ``constrained``: False drops the torque bounds
     (the linear controller whose margins are reported); ``feedforward_room``: the fraction of the
     torque left beside gravity compensation that the feed-forward reference may take (it is
     scaled down as a whole beyond it).
 
-    The torque weight is on the torque beyond the feed-forward ``F_v dd`` of the previewed
-    vehicle motion (DDC's term along the horizon), so it sets the feedback's softness without
+    The torque weight is on the torque beyond the feed-forward ``F_v dd + f_v d`` of the previewed
+    vehicle motion (DDC's terms along the horizon), so it sets the feedback's softness without
     giving up the cancellation."""
 
     horizon: int = 20
@@ -81,7 +82,7 @@ class MpcSettings:
     rate_limit: float | None = None
     rho: float = 1e3
     preview: str = "hold"
-    solver: str = "osqp"
+    solver: str = "daqp"
     max_accel: float = 1e5
     constrained: bool = True
     feedforward_room: float = 1.0

@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("ddc", "mpc"), default="ddc",
                    help="ddc: the paper's PID + DDC (with and without DDC); mpc: also the constrained MPC "
                         "(design.mpc) beside DDC, its tip errors, peak torques and solve times")
-    p.add_argument("--mpc-solver", choices=("osqp", "proxsuite", "daqp"), default="proxsuite",
-                   help="the MPC's QP solver (default proxsuite: the fastest here, see README Performance)")
+    p.add_argument("--mpc-solver", choices=("daqp", "osqp", "proxsuite"), default="daqp",
+                   help="the MPC's QP solver (default daqp: the fastest here, see README Performance)")
     p.add_argument("--mpc-preview", choices=("hold", "harmonic", "none"), default="hold",
                    help="the MPC's base-motion preview")
     add_quiet_argument(p)

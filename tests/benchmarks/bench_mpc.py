@@ -1,5 +1,6 @@
 """The MPC's QP at horizon 20 on the paper's robot: OSQP (sparse, warm-started), DAQP and ProxSuite
-(condensed, dense) and cvxpy (the same QP, Parameters not used: rebuilt each solve) in one process.
+(condensed, dense) and cvxpy (the same QP, Parameters not used: rebuilt each solve) in one process,
+on the QP data of 500 samples of a closed-loop Table 2 run at 1 Hz.
 
 Run: ``PYTHONPATH=$PWD python -m pytest tests/benchmarks/bench_mpc.py -s``; prints median and 99th
 percentile solve times and the ratios against cvxpy.
@@ -12,18 +13,24 @@ import time
 import numpy as np
 
 import linmodel
-from design.mpc import SOLVERS, MpcController, MpcSettings, QpVectors, cvxpy_reference
+from design.mpc import SOLVERS, MpcController, MpcSettings, cvxpy_reference, simulate_mpc
 from design.simulation import SimulationOptions, simulator
 from design.simulation.table2 import Table2Scenario, scenario_robot
 
 
-def _vectors(rng, N, n, nx, k):
-    """A slowly varying sequence of samples (as in a closed loop: warm starts matter)."""
-    x0 = np.concatenate([0.3 * np.sin(0.01 * k + np.arange(n)), 0.05 * np.cos(0.01 * k + np.arange(n)),
-                         np.zeros(n)]) + rng.normal(0, 0.01, nx)
-    return QpVectors(x0=x0, d=np.tile(np.sin(0.01 * k) * np.array([0.0, 0.0, 1.5]), (N, 1)), r=np.zeros((N, nx)),
-                     u_prev=np.zeros(n), u_lo=-1 - 0.4 * np.ones(n), u_hi=1 - 0.4 * np.ones(n),
-                     lo=-np.ones((N, n)), hi=np.ones((N, n)))
+def _recorded(sim, P, settings, motion, duration_s=0.6):
+    """The QP data of every sample of a closed-loop Table 2 run (the warm starts see what they
+    would see in the loop)."""
+    ctrl = MpcController(sim, P, settings)
+    rec, solve = [], ctrl.solver.solve
+
+    def keep(v):
+        rec.append(v)
+        return solve(v)
+
+    ctrl.solver.solve = keep
+    simulate_mpc(sim, ctrl, duration_s, motion, SimulationOptions(ddc=False), np.random.default_rng(0))
+    return ctrl.structure, rec
 
 
 def test_mpc_solve_times():
@@ -31,15 +38,14 @@ def test_mpc_solve_times():
     robot = scenario_robot(linmodel.paper_robot(), sc)
     sim = simulator(robot, "prescribed", True, sc.substeps, jit=False)
     P = sim.params(sc.motion(1.0), SimulationOptions(ddc=False))
-    ctrl = MpcController(sim, P, MpcSettings(horizon=20))
-    s = ctrl.structure
-    rng = np.random.default_rng(0)
-    vs = [_vectors(rng, s.N, sim.n, s.model.sizes[0], k) for k in range(500)]
+    s, vs = _recorded(sim, P, MpcSettings(horizon=20, solver="daqp"), sc.motion(1.0))
+    vs = vs[100:]
     times = {}
     for name, cls in SOLVERS.items():
         solver = cls(s)
         ts = [solver.solve(v)[2] for v in vs]
         times[name] = np.array(ts[10:])
+        _ = ts
     ts = []
     for v in vs[:20]:
         t0 = time.perf_counter()
