@@ -154,3 +154,7 @@ def test_zmp_swing_with_mpc_keeps_the_zmp_inside_with_the_margin():
     assert np.all(np.isfinite(m.run.zmp))
     assert m.run.zmp.min() >= rear + margin - tol and m.run.zmp.max() <= front - margin + tol
     assert np.all(np.abs(m.run.tau) <= np.asarray(dyn.robot.actuators.torque_limit) + 1e-9)
+    # a lower joint tracking cost than the one-step filter's on the same swing
+    from design.zmp.scenario import run_zmp_scenario
+    wi = run_zmp_scenario(dyn).with_filter
+    assert m.joint_cost < np.sum((wi.joints - wi.ref) ** 2) * (wi.t[1] - wi.t[0])

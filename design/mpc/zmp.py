@@ -48,9 +48,11 @@ class ZmpMpcSettings:
     every ZMP-constrained sample here, where ProxSuite within its iteration limit did not);
     ``vehicle_weight`` per (m/s)^2 and (rad/s)^2 of the vehicle's velocities (damps the suspension's
     bounce, which the joint costs alone let the torque limits and ZMP rows excite); ``blocks``
-    move blocking."""
+    move blocking: the default 60 samples in 8 blocks (with 20 samples in one block each the
+    MPC drives the ZMP from bound to bound in the hold phase and tracks 4.5 times worse than the
+    one-step filter; 60 ms sees enough of the suspension's response)."""
 
-    horizon: int = 20
+    horizon: int = 60
     refresh: int = 5
     joint_weight: float = 1.0
     rate_weight: float = 1e-3
@@ -60,7 +62,7 @@ class ZmpMpcSettings:
     rho: float = 1e5
     solver: str = "daqp"
     vehicle_weight: float = 1.0
-    blocks: tuple[int, ...] | None = None
+    blocks: tuple[int, ...] | None = (1, 1, 2, 4, 8, 12, 16, 16)
 
 
 @dataclass(frozen=True)
