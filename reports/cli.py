@@ -56,21 +56,28 @@ def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
                         help="no progress on stderr (the stage running and the time left)")
 
 
-def add_controller_argument(parser: argparse.ArgumentParser, what: str) -> None:
-    """``--controller {casadi,c} [DIR]``: the CasADi controller (default) or a compiled export."""
-    parser.add_argument("--controller", nargs="+", metavar=("{casadi,c}", "DIR"), default=["casadi"],
+def add_controller_argument(parser: argparse.ArgumentParser, what: str, mpc: str = "") -> None:
+    """``--controller {casadi,c,mpc} [DIR]``: the CasADi controller (default), a compiled export,
+    or (where ``mpc`` says what it adds) the MPC beside DDC."""
+    kinds = "{casadi,c,mpc}" if mpc else "{casadi,c}"
+    parser.add_argument("--controller", nargs="+", metavar=(kinds, "DIR"), default=["casadi"],
                         help=f"casadi (default): the CasADi controller; c DIR: the C of `ddc export --out DIR` "
-                             f"(compiled with the system C compiler, called through ctypes) {what}")
+                             f"(compiled with the system C compiler, called through ctypes) {what}"
+                             + (f"; mpc: {mpc}" if mpc else ""))
 
 
-def load_controller_arg(values: Sequence[str]):
-    """None for ``casadi``, the compiled controller (:class:`design.export.CompiledController`) for
-    ``c DIR``; :class:`InputError` otherwise (a folder that is not an export included)."""
+def load_controller_arg(values: Sequence[str], mpc: bool = False):
+    """None for ``casadi``, ``"mpc"`` for ``mpc`` (where allowed), the compiled controller
+    (:class:`design.export.CompiledController`) for ``c DIR``; :class:`InputError` otherwise (a
+    folder that is not an export included)."""
     kind, rest = values[0], list(values[1:])
     if kind == "casadi" and not rest:
         return None
+    if mpc and kind == "mpc" and not rest:
+        return "mpc"
     if kind != "c" or len(rest) != 1:
-        raise InputError(f"--controller must be 'casadi' or 'c DIR' (got {' '.join(values)!r})")
+        allowed = "'casadi', 'mpc' or 'c DIR'" if mpc else "'casadi' or 'c DIR'"
+        raise InputError(f"--controller must be {allowed} (got {' '.join(values)!r})")
     from design.export import CompiledController, ExportError
 
     try:

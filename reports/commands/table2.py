@@ -22,8 +22,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario TOML with a [table2] table (amplitudes, centre of rotation, pose, ...)")
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"frequency_hz", "without_ddc", "with_ddc", "paper", "forced"}], "scenario", '
-                        '"forced_response"} (mm)')
-    add_controller_argument(p, "in the loop, exported with --vehicle prescribed (the forced-response fields are the CasADi controller's, left out)")
+                        '"forced_response"} (mm); with --controller mpc also "mpc"')
+    add_controller_argument(p, "in the loop, exported with --vehicle prescribed (the forced-response fields are the "
+                               "CasADi controller's, left out)",
+                            mpc="also the constrained MPC (design.mpc) beside DDC, its tip errors, peak torques and "
+                                "solve times")
+    p.add_argument("--mpc-solver", choices=("daqp", "osqp", "proxsuite"), default="daqp",
+                   help="the MPC's QP solver (default daqp: the fastest here, see README Performance)")
+    p.add_argument("--mpc-preview", choices=("hold", "harmonic", "none"), default="hold",
+                   help="the MPC's base-motion preview")
     add_quiet_argument(p)
 
 
@@ -64,7 +71,10 @@ def run(args: argparse.Namespace) -> int:
 
     robot = load_robot_arg(args.robot)
     scenario = load_table2_scenario(args.scenario, robot) if args.scenario is not None else Table2Scenario()
-    controller = load_controller_arg(args.controller)
+    controller = load_controller_arg(args.controller, mpc=True)
+    with_mpc = controller == "mpc"
+    if with_mpc:
+        controller = None
     if controller is not None:
         _check_export(controller, scenario_robot(robot, scenario), scenario.substeps)
     forced = controller is None
@@ -74,11 +84,18 @@ def run(args: argparse.Namespace) -> int:
     seconds = 0.5 + per * len(scenario.frequencies_hz) + (forced_seconds(scenario) if forced else 0.0)
     with Progress("table2", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
         result = run_table2(robot, scenario, controller=controller, forced=forced)
+    mpc = _mpc_rows(robot, scenario, args) if with_mpc else None
     if args.json:
-        json.dump(table2_json(result), sys.stdout, indent=1)
+        data = table2_json(result)
+        if mpc is not None:
+            for row, m in zip(data["rows"], mpc):
+                row["mpc"] = m
+        json.dump(data, sys.stdout, indent=1)
         sys.stdout.write("\n")
         return 0
     _print(result)
+    if mpc is not None:
+        _print_mpc(result, mpc)
     return 0
 
 
@@ -97,6 +114,41 @@ def _check_export(controller, robot, substeps: int) -> None:
         controller.load_parameters(sim, sim.params(BaseMotion(), SimulationOptions()))
     except ExportMismatch as e:
         raise InputError(f"--controller: {e}") from None
+
+
+#: Seconds of simulated time per second of wall time of the MPC's Python loop (paper robot).
+MPC_SPEED = 0.25
+
+
+def _mpc_rows(robot, scenario, args) -> list[dict[str, Any]]:
+    """The MPC's row per frequency: tip error [mm], peak torques [N m], saturation, solve times."""
+    from design.mpc import MpcSettings, run_mpc_case
+    from design.simulation.table2 import _windows, scenario_robot
+
+    settings = MpcSettings(solver=args.mpc_solver, preview=args.mpc_preview)
+    r = scenario_robot(robot, scenario)
+    seconds = sum(_windows(f, scenario)[2] for f in scenario.frequencies_hz) / MPC_SPEED
+    rows = []
+    label = f"simulating {len(scenario.frequencies_hz)} frequencies with the MPC"
+    with Progress("table2", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
+        for f in scenario.frequencies_hz:
+            case = run_mpc_case(r, scenario, f, settings)
+            a = case.amplitude
+            rows.append({"x_mm": 1e3 * a.x, "y_mm": 1e3 * a.y, "max_torque_nm": a.max_torque,
+                         "saturated_fraction": a.saturated_fraction, **case.stats.summary()})
+    return rows
+
+
+def _print_mpc(result, mpc: list[dict[str, Any]]) -> None:
+    print("MPC beside DDC: tip error amplitude [mm], peak torques [N m], QP solve time [us]")
+    print(f"{'f [Hz]':>7} | {'DDC x':>8} {'y':>8} | {'MPC x':>8} {'y':>8} | {'max |tau| MPC':>16} {'sat':>5} | "
+          f"{'median':>7} {'p99':>8} {'fallbacks':>9}")
+    for row, m in zip(result.rows, mpc):
+        b = row.with_ddc
+        taus = "/".join(f"{t:.0f}" for t in m["max_torque_nm"])
+        print(f"{row.frequency_hz:>7g} | {1e3 * b.x:>8.3g} {1e3 * b.y:>8.3g} | {m['x_mm']:>8.3g} {m['y_mm']:>8.3g} | "
+              f"{taus:>16} {100 * m['saturated_fraction']:>4.0f}% | {m['solve_us_median']:>7.0f} "
+              f"{m['solve_us_p99']:>8.0f} {m['fallbacks']:>9d}")
 
 
 def _fmt(v: float | None) -> str:
