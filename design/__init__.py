@@ -1,11 +1,12 @@
 """design: the controller and everything that checks it, following the paper's block diagram.
 
 blocks (sensors, PID, DDC) -> loops (closed loops, Bode) -> simulation (time domain, Table 2)
--> stability (certificates) ; zmp (tip-over) ; contact (estimation, planning) ; cooperative (insertion).
+-> stability (certificates) ; zmp (tip-over) ; contact (estimation, planning) ; cooperative (insertion) ;
+sweep (many robot variants through those analyses).
 Returns data; never plots, reads files other than scenarios, or parses command lines.
 """
 
-from . import blocks, contact, cooperative, loops, simulation, stability, zmp
+from . import blocks, contact, cooperative, loops, simulation, stability, sweep, zmp
 
 from .blocks import *  # noqa: F401,F403
 from .blocks import __all__ as _blocks_all
@@ -21,7 +22,10 @@ from .contact import *  # noqa: F401,F403
 from .contact import __all__ as _contact_all
 from .cooperative import *  # noqa: F401,F403
 from .cooperative import __all__ as _cooperative_all
+from .sweep import *  # noqa: F401,F403
+from .sweep import __all__ as _sweep_all
 
-__all__ = ["blocks", "contact", "cooperative", "loops", "simulation", "stability", "zmp"]
-for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all):
+__all__ = ["blocks", "contact", "cooperative", "loops", "simulation", "stability", "sweep", "zmp"]
+for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all,
+               _sweep_all):
     __all__ += [n for n in _names if n not in __all__]

@@ -15,6 +15,7 @@ from . import compile, discrete, frames, latency, layout, reaction
 from .reaction import reaction_matrix
 from .compile import CompileError, compile_function, compiler_available
 from .layout import Layout
+from .parametric import ParametricModel, parametric_model
 
 __all__ = [
     "RobotConfigError", "RobotConfigWarning", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
@@ -24,6 +25,7 @@ __all__ = [
     "FastHCG", "BatchHCG", "fast_hcg", "batch_hcg",
     "Linearisation", "linearise",
     "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "CompileError", "Layout",
+    "ParametricModel", "parametric_model",
 ]
 
 __version__ = "0.1.0"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import tomllib
 import types
@@ -174,6 +175,12 @@ def _convert_items(path: str, value: Any, elem: Any, meta: dict, context: dict) 
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=None)
+def _schema(cls: type) -> tuple[dict, dict]:
+    # A class's type hints and fields, resolved once: resolving them is most of the cost of a build.
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls) if f.init}
+
+
 def build(cls: type, data: dict, path: str = "", context: dict | None = None) -> Any:
     """Build dataclass ``cls`` from a TOML table, validating every field.
 
@@ -184,8 +191,7 @@ def build(cls: type, data: dict, path: str = "", context: dict | None = None) ->
     context = dict(context or {})
     if hasattr(cls, "_context"):
         context.update(cls._context(data))
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    hints, fields = _schema(cls)
     prefix = f"{path}." if path else ""
     errors: list[str] = []
     for key in data:

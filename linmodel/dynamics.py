@@ -81,37 +81,10 @@ class Dynamics:
         g = robot.world.gravity
         veh = robot.vehicle
 
-        # Kinematics (Eq. 6): vehicle, joint chain, payload at the tip.
-        c, s = ca.cos(q[2]), ca.sin(q[2])
-        rot = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
-        origin = q[0:2]
-        bodies = [Body("vehicle", veh.mass, veh.inertia, origin, q[2])]
-        joint = origin + rot @ ca.DM(veh.mount)
-        phi = q[2]
-        for i, link in enumerate(robot.links):
-            phi = phi + q[N_VEHICLE + i]
-            bodies.append(Body(f"link{i + 1}", link.mass, link.inertia,
-                               joint + link.com * link.length * _unit(phi), phi))
-            joint = joint + link.length * _unit(phi)
-        tip = joint
-        if robot.payload.mass > 0:
-            bodies.append(Body("payload", robot.payload.mass, 0.0, tip, phi))
+        links = [(l.length, l.mass, l.inertia, l.com) for l in robot.links]
+        bodies, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(
+            q, qd, (veh.mass, veh.inertia, ca.DM(veh.mount)), links, robot.payload.mass, g)
         self.bodies: tuple[Body, ...] = tuple(bodies)
-
-        # Inertia (Eq. 3), gravity (Eq. 5), Coriolis (Christoffel, first kind).
-        H = ca.SX.zeros(nq, nq)
-        Vg = 0
-        for b in bodies:
-            JL = ca.jacobian(b.com, q)
-            JA = ca.jacobian(b.angle, q)
-            H += b.mass * (JL.T @ JL) + b.inertia * (JA.T @ JA)
-            Vg += b.mass * g * b.com[1]
-        H = 0.5 * (H + H.T)
-        G = ca.gradient(Vg, q)
-        Hqd = H @ qd
-        dHqd = ca.jacobian(Hqd, q)                      # d(H qd)_i / dq_j
-        Hdot = ca.reshape(ca.jtimes(ca.vec(H), q, qd), nq, nq)
-        C = 0.5 * (Hdot + dHqd - dHqd.T)
 
         # Suspension on the vehicle rows: spring, damper, weight preload.
         K, D = veh.planar_matrices()
@@ -215,6 +188,46 @@ class Dynamics:
         """q with the vehicle at its rest position and the arm at ``joints`` (default: nominal)."""
         joints = self.robot.nominal_joints if joints is None else np.asarray(joints, dtype=float)
         return np.concatenate([np.zeros(N_VEHICLE), joints])
+
+
+def lagrangian_terms(q: ca.SX, qd: ca.SX, vehicle: tuple, links: Sequence[tuple], payload_mass,
+                     g) -> tuple:
+    """Kinematics (Eq. 6), inertia (Eq. 3), gravity (Eq. 5) and Coriolis (Christoffel) terms.
+
+    The one construction behind :class:`Dynamics` (numbers) and :mod:`linmodel.parametric`
+    (CasADi symbols): ``vehicle = (mass [kg], inertia [kg m^2], mount (2x1) [m])``, ``links``
+    of ``(length [m], mass [kg], inertia [kg m^2], com [-])``, ``payload_mass`` [kg] (a float
+    0 leaves the payload body out; a symbol keeps it), ``g`` [m/s^2]; each a float or SX.
+    Returns ``(bodies, H, G, V_g, H qd, C, tip, phi)``, ``phi`` the last link's absolute angle.
+    """
+    c, s = ca.cos(q[2]), ca.sin(q[2])
+    rot = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+    origin = q[0:2]
+    v_mass, v_inertia, mount = vehicle
+    bodies = [Body("vehicle", v_mass, v_inertia, origin, q[2])]
+    joint = origin + rot @ mount
+    phi = q[2]
+    for i, (length, mass, inertia, com) in enumerate(links):
+        phi = phi + q[N_VEHICLE + i]
+        bodies.append(Body(f"link{i + 1}", mass, inertia, joint + com * length * _unit(phi), phi))
+        joint = joint + length * _unit(phi)
+    tip = joint
+    if not (isinstance(payload_mass, (int, float)) and payload_mass == 0):
+        bodies.append(Body("payload", payload_mass, 0.0, tip, phi))
+    H = ca.SX.zeros(q.numel(), q.numel())
+    Vg = 0
+    for b in bodies:
+        JL = ca.jacobian(b.com, q)
+        JA = ca.jacobian(b.angle, q)
+        H += b.mass * (JL.T @ JL) + b.inertia * (JA.T @ JA)
+        Vg += b.mass * g * b.com[1]
+    H = 0.5 * (H + H.T)
+    G = ca.gradient(Vg, q)
+    Hqd = H @ qd
+    dHqd = ca.jacobian(Hqd, q)                      # d(H qd)_i / dq_j
+    Hdot = ca.reshape(ca.jtimes(ca.vec(H), q, qd), q.numel(), q.numel())
+    C = 0.5 * (Hdot + dHqd - dHqd.T)
+    return bodies, H, G, Vg, Hqd, C, tip, phi
 
 
 def tip_wrench(tip_force: Sequence[float] | None) -> np.ndarray:

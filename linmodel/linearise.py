@@ -44,7 +44,7 @@ import numpy as np
 
 from .dynamics import N_VEHICLE, Dynamics
 
-__all__ = ["Linearisation", "linearise", "VEHICLE", "VEHICLE_DOT", "VEHICLE_DDOT",
+__all__ = ["Linearisation", "linearise", "arm_jacobian_terms", "VEHICLE", "VEHICLE_DOT", "VEHICLE_DDOT",
            "ERRORS", "ERRORS_VEHICLE", "ERRORS_WORLD", "joint_names", "joint_rate_names",
            "torque_names"]
 
@@ -126,9 +126,40 @@ def _vec(x: Sequence[float] | None, size: int, name: str) -> np.ndarray:
     return v
 
 
+def arm_jacobian_terms(hcg, tip_fn, n: int) -> tuple[ca.SX, ca.SX, list[ca.SX]]:
+    """The arm rows of Eq. 2 with the vehicle motion prescribed, and their exact Jacobians.
+
+    ``hcg(q, qd) -> (H, C qd, G)`` and ``tip_fn(q)`` are CasADi callables (a robot's
+    :attr:`Dynamics.HCG_fn`, or the same terms with robot parameters as symbols,
+    :mod:`linmodel.parametric`). Returns the state ``x = [theta, theta_dot]``, the input
+    ``u = [tau, d, d_dot, d_ddot]`` (SX) and ``[df/dx, df/du, dy/dx, dy/du, dG_arm/dtheta,
+    dG_arm/dd, d(C qd)_arm/dd_dot]`` with ``y = [theta, errors]`` (see :func:`linearise`).
+    """
+    nv = N_VEHICLE
+    th, thd, tau = ca.SX.sym("th", n), ca.SX.sym("thd", n), ca.SX.sym("tau", n)
+    d, dd, ddd = ca.SX.sym("d", nv), ca.SX.sym("dd", nv), ca.SX.sym("ddd", nv)
+    q = ca.vertcat(d, th)
+    qd = ca.vertcat(dd, thd)
+    Hs, Cqd, G = hcg(q, qd)
+    rhs = tau - Hs[nv:, :nv] @ ddd - Cqd[nv:] - G[nv:]
+    thdd = ca.solve(Hs[nv:, nv:], rhs)
+    err_v, err_w = _errors_of_tip(tip_fn(q), q)
+    x_arm = ca.vertcat(th, thd)
+    u_arm = ca.vertcat(tau, d, dd, ddd)
+    f_arm = ca.vertcat(thd, thdd)
+    y_arm = ca.vertcat(th, err_v, err_w)
+    return x_arm, u_arm, [ca.jacobian(f_arm, x_arm), ca.jacobian(f_arm, u_arm),
+                          ca.jacobian(y_arm, x_arm), ca.jacobian(y_arm, u_arm),
+                          ca.jacobian(G[nv:], th), ca.jacobian(G[nv:], d),
+                          ca.jacobian(Cqd[nv:], dd)]
+
+
 def _tip_errors(dyn: Dynamics, q: ca.SX) -> tuple[ca.SX, ca.SX]:
     """Tip relative to the vehicle in the vehicle frame, and the tip in the world (SX, 2x1 each)."""
-    tip = dyn.tip_fn(q)
+    return _errors_of_tip(dyn.tip_fn(q), q)
+
+
+def _errors_of_tip(tip: ca.SX, q: ca.SX) -> tuple[ca.SX, ca.SX]:
     c, s = ca.cos(q[2]), ca.sin(q[2])
     rel = tip - q[0:2]
     vehicle = ca.vertcat(c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1])
@@ -174,23 +205,8 @@ def linearise(dynamics: Dynamics, q_e: Sequence[float], qd_e: Sequence[float] | 
     D = np.zeros((n, n))
 
     # --- exact Jacobians: arm rows with the vehicle motion prescribed ------------------------
-    th, thd, tau = ca.SX.sym("th", n), ca.SX.sym("thd", n), ca.SX.sym("tau", n)
-    d, dd, ddd = ca.SX.sym("d", nv), ca.SX.sym("dd", nv), ca.SX.sym("ddd", nv)
-    q = ca.vertcat(d, th)
-    qd = ca.vertcat(dd, thd)
-    Hs, Cqd, G = dyn.HCG_fn(q, qd)
-    rhs = tau - Hs[nv:, :nv] @ ddd - Cqd[nv:] - G[nv:]
-    thdd = ca.solve(Hs[nv:, nv:], rhs)
-    err_v, err_w = _tip_errors(dyn, q)
-    x_arm = ca.vertcat(th, thd)
-    u_arm = ca.vertcat(tau, d, dd, ddd)
-    f_arm = ca.vertcat(thd, thdd)
-    y_arm = ca.vertcat(th, err_v, err_w)
-    jac = ca.Function("arm_lin", [x_arm, u_arm],
-                      [ca.jacobian(f_arm, x_arm), ca.jacobian(f_arm, u_arm),
-                       ca.jacobian(y_arm, x_arm), ca.jacobian(y_arm, u_arm),
-                       ca.jacobian(G[nv:], th), ca.jacobian(G[nv:], d),
-                       ca.jacobian(Cqd[nv:], dd)])
+    x_arm, u_arm, terms = arm_jacobian_terms(dyn.HCG_fn, dyn.tip_fn, n)
+    jac = ca.Function("arm_lin", [x_arm, u_arm], terms)
     x0 = np.concatenate([q_e[nv:], qd_e[nv:]])
     u0 = np.concatenate([tau_e, q_e[:nv], qd_e[:nv], np.zeros(nv)])
     Aa, Ba, Ca, Da, Gth, Gd, Vc = (np.asarray(m.full()) for m in jac(x0, u0))
@@ -207,7 +223,7 @@ def linearise(dynamics: Dynamics, q_e: Sequence[float], qd_e: Sequence[float] | 
 
     # --- exact Jacobians: the free system (Eq. 2 with the suspension) ------------------------
     qs, qds = ca.SX.sym("q", nq), ca.SX.sym("qd", nq)
-    F = ca.SX.sym("F", 3)
+    F, tau = ca.SX.sym("F", 3), ca.SX.sym("tau", n)
     qdd = dyn.fd_fn(qs, qds, ca.vertcat(ca.SX.zeros(nv), tau), F)
     xf = ca.vertcat(qs, qds)
     uf = ca.vertcat(tau, F)

@@ -37,7 +37,8 @@ from ..blocks.pid import GravityMode, PIDGains, pid_block
 from ..blocks.sensors import SensorModel, sensor_block
 
 __all__ = ["Blocks", "ClosedLoop", "default_blocks", "closed_loop", "closed_loops",
-           "from_derivative_inputs", "joint_loop", "MOTION_INPUTS"]
+           "from_derivative_inputs", "joint_loop", "MOTION_INPUTS", "motion_interconnection",
+           "joint_loop_interconnection"]
 
 #: Inputs of :attr:`ClosedLoop.motion`: the vehicle's position, rate and acceleration.
 MOTION_INPUTS = VEHICLE + VEHICLE_DOT + VEHICLE_DDOT
@@ -175,21 +176,25 @@ def from_derivative_inputs(sys: ct.StateSpace, positions: list[str], rates: list
                  inputs=list(names or positions), outputs=list(sys.output_labels))
 
 
+def motion_interconnection(blocks: Blocks, with_ddc: bool = True) -> ct.LinearICSystem:
+    """The ``control.interconnect`` behind :attr:`ClosedLoop.motion` (its block list and maps)."""
+    n = blocks.n
+    syslist = [blocks.plant, blocks.sensors, blocks.controller, _torque_sum(n, with_ddc)]
+    if with_ddc:
+        syslist.append(blocks.ddc)
+    outputs = list(ERRORS) + joint_names(n)
+    return ct.interconnect(syslist, inplist=list(MOTION_INPUTS), outlist=outputs,
+                           inputs=list(MOTION_INPUTS), outputs=outputs,
+                           name="closed_loop_ddc" if with_ddc else "closed_loop", check_unused=False)
+
+
 def closed_loop(blocks: Blocks, with_ddc: bool = True) -> ClosedLoop:
     """The closed loop of ``blocks`` (Eqs. 15-16), with or without the DDC feed-forward.
 
     Blocks are connected by signal name with ``control.interconnect``; the external
     inputs ``MOTION_INPUTS`` go to every block input of that name (plant and sensors).
     """
-    n = blocks.n
-    syslist = [blocks.plant, blocks.sensors, blocks.controller, _torque_sum(n, with_ddc)]
-    if with_ddc:
-        syslist.append(blocks.ddc)
-    outputs = list(ERRORS) + joint_names(n)
-    motion = ct.interconnect(syslist, inplist=list(MOTION_INPUTS), outlist=outputs,
-                             inputs=list(MOTION_INPUTS), outputs=outputs,
-                             name="closed_loop_ddc" if with_ddc else "closed_loop",
-                             check_unused=False)
+    motion = motion_interconnection(blocks, with_ddc)
     motion = ct.ss(motion.A, motion.B, motion.C, motion.D, name=motion.name,
                    states=list(motion.state_labels), inputs=list(motion.input_labels),
                    outputs=list(motion.output_labels))
@@ -203,13 +208,8 @@ def closed_loops(robot: linmodel.Robot, **kwargs) -> dict[str, ClosedLoop]:
     return {"without_ddc": closed_loop(blocks, False), "with_ddc": closed_loop(blocks, True)}
 
 
-def joint_loop(blocks: Blocks, joint: int) -> ct.StateSpace:
-    """Loop transfer ``L_i(s)`` of joint ``joint`` (0-based), broken at the plant's torque input.
-
-    The other joint loops stay closed; vehicle motion is zero, so the sensors and DDC (a
-    feed-forward of the prescribed vehicle motion, outside the loop) do not enter. Sign: negative feedback, ``L = -tau_i,out / tau_i,in``,
-    the convention of ``control.stability_margins`` (SISO, one loop at a time).
-    """
+def joint_loop_interconnection(blocks: Blocks, joint: int) -> ct.LinearICSystem:
+    """The ``control.interconnect`` behind :func:`joint_loop` (before its sign: ``L = -sys``)."""
     n = blocks.n
     if not 0 <= joint < n:
         raise ValueError(f"joint must be in 0..{n - 1} (got {joint})")
@@ -218,8 +218,19 @@ def joint_loop(blocks: Blocks, joint: int) -> ct.StateSpace:
     plant.update_names(inputs=["loop_in" if s == name else s for s in plant.input_labels])
     summ = _torque_sum(n, False)
     summ.update_names(outputs=["loop_out" if s == name else s for s in summ.output_labels])
-    sys = ct.interconnect([plant, blocks.controller, summ], inplist=["loop_in"],
-                          outlist=["loop_out"], inputs=["loop_in"], outputs=["loop_out"],
-                          check_unused=False, name=f"loop_{name}")
+    return ct.interconnect([plant, blocks.controller, summ], inplist=["loop_in"],
+                           outlist=["loop_out"], inputs=["loop_in"], outputs=["loop_out"],
+                           check_unused=False, name=f"loop_{name}")
+
+
+def joint_loop(blocks: Blocks, joint: int) -> ct.StateSpace:
+    """Loop transfer ``L_i(s)`` of joint ``joint`` (0-based), broken at the plant's torque input.
+
+    The other joint loops stay closed; vehicle motion is zero, so the sensors and DDC (a
+    feed-forward of the prescribed vehicle motion, outside the loop) do not enter. Sign: negative feedback, ``L = -tau_i,out / tau_i,in``,
+    the convention of ``control.stability_margins`` (SISO, one loop at a time).
+    """
+    name = torque_names(blocks.n)[joint] if 0 <= joint < blocks.n else ""
+    sys = joint_loop_interconnection(blocks, joint)
     return ct.ss(sys.A, sys.B, -sys.C, -sys.D, name=f"L_{name}", states=list(sys.state_labels),
                  inputs=[f"{name}_in"], outputs=[f"{name}_loop"])

@@ -212,7 +212,7 @@ def _simulation_checks(runs: list) -> list[Check]:
 
 
 def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
-                    require_robust: bool, extras: dict) -> list[Check]:
+                    robust: bool, require_robust: bool, extras: dict) -> list[Check]:
     """The sampled PID loop with prescribed base motion: eigenvalues, dlyap, margins, robust LMI."""
     loop = prescribed_loop(robot, data, options)
     A = loop.A
@@ -230,7 +230,7 @@ def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
                          {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
                           "min_phase_margin_deg": pm, "loops": mg,
                           "margin_unit": "min(dB, deg) above 0"}))
-    return checks + [_robust_check(robot, grid, loop, require_robust, extras)]
+    return checks + ([_robust_check(robot, grid, loop, require_robust, extras)] if robust else [])
 
 
 def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledLoop, require_robust: bool,
@@ -298,7 +298,8 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             payload_range: Sequence[float] | None = None,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
             options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
-            require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True) -> Certificate:
+            require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True,
+            robust: bool = True) -> Certificate:
     """Certify the stability of ``robot``'s joint controller over a pose x payload box.
 
     Parameters
@@ -313,6 +314,8 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     simulations : number of nonlinear Lyapunov simulations.
     require_robust : make the common-Lyapunov (LMI) check count for the verdict.
     ddc_torque : run the Table 2 cases with DDC to report the peak torques (information).
+    robust : run the common-Lyapunov LMI (information unless ``require_robust``; most of the
+        time of a small grid): ``False`` leaves that check out.
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
@@ -342,7 +345,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     if "paper" in scope:
         checks += _paper_checks(robot, grid, data, rng, kp, kd, simulations, extras)
     if "sampled" in scope:
-        checks += _sampled_checks(robot, grid, data, options, require_robust, extras)
+        checks += _sampled_checks(robot, grid, data, options, require_robust or robust, require_robust, extras)
     if "coupled" in scope:
         checks += _coupled_checks(robot, grid, data, options, extras)
     opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
