@@ -4,8 +4,10 @@ The same quantities as :func:`design.loops.continuous_joint_margins` (``control.
 one loop at a time, and its choice among several crossovers), computed for a stack of SISO loops
 ``L(s) = C (sI - A)^-1 B + D``: each loop in modal form (``A = V diag(lambda) V^-1``) is evaluated
 on a log grid of :data:`GRID_POINTS` frequencies over ``[W_MIN, W_MAX]`` rad/s; sign changes of
-``|L| - 1`` (gain crossover) and ``Im L`` with ``Re L <= 0`` (phase crossover) are bisected to
-machine precision, and the local minima of ``|1 + L|`` refined by golden sections. A crossing
+``|L| - 1`` (gain crossover) and ``Im L`` with ``Re L <= 0`` (phase crossover) are found by
+regula falsi on the modal form and finished on the exact response ``C (jwI - A)^-1 B + D`` (linear
+solves: the modal form is only as accurate as its eigenvectors), and the local minima of
+``|1 + L|`` refined by golden sections (then evaluated exactly). A crossing
 pair closer than one grid step is missed (a grid step is 0.4 % in frequency); a loop whose
 eigenvector matrix is ill-conditioned (``cond(V) > COND_MAX``) is handed back to
 ``control.stability_margins`` (:func:`design.loops.continuous_joint_margins`'s own rules).
@@ -43,9 +45,13 @@ class _Modal:
         self.res = left * right
         self.d = D[:, 0, 0].astype(float)
         self.ok = ok
+        self.mats = (A, B, C, D)
 
     def subset(self, idx: np.ndarray) -> "_Sub":
         return _Sub(self.res[idx], self.lam[idx], self.d[idx])
+
+    def exact(self, idx: np.ndarray) -> "_Exact":
+        return _Exact(*(m[idx] for m in self.mats))
 
     def grid(self, w: np.ndarray) -> np.ndarray:
         """L(jw) for every loop on the grid ``w``, (N, len(w))."""
@@ -63,7 +69,30 @@ class _Sub:
         return np.sum(self.res / (1j * w[:, None] - self.lam), axis=-1) + self.d
 
 
-def _root(sub: _Sub, lo, hi, f) -> np.ndarray:
+class _Exact:
+    """``L(jw) = C (jwI - A)^-1 B + D`` by linear solves: the modal form's accuracy is that of its
+    eigenvectors (a few 1e-7 here), so crossings are finished on this."""
+
+    def __init__(self, A, B, C, D):
+        self.A, self.B, self.C, self.D = A, B, C, D
+
+    def at(self, w: np.ndarray) -> np.ndarray:
+        nx = self.A.shape[-1]
+        X = np.linalg.solve(1j * w[:, None, None] * np.eye(nx) - self.A, self.B.astype(complex))
+        return (self.C @ X + self.D)[:, 0, 0]
+
+
+def _crossing(model: "_Modal", idx, lo, hi, f) -> np.ndarray:
+    """A root of ``f(L(jw))`` per bracket: on the modal form, then finished on the exact response
+    inside ``root (1 -+ 1e-4)`` (or the whole bracket where that holds no sign change)."""
+    r = _root(model.subset(idx), lo, hi, f)
+    exact = model.exact(idx)
+    tlo, thi = r * (1 - 1e-4), r * (1 + 1e-4)
+    tight = (np.sign(f(exact.at(tlo))) != np.sign(f(exact.at(thi)))) & (tlo >= lo) & (thi <= hi)
+    return _root(exact, np.where(tight, tlo, lo), np.where(tight, thi, hi), f)
+
+
+def _root(sub, lo, hi, f) -> np.ndarray:
     """A root of ``f(L(jw))`` in each bracket ``[lo, hi]`` (Illinois regula falsi in log w)."""
     a, b = np.log(lo), np.log(hi)
     fa, fb = f(sub.at(lo)), f(sub.at(hi))
@@ -77,8 +106,9 @@ def _root(sub: _Sub, lo, hi, f) -> np.ndarray:
         fa = np.where(same, np.where(side == 1, fa / 2, fa), fb)
         a = np.where(same, a, b)
         side = np.where(same, 1, -1)
+        step = np.abs(c - b)
         b, fb = c, fc
-        if np.all(np.abs(b - a) < 1e-15 * np.maximum(1, np.abs(b))):
+        if np.all((step < 1e-13) | (fb == 0)):          # log w: 1e-13 relative in w
             break
     return np.exp(b)
 
@@ -106,15 +136,14 @@ def _crossings(model: _Modal, L: np.ndarray, w: np.ndarray):
     out = []
     for values, f in ((np.abs(L) - 1, lambda z: np.abs(z) - 1), (L.imag, lambda z: z.imag)):
         i, k = np.nonzero(np.diff(np.sign(values), axis=1) != 0)
-        sub = model.subset(i)
-        wr = _root(sub, w[k], w[k + 1], f) if i.size else np.zeros(0)
-        out.append((i, wr, sub.at(wr) if i.size else np.zeros(0, complex)))
+        wr = _crossing(model, i, w[k], w[k + 1], f) if i.size else np.zeros(0)
+        out.append((i, wr, model.exact(i).at(wr) if i.size else np.zeros(0, complex)))
     dist = np.abs(1 + L)
     inner = (dist[:, 1:-1] <= dist[:, :-2]) & (dist[:, 1:-1] < dist[:, 2:])
     i, k = np.nonzero(inner)
-    sub = model.subset(i)
-    ws = _golden(sub, w[k], w[k + 2]) if i.size else np.zeros(0)
-    out.append((i, ws, sub.at(ws) if i.size else np.zeros(0, complex)))
+    ws = _golden(model.subset(i), w[k], w[k + 2]) if i.size else np.zeros(0)
+    # |1 + L| is flat at its minimum: the modal minimiser, evaluated exactly, is exact to second order.
+    out.append((i, ws, model.exact(i).at(ws) if i.size else np.zeros(0, complex)))
     return out
 
 
@@ -163,12 +192,13 @@ def _loop_margins(A, B, C, D, name: str) -> list[dict[str, Any]]:
 def _at_zero(model: _Modal) -> list:
     """L(0) where it is finite (no pole at s = 0), else None."""
     out = []
+    A, B, C, D = model.mats
     for r in range(model.lam.shape[0]):
         lam = model.lam[r]
         if np.min(np.abs(lam)) < 1e-9 * max(1.0, np.max(np.abs(lam))):
             out.append(None)
         else:
-            out.append(complex(np.sum(model.res[r] / -lam) + model.d[r]))
+            out.append(complex((D[r] - C[r] @ np.linalg.solve(A[r], B[r])).item()))
     return out
 
 

@@ -1,0 +1,26 @@
+"""Figures of a design sweep: the distribution of one result column over the variants."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import axes_or_new
+
+__all__ = ["histogram_figure"]
+
+
+def histogram_figure(values: np.ndarray, name: str, log: bool = False, ax=None):
+    """Histogram of ``values`` (finite) labelled ``name``; ``log``: logarithmic bins (positive values)."""
+    fig, ax = axes_or_new(ax, figsize=(4.2, 2.6))
+    v = np.asarray(values, float)
+    if log and np.all(v > 0) and v.max() > v.min():
+        bins = np.geomspace(v.min(), v.max(), 31)
+        ax.set_xscale("log")
+    else:
+        bins = 30
+    ax.hist(v, bins=bins, color="#4a6fa5", edgecolor="white", linewidth=0.4)
+    ax.set_xlabel(name, fontsize=8)
+    ax.set_ylabel("variants", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+    return fig
