@@ -56,11 +56,13 @@ def table2_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
 def zmp_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     """``zmp_min``, ``zmp_max`` [m, world x] without the filter, ``zmp_margin`` to the footprint
     (negative: the robot tips), ``zmp_inside``; with ``filter``: the filtered run's extremes too."""
-    from ..zmp.filter import zmp_filter
+    from ..zmp.filter import ZmpFilterSettings, zmp_filter
     from ..zmp.point import footprint_world
     from ..zmp.scenario import ZmpScenario, simulate_zmp
     dyn = linmodel.derive(robot)
-    scenario = ZmpScenario(move_s=cfg.move_s, hold_s=cfg.hold_s)
+    # The CasADi virtual machine, not compiled C: a variant's functions are used once, and a
+    # compile per variant (0.3-0.7 s of gcc) would cost more than the run.
+    scenario = ZmpScenario(move_s=cfg.move_s, hold_s=cfg.hold_s, filter=ZmpFilterSettings(backend="casadi"))
     lo, hi = footprint_world(robot)
     run = simulate_zmp(dyn, scenario, None)
     z = np.asarray(run.zmp, float)

@@ -201,7 +201,8 @@ def simulate_zmp(dynamics: linmodel.Dynamics, scenario: ZmpScenario, filt: ZmpFi
     tl = robot.actuators.torque_limit
     tl = np.full(n, np.inf) if tl is None else np.asarray(tl, dtype=float)
     # Without the filter the torque of a_cmd comes from the same affine map tau = T a + t0.
-    tmap = filt if filt is not None else zmp_filter(dynamics, ZmpFilterSettings(margin=0.0, backend="auto"))
+    tmap = filt if filt is not None else zmp_filter(dynamics, ZmpFilterSettings(margin=0.0,
+                                                                                backend=scenario.filter.backend))
     W = tmap.weights
     rec = {k: np.zeros((steps, n)) for k in ("joints", "ref", "a_cmd", "a", "tau")}
     t_arr = np.arange(steps) * dt
