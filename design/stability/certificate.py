@@ -259,7 +259,7 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, loop: SampledL
 
 
 def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
-                    extras: dict) -> list[Check]:
+                    extras: dict, information: bool = True) -> list[Check]:
     """The free vehicle with sensors and the package's DDC (required), and for information the
     naive DDC's self-loop gain and the loops with the naive and the lagged reaction-aware laws."""
     mode = ddc_mode(options.ddc)
@@ -269,7 +269,7 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
     c.numbers["ddc"] = mode
     c.note = f"free vehicle, sensors and the {mode} DDC in the loop"
     checks = [c, _lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid)]
-    if mode == "off":
+    if mode == "off" or not information:
         return checks
     model_H = None if options.model_payload is None else _model_pieces(robot, data, options, "eq")[0]
     g = ddc_loop_gain(data, model_H)
@@ -299,7 +299,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
             options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
             require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True,
-            robust: bool = True) -> Certificate:
+            robust: bool = True, information: bool = True) -> Certificate:
     """Certify the stability of ``robot``'s joint controller over a pose x payload box.
 
     Parameters
@@ -316,6 +316,8 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     ddc_torque : run the Table 2 cases with DDC to report the peak torques (information).
     robust : run the common-Lyapunov LMI (information unless ``require_robust``; most of the
         time of a small grid): ``False`` leaves that check out.
+    information : run the coupled part's information checks (the naive and lagged DDC laws);
+        ``False`` leaves them out (the verdict does not read them).
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
@@ -347,7 +349,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     if "sampled" in scope:
         checks += _sampled_checks(robot, grid, data, options, require_robust or robust, require_robust, extras)
     if "coupled" in scope:
-        checks += _coupled_checks(robot, grid, data, options, extras)
+        checks += _coupled_checks(robot, grid, data, options, extras, information)
     opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
     opts.update({"seed": seed, "simulations": simulations, "require_robust": require_robust,
                  "sample_rate_hz": robot.controller.sample_rate_hz})

@@ -82,7 +82,6 @@ reference of the tests and the benchmark's peer).
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -431,7 +430,9 @@ class ZmpFilter:
         return self.step(q, qd, a_cmd, tip_force, vehicle_accel)
 
 
-_FILTERS: "weakref.WeakKeyDictionary[linmodel.Dynamics, dict]" = weakref.WeakKeyDictionary()
+#: Where a Dynamics keeps its filters: on itself, since a filter refers to its Dynamics (in a
+#: WeakKeyDictionary that reference would keep every Dynamics, and its functions, alive for good).
+_FILTERS_ATTR = "_zmp_filters"
 
 
 def zmp_filter(dynamics: linmodel.Dynamics, settings: ZmpFilterSettings | None = None) -> ZmpFilter:
@@ -441,7 +442,7 @@ def zmp_filter(dynamics: linmodel.Dynamics, settings: ZmpFilterSettings | None =
     solvers up again itself, so a fault seen by one caller does not carry over to the next.
     """
     settings = settings or ZmpFilterSettings()
-    per = _FILTERS.setdefault(dynamics, {})
+    per = dynamics.__dict__.setdefault(_FILTERS_ATTR, {})
     key = repr(settings)
     if key not in per:
         per[key] = ZmpFilter(dynamics, settings)

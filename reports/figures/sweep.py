@@ -10,16 +10,13 @@ __all__ = ["histogram_figure"]
 
 
 def histogram_figure(values: np.ndarray, name: str, log: bool = False, ax=None):
-    """Histogram of ``values`` (finite) labelled ``name``; ``log``: logarithmic bins (positive values)."""
-    fig, ax = axes_or_new(ax, figsize=(4.2, 2.6))
+    """Histogram of ``values`` (finite) labelled ``name``; ``log``: of ``log10(values)`` (positive values)."""
+    fig, ax = axes_or_new(ax, figsize=(3.6, 2.3))
     v = np.asarray(values, float)
-    if log and np.all(v > 0) and v.max() > v.min():
-        bins = np.geomspace(v.min(), v.max(), 31)
-        ax.set_xscale("log")
-    else:
-        bins = 30
-    ax.hist(v, bins=bins, color="#4a6fa5", edgecolor="white", linewidth=0.4)
-    ax.set_xlabel(name, fontsize=8)
+    if log and np.all(v > 0):
+        v, name = np.log10(v), f"log10 {name}"
+    ax.hist(v, bins=30, color="#4a6fa5", edgecolor="white", linewidth=0.4)
+    ax.set_xlabel(name, fontsize=7)
     ax.set_ylabel("variants", fontsize=8)
     ax.tick_params(labelsize=7)
     ax.grid(alpha=0.3)

@@ -80,10 +80,10 @@ def test_linear_10000_variants_two_jobs(tmp_path, benchmark):
 
 
 def test_two_jobs_against_one(tmp_path):
-    spec = _spec(tmp_path, 10)                  # 4,000 variants
+    spec = _spec(tmp_path, 25)                  # 10,000 variants (the pool's start-up, ~2 s, included)
     one = _run(spec, tmp_path / "j1", jobs=1)
     two = _run(spec, tmp_path / "j2", jobs=2)
-    print(f"\nlinear, 4,000 variants: --jobs 1 {one:.1f} s, --jobs 2 {two:.1f} s: {one / two:.2f}x; "
+    print(f"\nlinear, 10,000 variants: --jobs 1 {one:.1f} s, --jobs 2 {two:.1f} s: {one / two:.2f}x; "
           f"load {os.getloadavg()}")
     assert one / two >= 1.7
 
