@@ -22,9 +22,10 @@ __all__ = ["sweep_page", "DISTRIBUTIONS", "WORST_BY"]
 DISTRIBUTIONS = ("min_stability_margin", "suppression_", "zmp_margin", "margin_static_tip_over",
                  "margin_joint_margins", "margin_coupled_eigenvalues")
 #: The worst variants: the first of these columns the table has, smallest first.
-WORST_BY = ("min_stability_margin", "zmp_margin", "margin_sampled_eigenvalues")
+WORST_BY = ("zmp_margin", "min_stability_margin", "margin_sampled_eigenvalues")
 _MAP_BINS = 10
 _WORST = 10
+_PER_PREFIX = 5
 
 
 def _columns(table) -> dict[str, list]:
@@ -35,7 +36,7 @@ def _bins(values: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """Each value's cell on one axis: the distinct values of a grid, or 10 bins of samples."""
     uniq = np.unique(values)
     if uniq.size <= 2 * _MAP_BINS:
-        return np.searchsorted(uniq, values), [f"{u:.4g}" for u in uniq]
+        return np.searchsorted(uniq, values), [f"{u:.3g}" for u in uniq]
     edges = np.linspace(values.min(), values.max(), _MAP_BINS + 1)
     idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, _MAP_BINS - 1)
     return idx, [f"{edges[k]:.3g}-{edges[k + 1]:.3g}" for k in range(_MAP_BINS)]
@@ -70,7 +71,8 @@ def _histograms(cols: dict[str, list]) -> list[dict[str, Any]]:
     from .figures.sweep import histogram_figure
     names = []
     for want in DISTRIBUTIONS:
-        names += [c for c in cols if (c == want or (want.endswith("_") and c.startswith(want)))]
+        found = [c for c in cols if (c == want or (want.endswith("_") and c.startswith(want)))]
+        names += found[:_PER_PREFIX]
     out = []
     for name in names[:12]:
         v = np.asarray([x for x in cols[name] if isinstance(x, (int, float)) and math.isfinite(x)], float)

@@ -108,10 +108,13 @@ def _table(spec, out, **kw):
 
 
 def test_jobs_and_dask_give_identical_tables(tmp_path):
+    from dask.distributed import Client, LocalCluster
     spec = _spec(tmp_path)
     one, _ = _table(spec, tmp_path / "j1", jobs=1)
     two, _ = _table(spec, tmp_path / "j2", jobs=2)
-    dask, _ = _table(spec, tmp_path / "dask", scheduler="local:2")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        dask, _ = _table(spec, tmp_path / "dask", scheduler=client)
     assert one.num_rows == 18 and one.column("error").null_count == 18
     assert one.equals(two) and one.equals(dask)
 

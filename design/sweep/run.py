@@ -129,29 +129,36 @@ def _local(tasks, jobs: int) -> Iterator[list[dict]]:
         delayed(run_batch)(*t) for t in tasks)
 
 
-def _dask(tasks, scheduler: str) -> Iterator[list[dict]]:
+def _dask(tasks, scheduler) -> Iterator[list[dict]]:
     from dask.distributed import Client, LocalCluster, as_completed
     cluster = None
-    if scheduler.startswith("local:"):
+    if isinstance(scheduler, Client):
+        client, own = scheduler, False
+    elif scheduler.startswith("local:"):
         cluster = LocalCluster(n_workers=int(scheduler.split(":", 1)[1]), threads_per_worker=1,
                                host="127.0.0.1", dashboard_address=None, processes=True)
-        client = Client(cluster)
+        client, own = Client(cluster), True
     else:
-        client = Client(scheduler)
+        client, own = Client(scheduler), True
     try:
         futures = [client.submit(run_batch, *t, pure=False) for t in tasks]
         for fut in as_completed(futures):
             yield fut.result()
             fut.release()
     finally:
-        client.close()
+        if own:
+            client.close()
         if cluster is not None:
             cluster.close()
 
 
-def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: str | None = None,
+def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: Any = None,
               progress: bool = True) -> SweepRun:
-    """Compute every variant of ``spec`` missing from ``store`` (module docstring)."""
+    """Compute every variant of ``spec`` missing from ``store`` (module docstring).
+
+    ``scheduler``: None (joblib, ``jobs`` processes), ``"local:N"``, a scheduler address, or a
+    ``dask.distributed.Client`` of the caller's (used, not closed).
+    """
     t0 = time.perf_counter()
     todo, stored = [], 0
     for batch in batches(spec):
@@ -165,7 +172,7 @@ def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: s
                disable=not progress, desc="ddc sweep", smoothing=0.1, dynamic_ncols=True)
     wanted = set().union(*(w for _, w in todo)) if todo else set()
     computed = 0
-    source = _dask([t for t, _ in todo], scheduler) if scheduler else _local([t for t, _ in todo], jobs)
+    source = _dask([t for t, _ in todo], scheduler) if scheduler is not None else _local([t for t, _ in todo], jobs)
     try:
         for records in source:
             for rec in records:
