@@ -220,7 +220,13 @@ def test_command_writes_table_report_and_extracts_a_robot(tmp_path, capsys):
     assert table.num_rows == 18 and (out / "table.csv").read_text().count("\n") == 19
     html = (out / "report.html").read_text()
     assert "Pass/fail map" in html and "--extract" in html
+    assert (out / "sweep.toml").read_text() == SMALL
     capsys.readouterr()
+    assert main(["sweep", str(spec_path), "--out", str(out), "--quiet"]) == 0
+    assert "(0 computed, 18 found stored" in capsys.readouterr().out
+    assert main(["sweep", str(spec_path), "--out", str(out), "--force", "--quiet"]) == 0
+    assert "(18 computed, 0 found stored" in capsys.readouterr().out
+    assert pq.read_table(out / "table.parquet").equals(table)
     row = table.to_pylist()[7]
     assert main(["sweep", str(spec_path), "--extract", row["hash"][:10]]) == 0
     (tmp_path / "r.toml").write_text(capsys.readouterr().out)

@@ -153,16 +153,17 @@ def _dask(tasks, scheduler) -> Iterator[list[dict]]:
 
 
 def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: Any = None,
-              progress: bool = True) -> SweepRun:
+              progress: bool = True, recompute: bool = False) -> SweepRun:
     """Compute every variant of ``spec`` missing from ``store`` (module docstring).
 
     ``scheduler``: None (joblib, ``jobs`` processes), ``"local:N"``, a scheduler address, or a
-    ``dask.distributed.Client`` of the caller's (used, not closed).
+    ``dask.distributed.Client`` of the caller's (used, not closed). ``recompute``: compute and
+    store every variant again, whatever is stored.
     """
     t0 = time.perf_counter()
     todo, stored = [], 0
     for batch in batches(spec):
-        missing = [v for v in batch if not store.has(v.hash)]
+        missing = [v for v in batch if recompute or not store.has(v.hash)]
         stored += len(batch) - len(missing)
         if missing:
             items = [(v.index, v.hash, v.values, spec.robot(v)) for v in batch]
@@ -176,8 +177,9 @@ def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: A
     try:
         for records in source:
             for rec in records:
-                if rec["hash"] in wanted and not store.has(rec["hash"]):
+                if rec["hash"] in wanted and (recompute or not store.has(rec["hash"])):
                     store.save(rec)
+                    wanted.discard(rec["hash"])
                     computed += 1
                     bar.update(1)
     finally:

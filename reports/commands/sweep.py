@@ -1,7 +1,7 @@
 """ddc sweep: many robot variants through the analyses, on local cores (joblib) or a Dask cluster.
 
-Writes DIR/table.parquet (a row per variant), DIR/table.csv with ``--csv``, DIR/report.html and
-DIR/variants/ (one stored result per variant: a rerun computes only what is missing). Exit 0
+Writes DIR/table.parquet (a row per variant), DIR/table.csv with ``--csv``, DIR/report.html,
+DIR/sweep.toml (the sweep file run) and DIR/variants/ (one stored result per variant: a rerun computes only what is missing). Exit 0
 when the table and report are written (failing or error variants are results, in the table);
 2 on a bad sweep file or option (one line; nothing computed).
 """
@@ -13,7 +13,7 @@ import re
 import sys
 from pathlib import Path
 
-from ..cli import InputError, add_quiet_argument
+from ..cli import InputError, add_force_argument, add_quiet_argument
 
 NAME = "sweep"
 HELP = "design sweep: robot variants (a TOML sweep file) through linear/certify/table2/zmp, resumable"
@@ -26,13 +26,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the sweep file (TOML; `ddc sweep --example` prints one)")
     p.add_argument("--out", metavar="DIR", type=Path, default=None,
                    help="output folder (default: SPEC's name + '-sweep'): new, or an earlier sweep's (marker file "
-                        ".mobile-ddc-sweep), where only the missing variants are computed; any other folder is refused")
+                        ".mobile-ddc-sweep), where only the missing variants are computed (with --force: all of "
+                        "them again); any other folder, --force or not, is refused")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--jobs", metavar="N", type=int, default=1,
                        help="local worker processes (joblib's loky pool; 1: this process)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="run the tasks on a Dask cluster: a scheduler address (tcp://host:port), or local:N "
                             "to start a LocalCluster of N workers on 127.0.0.1")
+    add_force_argument(p, "recompute every variant in an earlier sweep's --out DIR, replacing its stored results "
+                          "(never another folder)")
     p.add_argument("--csv", action="store_true", help="also write DIR/table.csv")
     p.add_argument("--map", metavar="KEY", nargs=2, default=None,
                    help="the two swept keys of the report's pass/fail map (default: the first two)")
@@ -98,7 +101,10 @@ def _run(spec, args, scheduler) -> int:
         store = SweepStore(out)
     except StoreError as e:
         raise InputError(str(e)) from None
-    done = run_sweep(spec, store, jobs=args.jobs, scheduler=scheduler, progress=not args.quiet)
+    # the sweep file beside its results: its seed and grids are what the hashes were made of
+    atomic_write(out / "sweep.toml", Path(spec.source).read_bytes())
+    done = run_sweep(spec, store, jobs=args.jobs, scheduler=scheduler, progress=not args.quiet,
+                     recompute=args.force)
     table = result_table(spec, store.records(spec))
     import io
 
