@@ -104,7 +104,9 @@ def _spec(tmp_path, text=SMALL, name="s.toml"):
 def _table(spec, out, **kw):
     store = SweepStore(out)
     run = run_sweep(spec, store, progress=False, **kw)
-    return result_table(spec, store.records(spec)), run
+    table = result_table(spec, store.records(spec, run.records))
+    assert table.equals(result_table(spec, store.records(spec)))       # as computed = as stored
+    return table, run
 
 
 def test_jobs_and_dask_give_identical_tables(tmp_path):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Sequence
 
 import linmodel
@@ -111,12 +111,14 @@ def batches(spec: SweepSpec) -> list[list[Variant]]:
 
 @dataclass(frozen=True)
 class SweepRun:
-    """What a run did: variants computed and found stored, tasks run, seconds."""
+    """What a run did: variants computed and found stored, tasks run, seconds; ``records`` the
+    records computed by this run, by hash (the table needs not read them back)."""
 
     computed: int
     stored_before: int
     tasks: int
     seconds: float
+    records: dict = field(default_factory=dict, repr=False)
 
 
 def _local(tasks, jobs: int) -> Iterator[list[dict]]:
@@ -172,17 +174,18 @@ def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: A
     bar = tqdm(total=len(spec.variants), initial=stored, unit="variant", file=sys.stderr,
                disable=not progress, desc="ddc sweep", smoothing=0.1, dynamic_ncols=True)
     wanted = set().union(*(w for _, w in todo)) if todo else set()
-    computed = 0
+    computed, kept = 0, {}
     source = _dask([t for t, _ in todo], scheduler) if scheduler is not None else _local([t for t, _ in todo], jobs)
     try:
         for records in source:
             for rec in records:
                 if rec["hash"] in wanted and (recompute or not store.has(rec["hash"])):
                     store.save(rec)
+                    kept[rec["hash"]] = rec
                     wanted.discard(rec["hash"])
                     computed += 1
                     bar.update(1)
     finally:
         bar.close()
     return SweepRun(computed=computed, stored_before=stored, tasks=len(todo),
-                    seconds=time.perf_counter() - t0)
+                    seconds=time.perf_counter() - t0, records=kept)

@@ -73,9 +73,11 @@ class SweepStore:
     def load(self, hash: str) -> dict[str, Any]:
         return json.loads(self.path(hash).read_text(encoding="utf-8"))
 
-    def records(self, spec: SweepSpec) -> list[dict[str, Any]]:
-        """The records of every variant of ``spec`` (all must be stored), in variant order."""
-        return [self.load(v.hash) for v in spec.variants]
+    def records(self, spec: SweepSpec, known: dict[str, dict] | None = None) -> list[dict[str, Any]]:
+        """The records of every variant of ``spec`` (all must be stored), in variant order;
+        ``known`` (by hash) are taken as they are instead of read back (the same JSON values)."""
+        known = known or {}
+        return [known[v.hash] if v.hash in known else self.load(v.hash) for v in spec.variants]
 
 
 def _column(values: list) -> Any:
@@ -104,7 +106,7 @@ def result_table(spec: SweepSpec, records: Iterable[dict[str, Any]]):
     points = np.asarray([[r["values"][k] for k in spec.keys] for r in records], dtype=float).reshape(-1, len(spec.keys))
     for j, k in enumerate(spec.keys):
         cols[k] = pa.array(points[:, j], type=pa.float64())
-    for k in names:
+    for k in sorted(names):          # sorted: the same columns whether records were read back or not
         cols[k] = _column([(r.get("result") or {}).get(k) for r in records])
     cols["error"] = pa.array([r.get("error") for r in records], type=pa.string())
     return pa.table(cols)

@@ -105,7 +105,7 @@ def _run(spec, args, scheduler) -> int:
     atomic_write(out / "sweep.toml", Path(spec.source).read_bytes())
     done = run_sweep(spec, store, jobs=args.jobs, scheduler=scheduler, progress=not args.quiet,
                      recompute=args.force)
-    table = result_table(spec, store.records(spec))
+    table = result_table(spec, store.records(spec, done.records))
     import io
 
     import pyarrow.csv

@@ -52,7 +52,7 @@ def _run(spec, out, **kw) -> float:
     t0 = time.perf_counter()
     store = SweepStore(out)
     run = run_sweep(spec, store, progress=False, **kw)
-    table = result_table(spec, store.records(spec))
+    table = result_table(spec, store.records(spec, run.records))
     assert run.computed == len(spec.variants) and table.column("error").null_count == table.num_rows
     return time.perf_counter() - t0
 
