@@ -2,11 +2,12 @@
 
 blocks (sensors, PID, DDC) -> loops (closed loops, Bode) -> simulation (time domain, Table 2)
 -> stability (certificates) ; zmp (tip-over) ; contact (estimation, planning) ; cooperative (insertion)
-; export (the controller as C99, and that C in the loop).
+; export (the controller as C99, and that C in the loop) ; mpc (model predictive control beside DDC) ;
+sweep (many robot variants through those analyses).
 Returns data; never plots, reads files other than scenarios, or parses command lines.
 """
 
-from . import blocks, contact, cooperative, export, loops, mpc, simulation, stability, zmp
+from . import blocks, contact, cooperative, export, loops, mpc, simulation, stability, sweep, zmp
 
 from .blocks import *  # noqa: F401,F403
 from .blocks import __all__ as _blocks_all
@@ -26,8 +27,10 @@ from .export import *  # noqa: F401,F403
 from .export import __all__ as _export_all
 from .mpc import *  # noqa: F401,F403
 from .mpc import __all__ as _mpc_all
+from .sweep import *  # noqa: F401,F403
+from .sweep import __all__ as _sweep_all
 
-__all__ = ["blocks", "contact", "cooperative", "export", "loops", "mpc", "simulation", "stability", "zmp"]
+__all__ = ["blocks", "contact", "cooperative", "export", "loops", "mpc", "simulation", "stability", "sweep", "zmp"]
 for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all,
-               _export_all, _mpc_all):
+               _export_all, _mpc_all, _sweep_all):
     __all__ += [n for n in _names if n not in __all__]

@@ -235,9 +235,9 @@ def _pose_dependent(A: np.ndarray) -> np.ndarray:
 
 
 def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
-                    require_robust: bool, extras: dict) -> list[Check]:
+                    robust: bool, require_robust: bool, information: bool, extras: dict) -> list[Check]:
     """The simulator's sampled loop with the vehicle prescribed at rest: equilibrium, eigenvalues,
-    dlyap, margins, robust LMI."""
+    dlyap, margins, robust LMI (``robust``), disk margins (``information``)."""
     loop = period_loop(robot, data, "prescribed", options)
     A = loop.A
     idx = _pose_dependent(A)
@@ -260,8 +260,9 @@ def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
                          {"min_gain_margin_db": gm_db, "min_gain_margin": 10 ** (gm_db / 20),
                           "min_phase_margin_deg": pm, "loops": mg, "broken_at": "plant input",
                           "loop": "sampled", "margin_unit": "min(dB, deg) above 0"}))
-    checks.append(disk_margin_check(robot, grid, loop, pts, options))
-    return checks + [_robust_check(robot, grid, Ap, loop.Ts, require_robust, extras)]
+    if information:
+        checks.append(disk_margin_check(robot, grid, loop, pts, options))
+    return checks + ([_robust_check(robot, grid, Ap, loop.Ts, require_robust, extras)] if robust else [])
 
 
 def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, A: np.ndarray, Ts: float,
@@ -290,7 +291,7 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, A: np.ndarray,
 
 
 def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
-                    extras: dict) -> list[Check]:
+                    extras: dict, information: bool = True) -> list[Check]:
     """The free vehicle with sensors and the package's DDC (required), and for information the
     naive DDC's self-loop gain and the loops with the naive and the lagged reaction-aware laws."""
     mode = ddc_mode(options.ddc)
@@ -302,7 +303,7 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
     c.note = f"free vehicle, sensors and the {mode} DDC in the loop"
     checks = [_equilibrium_check("coupled_equilibrium", "coupled", cl, grid), c,
               _lyap_check("coupled_lyapunov_matrix", "coupled", Ac, grid)]
-    if mode == "off":
+    if mode == "off" or not information:
         return checks
     model_H = None
     if options.model_payload is not None:
@@ -339,7 +340,8 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             payload_range: Sequence[float] | None = None,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
             options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
-            require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True) -> Certificate:
+            require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True,
+            robust: bool = True, information: bool = True) -> Certificate:
     """Certify the stability of ``robot``'s joint controller over a pose x payload box.
 
     Parameters
@@ -354,6 +356,10 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     simulations : number of nonlinear Lyapunov simulations.
     require_robust : make the common-Lyapunov (LMI) check count for the verdict.
     ddc_torque : run the Table 2 cases with DDC to report the peak torques (information).
+    robust : run the common-Lyapunov LMI (information unless ``require_robust``; most of the
+        time of a small grid): ``False`` leaves that check out.
+    information : run the coupled part's information checks (the naive and lagged DDC laws);
+        ``False`` leaves them out (the verdict does not read them).
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
@@ -383,9 +389,9 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     if "paper" in scope:
         checks += _paper_checks(robot, grid, data, rng, kp, kd, simulations, extras)
     if "sampled" in scope:
-        checks += _sampled_checks(robot, grid, data, options, require_robust, extras)
+        checks += _sampled_checks(robot, grid, data, options, require_robust or robust, require_robust, information, extras)
     if "coupled" in scope:
-        checks += _coupled_checks(robot, grid, data, options, extras)
+        checks += _coupled_checks(robot, grid, data, options, extras, information)
     opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
     opts.update({"seed": seed, "simulations": simulations, "require_robust": require_robust,
                  "sample_rate_hz": robot.controller.sample_rate_hz})
