@@ -106,3 +106,10 @@ def test_degenerate_sampling_gives_a_verdict_and_strict_json(controller, sensors
     out = capsys.readouterr().out
     doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert rc in (0, 1) and doc["passed"] == (rc == 0) and doc["verdict"].startswith(("certified", "not certified"))
+
+
+def test_no_simulations_means_the_paper_checks_are_not_run_never_passed():
+    cert = certify(linmodel.paper_robot(), 2, simulations=0, ddc_torque=False)
+    assert not cert.passed
+    for name in ("lyapunov_nonincreasing", "energy_balance", "lasalle_convergence"):
+        assert name in cert.not_run() and f"{name} not run" in cert.verdict

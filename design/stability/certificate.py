@@ -200,6 +200,10 @@ def _paper_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData
 
 def _simulation_checks(runs: list) -> list[Check]:
     """Eq. 17's V along the nonlinear Lyapunov simulations: non-increasing, Eq. 18's balance, LaSalle."""
+    if not runs:
+        return [Check(name, "paper", "no nonlinear simulation requested (simulations = 0)", "not run",
+                      float("nan"), {"reason": "simulations = 0"})
+                for name in ("lyapunov_nonincreasing", "energy_balance", "lasalle_convergence")]
     where = f"{len(runs)} nonlinear simulations, base oscillating 0.5 Hz, 11 deg roll"
     inc = max(r.max_increase for r in runs)
     bal = max(r.balance_error for r in runs)

@@ -23,8 +23,9 @@ __all__ = ["Check", "Certificate", "REQUIRED_CHECKS"]
 REQUIRED_CHECKS = {
     "operating_point_covered": "set", "equilibrium": "statics", "static_tip_over": "statics",
     "holding_torque": "statics",
-    "sampled_eigenvalues": "sampled", "sampled_lyapunov_matrix": "sampled", "joint_margins": "sampled",
-    "coupled_eigenvalues": "coupled", "coupled_lyapunov_matrix": "coupled",
+    "sampled_equilibrium": "sampled", "sampled_eigenvalues": "sampled", "sampled_lyapunov_matrix": "sampled",
+    "joint_margins": "sampled",
+    "coupled_equilibrium": "coupled", "coupled_eigenvalues": "coupled", "coupled_lyapunov_matrix": "coupled",
 }
 
 
@@ -68,12 +69,13 @@ class Certificate:
         return not self.not_run() and all(c.passed for c in self.checks if c.required)
 
     def failed(self) -> list[Check]:
-        return [c for c in self.checks if c.required and not c.passed]
+        return [c for c in self.checks if c.required and c.verdict == "fail"]
 
     def not_run(self) -> list[str]:
-        """The required checks that this certificate's scope did not run."""
-        ran = {c.name for c in self.checks}
-        return [name for name in REQUIRED_CHECKS if name not in ran]
+        """The required checks that this certificate's scope (or its settings) did not run."""
+        ran = {c.name for c in self.checks if c.verdict != "not run"}
+        skipped = [c.name for c in self.checks if c.required and c.verdict == "not run" and c.name not in REQUIRED_CHECKS]
+        return [name for name in REQUIRED_CHECKS if name not in ran] + skipped
 
     @property
     def verdict(self) -> str:
@@ -104,8 +106,7 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return _jsonable(x.tolist())
     if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+        return float(x)   # non-finite numbers stay floats: the JSON writer says which (reports.strict_json)
     if isinstance(x, (np.integer,)):
         return int(x)
     if isinstance(x, np.bool_):

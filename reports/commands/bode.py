@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
 
+from .. import strict_json
 from ..cli import InputError, add_force_argument, add_robot_argument, load_robot_arg
 from ..output import check_file, png_is_ours, svg_is_ours, write_bytes
 
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         from ..figures.bode import bode_figure
         write_bytes(args.out, figure_bytes(bode_figure(data), fmt, dpi=120), force=args.force, ours=_OURS[fmt])
     if args.json:
-        json.dump(bode_json(data), sys.stdout, indent=1)
+        strict_json.dump(bode_json(data), sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         _print_table(data)

@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 
+from .. import strict_json
 from ..cli import seed, InputError, add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..output import check_file, write_text
 from ..progress import Progress
@@ -97,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
                        np.deg2rad(args.pose_halfwidth_deg), scope=args.scope_parts, seed=args.seed,
                        require_robust=args.require_robust)
     doc = cert.to_dict()
-    text = json.dumps(doc, indent=2)
+    text = strict_json.dumps(doc, indent=2)
     if args.out:
         write_text(args.out, text + "\n", force=args.force, ours=certificate_is_ours)
     if args.json:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 
@@ -11,6 +10,7 @@ from design.contact.geometry import paper_geometry
 from design.contact.montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
 from design.contact.planner import insertion_study
 
+from .. import strict_json
 from ..cli import seed, InputError, add_quiet_argument
 from ..progress import Progress
 
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
                                         "mean_steps": p.mean_steps}
                             for p in (ins, blind)}
     if args.json:
-        json.dump(out, sys.stdout, indent=2)
+        strict_json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
         return 0
     print(f"Fig. 11: contact-location RMS error vs F/T noise ({st.trials_per_level} trials per level, "

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
+from .. import strict_json
 from ..cli import add_quiet_argument
 from ..progress import Progress
 
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
         res = compare_insertion(sc)
     out = res.summary()
     if args.json:
-        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        sys.stdout.write(strict_json.dumps(out, indent=2) + "\n")
     else:
         for key, label in (("with_ddc", "with DDC"), ("without_ddc", "without DDC")):
             r = out[key]

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from .. import strict_json
 from .. import paper
 from ..cli import InputError, add_controller_argument, add_quiet_argument, add_robot_argument, load_controller_arg, load_robot_arg
 from ..progress import Progress
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         if mpc is not None:
             for row, m in zip(data["rows"], mpc):
                 row["mpc"] = m
-        json.dump(data, sys.stdout, indent=1)
+        strict_json.dump(data, sys.stdout, indent=1)
         sys.stdout.write("\n")
         return 0
     _print(result)

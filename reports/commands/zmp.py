@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from .. import strict_json
 from ..cli import add_quiet_argument, add_robot_argument, load_robot_arg
 from ..progress import Progress
 
@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     if mpc is not None:
         summary["mpc"] = mpc
     if args.json:
-        sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+        sys.stdout.write(strict_json.dumps(summary, indent=2) + "\n")
     else:
         wo, wi = summary["without_filter"], summary["with_filter"]
         fp = summary["footprint"]
