@@ -101,3 +101,86 @@ def test_bad_scenario_file_is_one_line_exit_2(tmp_path, capsys):
     bad.write_text("[stage]\nslnt_deg = 6.0\n")
     assert main(["insert", "--scenario", str(bad)]) == 2
     assert "did you mean 'stage.slant_deg'" in capsys.readouterr().err
+
+
+# -- each robot's joint controller in the chain is the package's one sampled controller ----------
+
+@pytest.fixture(scope="module")
+def controllers():
+    from design.simulation import Simulator
+    sc = co.CooperativeScenario()
+    robot = linmodel.paper_robot().with_payload(sc.scene.robot_payload)
+    scene = co.Scene(sc, robot)
+    model = co.build_chain(robot, scene.chain_geometry(), sc.run.substeps, jit=False)
+    return model, Simulator(robot, "free", sampled=True, jit=False)
+
+
+def _inputs(model, sim, rng):
+    """A random controller state, readings, grasp wrench and planner parameters (no feed-forward)."""
+    m = sim.measurement.split(rng.normal(size=sim.measurement.size) * 0.1)
+    m["theta"] = np.array(sim.robot.nominal_joints) + rng.normal(size=3) * 0.01
+    parts = model.cstate.split(rng.normal(size=model.cstate.size) * 0.1)
+    joint = sim.controller_state.split(parts["joint"])
+    joint["thp"] = m["theta"] + rng.normal(size=3) * 1e-4   # last angles near the current: no saturation
+    cs = model.cstate.join(**{**parts, "joint": sim.controller_state.join(**joint)})
+    pc = co.PARAM_LAYOUT.join(thdA=sim.robot.nominal_joints + rng.normal(size=3) * 0.01, t0=0.3)
+    return cs, sim.measurement.join(**m), rng.normal(size=3), pc
+
+
+def _params(sim, **options):
+    from design.simulation import BaseMotion, SimulationOptions
+    return sim.params(BaseMotion(), SimulationOptions(**options))
+
+
+def test_chain_controller_is_the_single_robot_controller_step(controllers):
+    """With no master/slave terms (no expected wrench, set point at rest), the chain's master
+    controller equals PeriodMap.controller_step of the single-robot free-vehicle simulator."""
+    model, sim = controllers
+    rng = np.random.default_rng(4)
+    assert model.joint.parts == sim.controller_state.parts
+    for opts in ({}, {"ideal": True}, {"quantise": False, "attitude_prediction": False}, {"ddc": False}):
+        P = _params(sim, **opts)
+        cs, m, wr, pc = _inputs(model, sim, rng)
+        tau, cs_next, _ = model.controllers["master"](cs, m, wr, P, pc, 0.3)
+        c = model.cstate.split(cs)["joint"]
+        ref = co.PARAM_LAYOUT.split(pc)["thdA"]
+        c_ref, tau_ref, _ = sim.controller_step(c, m, ref, P)
+        np.testing.assert_allclose(tau.full().ravel(), tau_ref.full().ravel(), rtol=1e-12, atol=1e-12)
+        assert np.all(np.abs(tau_ref.full()) < np.array(sim.robot.actuators.torque_limit)[:, None])
+        joint_next = model.cstate.split(cs_next.full().ravel())["joint"]
+        np.testing.assert_allclose(joint_next, c_ref.full().ravel(), rtol=1e-12, atol=1e-12)
+
+
+def test_chain_encoder_quantisation_can_be_switched_off(controllers):
+    model, sim = controllers
+    cs, m, wr, pc = _inputs(model, sim, np.random.default_rng(5))
+    theta = sim.measurement.split(m)["theta"]
+    thp = {}
+    for q in (True, False):
+        cs_next = model.controllers["master"](cs, m, wr, _params(sim, quantise=q), pc, 0.3)[1]
+        thp[q] = sim.controller_state.split(model.cstate.split(cs_next.full().ravel())["joint"])["thp"]
+    step = 2 * np.pi / 2 ** sim.robot.sensors.encoder_bits
+    assert np.array_equal(thp[False], theta)
+    assert np.allclose(thp[True] / step, np.round(thp[True] / step), atol=1e-9) and not np.allclose(thp[True], theta)
+
+
+def test_chain_controller_honours_attitude_prediction(controllers):
+    """A vehicle rotating (gyro rate in the delayed channel) moves the predicted attitude, so the
+    gravity compensation and the master's torque change; without prediction they do not see it."""
+    model, sim = controllers
+    cs, m, wr, pc = _inputs(model, sim, np.random.default_rng(6))
+    taus = [model.controllers["master"](cs, m, wr, _params(sim, attitude_prediction=a, ddc=False), pc, 0.3)[0]
+            for a in (True, False)]
+    assert np.max(np.abs(taus[0].full() - taus[1].full())) > 1e-6
+
+
+def test_chain_slave_force_loop(controllers):
+    """The slave has no position loop: its torque does not depend on the master's set points, and a
+    wrist force error moves it through the force PI."""
+    model, sim = controllers
+    cs, m, wr, pc = _inputs(model, sim, np.random.default_rng(7))
+    P = _params(sim, ideal=True, ddc=False)
+    slave = model.controllers["slave"]
+    pc2 = co.PARAM_LAYOUT.join(**{**co.PARAM_LAYOUT.split(pc), "thdA": np.zeros(3)})
+    np.testing.assert_array_equal(slave(cs, m, wr, P, pc, 0.3)[0].full(), slave(cs, m, wr, P, pc2, 0.3)[0].full())
+    assert np.max(np.abs(slave(cs, m, wr, P, pc, 0.3)[0].full() - slave(cs, m, wr + 1.0, P, pc, 0.3)[0].full())) > 1e-3

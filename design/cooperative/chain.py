@@ -20,15 +20,21 @@ Bodies (all planar, world x horizontal, y up: the package's conventions):
   mouth edges against the segment's faces (end face, sides).
 
 The step (one ``casadi.Function``): both robots' sampled controllers, then classical RK4 sub-steps
-of the whole chain with the torques held (zero-order hold). Each robot's controller is the
-package's sampled joint controller (``design.blocks.ddc``: joint PID of Table 1 with the
-derivative filtered, gravity compensation at the measured attitude, the reaction-aware DDC of
-Eqs. 15-16 on a free vehicle, torque limits) plus the master/slave terms of Fig. 12 (the master
-tracks joint set points with the expected wrench fed forward, the slave controls its wrist force).
-Sensors per robot as ``design.simulation`` (accelerometer/gyro noise, Tustin low-pass, whole-sample
-delay, encoder quantisation) plus a wrist F/T channel (Tustin low-pass at ``ft_bandwidth_hz``, the
-same delay, idealised as measured in world axes: the rotation by the measured angles is taken as
-exact).
+of the whole chain with the torques held (zero-order hold). Each robot's joint controller is the
+package's one sampled controller, :func:`design.simulation.controller.sampled_step` of a
+free-vehicle :class:`~design.simulation.controller.ControllerModel` (the one the single-robot
+simulator's ``PeriodMap.controller_step`` is built from: encoder quantisation, the sensors'
+Tustin low-passes and delay, attitude predictor, angular-acceleration estimator, joint PID of
+Table 1 with the derivative filtered, gravity compensation at the measured attitude, the
+reaction-aware DDC of Eqs. 15-16, torque limits), every option from its run-time parameter vector
+(``PA``, ``PB``). The master/slave terms of Fig. 12 enter as its feed-forward torque ``tau_ff``
+(before the DDC's solve and the limits), through the Jacobian at the pose the controller measures:
+the master tracks joint set points (``ref``) with the set points' rate in the derivative term and
+the expected wrench fed forward; the slave has no position loop (``ref`` = its measured angles)
+and controls its wrist force (PI per joint, Table 1's kfp, kfi). The sensors read the vehicle's
+acceleration, rate and attitude in the robot's own axes (gravity removed: idealised; no roll); the
+wrist F/T channel is the same Tustin low-pass (at ``ft_bandwidth_hz``) and delay line, idealised as
+measured in world axes (the rotation by the measured angles is taken as exact).
 
 Stacked vectors are named :class:`linmodel.Layout` s: the run-time parameters
 (:data:`PARAM_LAYOUT`), the outputs (:data:`Y_LAYOUT`), and in :class:`ChainModel` the plant state,
@@ -45,28 +51,31 @@ import casadi as ca
 
 import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
-from linmodel.discrete import rk4_step, tustin_derivative, tustin_lowpass
+from linmodel.discrete import rk4_step, tustin_lowpass
 from linmodel.frames import cross2, rotation, unit
-from linmodel.latency import lowpass_lag_s, reaction_latency_s
+from linmodel.latency import lowpass_lag_s
 
-from ..blocks.ddc import ddc_torque, external_acceleration, predicted_reaction
 from ..blocks.sensors import thv_ddot_filter
+from ..simulation.controller import (ControllerModel, delay_line, measured_pose, measurement_layout,
+                                     sampled_layout, sampled_measurements, sampled_step, select, sensor_readings)
+from ..simulation.parameters import parameter_layout
+from ..simulation.plant import VehicleSignals
 
 __all__ = ["ChainModel", "build_chain", "PARAM_LAYOUT", "Y_LAYOUT"]
 
-_VEL_LEAK_S = 100.0
-_NCH = 4          # accel x, accel y, gyro rate, attitude
-
 #: Run-time parameters of one planner interval: the master's joint set points and their rate, the
 #: slave's damping reference, the master's expected wrench and the slave's force set point (world),
-#: the interval's start time, DDC on (1) or off (0), ideal sensors (1) or not (0).
+#: the interval's start time; each robot's controller parameters ``PA``, ``PB``
+#: (:func:`design.simulation.parameters.parameter_layout`: gains, DDC mode, ideal sensors, encoder
+#: step, attitude predictor, ...; their set-point ``thd`` is not read).
 PARAM_LAYOUT = Layout([("thdA", 3), ("thd_rateA", 3), ("thd_rateB", 3), ("FffA", 3), ("FdB", 3),
-                       ("t0", 1), ("ddc", 1), ("ideal", 1)])
+                       ("t0", 1), ("PA", parameter_layout(3).size), ("PB", parameter_layout(3).size)])
 
 #: Outputs per step, sampled at the control instants.
 Y_LAYOUT = Layout([("t", 1), ("qA", 6), ("qdA", 6), ("qB", 6), ("qdB", 6), ("seg", 3), ("segd", 3),
                    ("tauA", 3), ("tauB", 3), ("wA", 3), ("wB", 3), ("wmA", 3), ("wmB", 3),
-                   ("contact", 3), ("fmax", 1), ("npen", 1), ("segdd", 3), ("tipA", 3), ("tipB", 3)])
+                   ("contact", 3), ("fmax", 1), ("npen", 1), ("segdd", 3), ("tipA", 3), ("tipB", 3),
+                   ("mA", measurement_layout(3).size), ("mB", measurement_layout(3).size)])
 
 
 def _plant_layout(nq: int) -> Layout:
@@ -74,25 +83,15 @@ def _plant_layout(nq: int) -> Layout:
     return Layout([("qA", nq), ("qdA", nq), ("qB", nq), ("qdB", nq), ("seg", 3), ("segd", 3)])
 
 
-def _controller_layout(Dn: int, n_est: int) -> Layout:
-    """One robot's controller state: PID integrals (``z``, force ``zf``), filtered joint rates ``w``
-    and previous encoder angles ``thp``; the motion sensors' low-pass (``lpy``, ``lpu``) and delay
-    line ``buf``, previous gyro ``gyp``, leaky velocity ``vel``; the held torque ``taup``; the wrist
-    F/T low-pass (``fty``, ``ftu``) and delay ``ftbuf``; the predicted reaction (``tly``, ``tlu``,
-    ``tbuf``); the angular-acceleration tracking filter ``est`` (absent without it)."""
-    parts = [("z", 3), ("w", 3), ("thp", 3), ("lpy", _NCH), ("lpu", _NCH), ("buf", _NCH * Dn),
-             ("gyp", 1), ("vel", 2), ("taup", 3), ("fty", 3), ("ftu", 3), ("ftbuf", 3 * Dn), ("zf", 3),
-             ("tly", 6), ("tlu", 3), ("tbuf", 3 * Dn)]
-    return Layout(parts + ([("est", n_est)] if n_est else []))
-
-
 @dataclass
 class ChainModel:
     """The compiled step and what is needed to drive it (see :func:`build_chain`).
 
     ``state``: the step state ``X``'s layout (``plant``, the master's controller ``ctrlA``, the
-    slave's ``ctrlB``); ``plant``: the plant state's; ``cstate``: one robot's controller state's;
-    ``dt``: the control period [s]; ``jit``: whether the step runs compiled C."""
+    slave's ``ctrlB``); ``plant``: the plant state's; ``cstate``: one robot's controller state's
+    (``joint``: the joint controller's, laid out by :attr:`joint`; the wrist F/T low-pass ``fty``,
+    ``ftu`` and delay ``ftbuf``; the slave's force integral ``zf``); ``controller``: the joint
+    controller's model; ``dt``: the control period [s]; ``jit``: whether the step runs compiled C."""
 
     step: ca.Function
     dt: float
@@ -100,7 +99,10 @@ class ChainModel:
     state: Layout
     plant: Layout
     cstate: Layout
+    joint: Layout
+    controller: ControllerModel
     est_filter: tuple | None = None   # design.blocks.sensors.thv_ddot_filter (NumPy), None: plain difference
+    controllers: dict = dataclasses.field(default_factory=dict)   # role -> Function (_controller_functions)
     maps: dict = dataclasses.field(default_factory=dict)
 
     def mapaccum(self, N: int) -> ca.Function:
@@ -113,18 +115,6 @@ class ChainModel:
 def _to_own(wr, mirrored: bool):
     """A world wrench in the robot's own frame (the mirror reverses x and rotations)."""
     return ca.vertcat(-wr[0], wr[1], -wr[2]) if mirrored else wr
-
-
-def _sel(ideal, true, meas):
-    """The true value with ideal sensors (``ideal`` = 1), the measured one otherwise."""
-    return ideal * true + (1 - ideal) * meas
-
-
-def _delay(buf, y, width: int, Dn: int):
-    """A whole-sample delay line of ``Dn`` samples of ``width`` channels (oldest first): (out, next)."""
-    if Dn > 0:
-        return buf[:width], ca.vertcat(buf[width:], y)
-    return y, ca.SX(0, 1)
 
 
 class _Plant:
@@ -245,111 +235,67 @@ class _Plant:
 
 
 class _Controller:
-    """One robot's sampled controller (module docstring), as CasADi expressions of one sample."""
+    """One robot's sampled controller: the package's one joint controller
+    (:func:`design.simulation.controller.sampled_step` of a free-vehicle
+    :class:`~design.simulation.controller.ControllerModel`, its options from the run-time parameter
+    vector :func:`design.simulation.parameters.parameter_layout`) with the master/slave terms of
+    Fig. 12 fed forward as ``tau_ff`` (before the DDC and the limits), and the wrist F/T channel."""
 
     def __init__(self, robot: linmodel.Robot, dyn: linmodel.Dynamics, T: float, Dn: int, ft_bandwidth_hz: float):
-        n, nq = robot.n, robot.n + N_VEHICLE
-        self.robot, self.dyn, self.T, self.Dn, self.nq, self.arm = robot, dyn, T, Dn, nq, slice(N_VEHICLE, nq)
-        c, sens = robot.controller, robot.sensors
-        self.kp, self.kd, self.ki = (ca.DM(v) for v in (c.kp, c.kd, c.ki))
+        self.robot, self.dyn, self.T, self.arm = robot, dyn, T, slice(N_VEHICLE, N_VEHICLE + robot.n)
+        c = robot.controller
         self.kfp, self.kfi = ca.DM(c.kfp), ca.DM(c.kfi)
-        self.tauf = c.derivative_filter_s
-        lim = robot.actuators.torque_limit
-        self.lim = ca.DM(lim if lim is not None else [1e12] * n)
-        self.enc = 2 * math.pi / 2 ** sens.encoder_bits
-        tau_acc, tau_gyr = lowpass_lag_s(sens.accel_bandwidth_hz), lowpass_lag_s(sens.gyro_bandwidth_hz)
-        self.a_lp, self.b_lp = tustin_lowpass(ca.DM([tau_acc, tau_acc, tau_gyr, tau_gyr]), T)
         self.a_ft, self.b_ft = tustin_lowpass(lowpass_lag_s(ft_bandwidth_hz), T)
-        real = dataclasses.replace(sens, ideal=False)
-        self.lead = ca.DM(reaction_latency_s(real, T) / T)
-        # the angular-acceleration tracking filter (design.blocks.sensors.thv_ddot_filter; bypassed when ideal)
-        self.est_np = thv_ddot_filter(real, T)
-        self.est = None if self.est_np is None else tuple(ca.DM(m) for m in self.est_np)
-        self.layout = _controller_layout(Dn, 0 if self.est_np is None else self.est_np[0].shape[0])
+        real = dataclasses.replace(robot.sensors, ideal=False)
+        # the angular-acceleration tracking filter, built for real sensors (bypassed when ideal)
+        self.est_np = thv_ddot_filter(real, T) if real.thv_ddot_estimator == "tracking" else None
+        self.model = ControllerModel(
+            dyn=dyn, dyn0=linmodel.derive(robot.with_payload(0.0)), dyn1=linmodel.derive(robot.with_payload(1.0)),
+            free=True, estimator=None if self.est_np is None else tuple(ca.DM(m) for m in self.est_np),
+            T=T, delay=Dn)
+        self.joint = sampled_layout(self.model)
+        self.parameters = parameter_layout(robot.n)
+        self.measurement = measurement_layout(robot.n)
+        self.layout = Layout([("joint", self.joint.size), ("fty", 3), ("ftu", 3), ("ftbuf", 3 * Dn), ("zf", 3)])
 
-    def _vehicle_sensors(self, cs, q, qd, qdd, nz, ideal, nxt):
-        """Accelerometer, gyro, attitude (own frame axes; gravity removed: idealised): the measured
-        vehicle acceleration and velocity, and the attitude."""
-        T, sens = self.T, self.robot.sensors
-        u = ca.vertcat(qdd[0] + nz[0] + sens.accel_bias, qdd[1] + nz[1] + sens.accel_bias,
-                       qd[2] + nz[2] + sens.gyro_bias, q[2])
-        y = self.a_lp * cs["lpy"] + self.b_lp * (u + cs["lpu"])
-        out, nxt["buf"] = _delay(cs["buf"], y, _NCH, self.Dn)
-        thdd_m = (out[2] - cs["gyp"]) / T
-        vel_m = math.exp(-T / _VEL_LEAK_S) * cs["vel"] + T * out[:2]
-        acc_s, gyro_s, pitch_s = _sel(ideal, qdd[:2], out[:2]), _sel(ideal, qd[2], out[2]), _sel(ideal, q[2], out[3])
-        dd_m = ca.vertcat(acc_s, _sel(ideal, qdd[2], thdd_m))
-        d_m = ca.vertcat(_sel(ideal, qd[:2], vel_m), gyro_s)
-        nxt.update(lpy=y, lpu=u, gyp=out[2], vel=vel_m)
-        return dd_m, d_m, pitch_s
+    def readings(self, q, qd, qdd, nz, p: dict) -> ca.SX:
+        """What the sensors read (:func:`design.simulation.controller.measurement_layout`): the
+        vehicle's acceleration, rate and attitude in its own axes (gravity removed: idealised), no
+        roll, the joint angles."""
+        sig = VehicleSignals(accel=qdd[:2], rate=qd[2], pitch=q[2], roll=ca.SX(0), ang_accel=qdd[2],
+                             velocity=qd[:2])
+        return sensor_readings(sig, q[self.arm], p, nz)
 
-    def _wrist(self, cs, wr_own, ideal, nxt):
-        """The wrist F/T reading (own frame)."""
+    def wrist(self, cs: dict, wr_own, p: dict, nxt: dict):
+        """The wrist F/T reading (own frame): Tustin low-pass, the motion sensors' delay."""
         fy = self.a_ft * cs["fty"] + self.b_ft * (wr_own + cs["ftu"])
-        fout, nxt["ftbuf"] = _delay(cs["ftbuf"], fy, 3, self.Dn)
+        fout, nxt["ftbuf"] = delay_line(cs["ftbuf"], fy)
         nxt.update(fty=fy, ftu=wr_own)
-        return _sel(ideal, wr_own, fout)
+        return select(p, wr_own, fout)
 
-    def _joints(self, cs, q, ideal, nxt):
-        """Encoder angles (quantised) and their filtered derivative."""
-        T, tauf = self.T, self.tauf
-        th = q[self.arm]
-        theta_m = _sel(ideal, th, self.enc * ca.floor(th / self.enc + 0.5))
-        a_f, b_f = tustin_derivative(tauf, T)
-        wv = a_f * cs["w"] + b_f * (theta_m - cs["thp"])
-        nxt.update(w=wv, thp=theta_m)
-        return theta_m, wv
-
-    def _external_acceleration(self, cs, Hq, dd_m, ideal, nxt):
-        """The reaction-aware DDC's estimate of the vehicle's external acceleration (Eqs. 15-16 on a
-        free vehicle, ``design.blocks.ddc``): the own-torque reaction ``B tau_prev`` predicted
-        through the sensor chain and removed, the rest predicted over the sensor latency. Returns
-        ``(a_hat, B)``."""
-        Bm = linmodel.reaction_matrix(Hq)
-        # ``tly`` holds the prediction's low-pass output and the previous external acceleration with
-        # its sign reversed: at rest (dd = 0) both equal ``B tau_prev``, which is how the initial state is set
-        ut, yt, tout, nxt["tbuf"] = predicted_reaction(Bm, cs["taup"], cs["tly"][:3], cs["tlu"], cs["tbuf"],
-                                                       self.a_lp[:3], self.b_lp[:3])
-        a_m, a_hat = external_acceleration(dd_m, _sel(ideal, ut, tout), -cs["tly"][3:], (1 - ideal) * self.lead)
-        if self.est is not None:
-            Ae, Be, Ce, De = self.est
-            y_est = Ce @ cs["est"] + De * a_hat[2]
-            nxt["est"] = Ae @ cs["est"] + Be * a_hat[2]
-            a_hat = ca.vertcat(a_hat[:2], _sel(ideal, a_hat[2], y_est))
-        nxt.update(tly=ca.vertcat(yt, -a_m), tlu=ut)
-        return a_hat, Bm
-
-    def __call__(self, cs, q, qd, qdd, wr_own, nz, role: str, p: dict, t):
-        """One sample: ``(tau, next controller state, measured wrench (own frame))``. ``cs``: the
-        state by :attr:`layout` name; ``qdd``, ``wr_own``: the plant's at the sample; ``nz``: the
-        motion sensors' noise; ``role``: "master" (position) or "slave" (force); ``p``: the
-        parameters by :data:`PARAM_LAYOUT` name."""
-        arm, dyn, T, ideal, nxt = self.arm, self.dyn, self.T, p["ideal"], {}
-        dd_m, d_m, pitch_s = self._vehicle_sensors(cs, q, qd, qdd, nz, ideal, nxt)
-        wm = self._wrist(cs, wr_own, ideal, nxt)
-        theta_m, wv = self._joints(cs, q, ideal, nxt)
-        qhat = ca.vertcat(0.0, 0.0, pitch_s, theta_m)
-        qdhat = ca.vertcat(d_m, wv)
-        Gc = dyn.G_fn(qhat)[arm]
-        fv = dyn.C_fn(qhat, qdhat)[arm, :N_VEHICLE]
-        Hq = dyn.H_fn(qhat)
-        a_hat, Bm = self._external_acceleration(cs, Hq, dd_m, ideal, nxt)
-        Jt = dyn.J_fn(qhat)[:, arm].T
+    def __call__(self, cs: dict, m, wr_own, role: str, p: dict, pc: dict, t) -> tuple:
+        """One sample: ``(tau, next state, measured wrench (own frame))``. ``cs``: the state by
+        :attr:`layout` name; ``m``: the readings (:meth:`readings`); ``wr_own``: the grasp wrench
+        on the robot (own frame); ``role``: "master" (position) or "slave" (force); ``p``: the
+        robot's controller parameters by name; ``pc``: the chain's by :data:`PARAM_LAYOUT` name."""
+        cm, T, nxt = self.model, self.T, {}
+        c, ms = self.joint.split(cs["joint"]), self.measurement.split(m)
+        wm = self.wrist(cs, wr_own, p, nxt)
+        # the master/slave terms act through the Jacobian at the pose the controller measures
+        meas = sampled_measurements(cm, p, c, ms)[0]
+        Jt = self.dyn.J_fn(measured_pose(p, meas.theta, meas.pitch))[:, self.arm].T
         if role == "master":
-            thd = p["thdA"] + p["thd_rateA"] * (t - p["t0"])
-            e = thd - theta_m
-            nxt["z"], nxt["zf"] = cs["z"] + T * e, cs["zf"]
-            tau = (self.kp * e + self.ki * nxt["z"] - self.kd * (wv - p["thd_rateA"]) + Gc
-                   - Jt @ _to_own(p["FffA"], False))
+            ref = pc["thdA"] + pc["thd_rateA"] * (t - pc["t0"])
+            nxt["zf"] = cs["zf"]
+            tau_ff = p["kd"] * pc["thd_rateA"] - Jt @ _to_own(pc["FffA"], False)
         else:
-            Fd = _to_own(p["FdB"], True)
+            Fd = _to_own(pc["FdB"], True)
             ef = Jt @ (Fd - wm)
-            nxt["zf"], nxt["z"] = cs["zf"] + T * ef, cs["z"]
-            tau = -Jt @ Fd - self.kfp * ef - self.kfi * nxt["zf"] - self.kd * (wv - p["thd_rateB"]) + Gc
-        # the current torque's reaction is added back algebraically (B)
-        tau = ddc_torque(tau, Hq[arm, :N_VEHICLE], a_hat, fv @ d_m, B=Bm, on=p["ddc"])
-        nxt["taup"] = tau = ca.fmin(ca.fmax(tau, -self.lim), self.lim)
-        return tau, self.layout.join(**nxt), wm
+            nxt["zf"] = cs["zf"] + T * ef
+            ref = meas.theta   # no position loop: the slave's kp, ki are zero
+            tau_ff = -Jt @ Fd - self.kfp * ef - self.kfi * nxt["zf"] + p["kd"] * pc["thd_rateB"]
+        tau, _, c_next = sampled_step(cm, p, c, ms, ref, tau_ff)
+        return tau, self.layout.join(joint=self.joint.join(**c_next), **nxt), wm
 
 
 def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool | None = None) -> ChainModel:
@@ -375,13 +321,17 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     t = ca.SX.sym("t")
     noise = ca.SX.sym("noise", 6)
     P = ca.SX.sym("P", PARAM_LAYOUT.size)
-    p = PARAM_LAYOUT.split(P)
+    pc = PARAM_LAYOUT.split(P)
+    pA, pB = ctrl.parameters.split(pc["PA"]), ctrl.parameters.split(pc["PB"])
     xs = state.split(X)
     x, s = xs["plant"], plant.layout.split(xs["plant"])
     cA, cB = ctrl.layout.split(xs["ctrlA"]), ctrl.layout.split(xs["ctrlB"])
-    _, aux0 = plant.rhs(x, cA["taup"], cB["taup"])
-    tauA, nA, wmA = ctrl(cA, s["qA"], s["qdA"], aux0["qddA"], _to_own(aux0["wA"], False), noise[:3], "master", p, t)
-    tauB, nB, wmB = ctrl(cB, s["qB"], s["qdB"], aux0["qddB"], _to_own(aux0["wB"], True), noise[3:], "slave", p, t)
+    taup = {k: ctrl.joint.split(c["joint"])["taup"] for k, c in (("A", cA), ("B", cB))}
+    _, aux0 = plant.rhs(x, taup["A"], taup["B"])
+    mA = ctrl.readings(s["qA"], s["qdA"], aux0["qddA"], noise[:3], pA)
+    mB = ctrl.readings(s["qB"], s["qdB"], aux0["qddB"], noise[3:], pB)
+    tauA, nA, wmA = ctrl(cA, mA, _to_own(aux0["wA"], False), "master", pA, pc, t)
+    tauB, nB, wmB = ctrl(cB, mB, _to_own(aux0["wB"], True), "slave", pB, pc, t)
     h = T / substeps
     for _ in range(substeps):
         x, _ = rk4_step(lambda _t, xi: plant.rhs(xi, tauA, tauB), 0.0, x, h)
@@ -389,11 +339,31 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     Y = Y_LAYOUT.join(t=t, **{k: s[k] for k in ("qA", "qdA", "qB", "qdB", "seg", "segd")},
                       tauA=tauA, tauB=tauB, wA=aux0["wA"], wB=aux0["wB"],
                       wmA=_to_own(wmA, False), wmB=_to_own(wmB, True), contact=aux0["Fc"], fmax=aux0["fmax"],
-                      npen=aux0["nact"], segdd=aux0["segdd"], tipA=aux0["tipA"], tipB=aux0["tipB"])
+                      npen=aux0["nact"], segdd=aux0["segdd"], tipA=aux0["tipA"], tipB=aux0["tipB"],
+                      mA=mA, mB=mB)
+    # common subexpressions once (the controller's sensor chain is read twice: for the Jacobian of
+    # the master/slave terms and inside the joint controller; the dynamics at shared poses)
     step, use_jit = _compile(ca.Function("coop_step", [X, t, noise, P], [X_next, Y],
-                                         ["X", "t", "noise", "P"], ["X_next", "Y"]), jit)
+                                         ["X", "t", "noise", "P"], ["X_next", "Y"], {"cse": True}), jit)
     return ChainModel(step=step, dt=T, jit=use_jit, state=state, plant=plant.layout, cstate=ctrl.layout,
-                      est_filter=ctrl.est_np)
+                      joint=ctrl.joint, controller=ctrl.model, est_filter=ctrl.est_np,
+                      controllers=_controller_functions(ctrl))
+
+
+def _controller_functions(ctrl: "_Controller") -> dict:
+    """Each role's controller sample as a Function ``(cs, m, wrench, PR, P, t) -> (tau, cs_next,
+    wm)`` (the one the step inlines): ``cs`` by :attr:`ChainModel.cstate`, ``m`` the readings, the
+    grasp wrench on the robot (own frame), ``PR`` the robot's controller parameters, ``P`` by
+    :data:`PARAM_LAYOUT` (its ``PA``, ``PB`` not read)."""
+    cs, m = ca.SX.sym("cs", ctrl.layout.size), ca.SX.sym("m", ctrl.measurement.size)
+    wr, PR = ca.SX.sym("wrench", 3), ca.SX.sym("PR", ctrl.parameters.size)
+    P, t = ca.SX.sym("P", PARAM_LAYOUT.size), ca.SX.sym("t")
+    out = {}
+    for role in ("master", "slave"):
+        tau, nxt, wm = ctrl(ctrl.layout.split(cs), m, wr, role, ctrl.parameters.split(PR), PARAM_LAYOUT.split(P), t)
+        out[role] = ca.Function(f"coop_{role}_controller", [cs, m, wr, PR, P, t], [tau, nxt, wm],
+                                ["cs", "m", "wrench", "PR", "P", "t"], ["tau", "cs_next", "wm"])
+    return out
 
 
 def _compile(step: ca.Function, jit: bool | None) -> tuple[ca.Function, bool]:

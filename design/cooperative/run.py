@@ -30,7 +30,11 @@ import numpy as np
 import linmodel
 from linmodel import N_VEHICLE
 
+from ..blocks import ddc_mode
 from ..blocks.sensors import filter_steady_state
+from ..simulation.motion import BaseMotion
+from ..simulation.options import SimulationOptions
+from ..simulation.parameters import parameter_vector
 from .chain import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
 from .planner import PHASES, InsertionPlanner, IntervalReading
 from .scenario import CooperativeScenario
@@ -112,20 +116,18 @@ def _initial_state(scene: Scene, model: ChainModel, dyn: linmodel.Dynamics, c0: 
     qA = np.concatenate([np.zeros(3), thA])
     qB = np.concatenate([np.zeros(3), thB])
     ctrl = {}
+    D = model.controller.delay
     for name, q, wr, mirrored in (("ctrlA", qA, FffA, False), ("ctrlB", qB, FdB, True)):
         own = np.array([-wr[0], wr[1], -wr[2]]) if mirrored else wr
         Jt = dyn.J_fn(q).full()[:, N_VEHICLE:].T
         tau = dyn.G(q)[N_VEHICLE:] - Jt @ own
-        B = np.linalg.solve(dyn.H(q), np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE]
-        size = model.cstate.sizes()
-        vals = {"thp": q[N_VEHICLE:], "taup": tau,
-                # the reaction prediction at rest: B tau in every slot (chain._controller_layout)
-                "tly": np.tile(B @ tau, size["tly"] // 3), "tlu": B @ tau, "tbuf": np.tile(B @ tau, size["tbuf"] // 3),
-                # F/T filter states at the expected wrench
-                "fty": own, "ftu": own, "ftbuf": np.tile(own, size["ftbuf"] // 3)}
-        if "est" in model.cstate:   # the tracking filter at rest on the external acceleration -B tau
-            vals["est"] = filter_steady_state(model.est_filter, -(B @ tau)[2])
-        ctrl[name] = model.cstate.join(**vals)
+        Bt = np.linalg.solve(dyn.H(q), np.eye(dyn.nq)[:, N_VEHICLE:])[:N_VEHICLE] @ tau
+        # the reaction prediction at rest: B tau in every slot, the external acceleration -B tau
+        joint = {"thp": q[N_VEHICLE:], "taup": tau, "tly": Bt, "tlu": Bt, "tbuf": np.tile(Bt, D), "aep": -Bt}
+        if model.est_filter is not None:   # the tracking filter at rest on the external acceleration
+            joint["est"] = filter_steady_state(model.est_filter, -Bt[2])
+        # F/T filter states at the expected wrench
+        ctrl[name] = model.cstate.join(joint=model.joint.join(**joint), fty=own, ftu=own, ftbuf=np.tile(own, D))
     return model.state.join(plant=model.plant.join(qA=qA, qB=qB, seg=c0), **ctrl)
 
 
@@ -133,23 +135,27 @@ class _ChainSimulation:
     """The compiled chain run one planner interval at a time (``mapaccum`` over ``Np`` steps)."""
 
     def __init__(self, sc: CooperativeScenario, scene: Scene, model: ChainModel, dyn: linmodel.Dynamics,
-                 ddc: bool, ideal: bool):
-        self.scene, self.model, self.dyn, self.ddc, self.ideal = scene, model, dyn, ddc, ideal
+                 options: SimulationOptions):
+        self.scene, self.model, self.dyn = scene, model, dyn
+        ideal = scene.robot.sensors.ideal if options.ideal is None else options.ideal
         self.dt = dt = model.dt
         self.Np = max(1, int(round(1.0 / (sc.plan.rate_hz * dt))))
         self.Tp = self.Np * dt
         self.N_max = int(round(sc.plan.max_s / dt))
         self.rng = np.random.default_rng(sc.run.seed)
         sens = scene.robot.sensors
-        ns = np.array([sens.accel_noise_density] * 2 + [sens.gyro_noise_density]) * math.sqrt(0.5 / dt)
+        ns = (np.array([sens.accel_noise_density * options.accel_noise] * 2
+                       + [sens.gyro_noise_density * options.gyro_noise]) * options.noise * math.sqrt(0.5 / dt))
         self.ns = np.tile(ns, 2) * (1.0 if (sc.run.noise and not ideal) else 0.0)
         self.fmap = model.mapaccum(self.Np)
+        # each robot's controller parameters (the same robot file, the same options)
+        self.P_robot = parameter_vector(scene.robot, "free", True, dt, BaseMotion(), options)
         self.k, self.X = 0, None
 
     def interval(self, setpoints: dict) -> dict:
         """Run ``Np`` steps from sample ``k`` under the planner's set points; the outputs by name."""
         k, Np, dt = self.k, self.Np, self.dt
-        vals = dict(setpoints, t0=[k * dt], ddc=[1.0 if self.ddc else 0.0], ideal=[1.0 if self.ideal else 0.0])
+        vals = dict(setpoints, t0=[k * dt], PA=self.P_robot, PB=self.P_robot)
         P = PARAM_LAYOUT.join(**vals)
         tk = (k + np.arange(Np)) * dt
         noise = self.rng.standard_normal((6, Np)) * self.ns[:, None]
@@ -171,19 +177,24 @@ class _ChainSimulation:
 
 
 def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, ideal: bool = False,
-                  robot: linmodel.Robot | None = None) -> CooperativeRun:
+                  robot: linmodel.Robot | None = None, options: SimulationOptions | None = None) -> CooperativeRun:
     """Simulate the whole cooperative insertion (Figs. 14-16) with or without DDC.
 
     The closed chain (both vehicles free on their suspensions, both arms, the segment, the stage
     contact) is stepped by the compiled step of :mod:`design.cooperative.chain`, ``mapaccum`` over
     each planner interval; the planner (:class:`design.cooperative.planner.InsertionPlanner`) runs
-    between intervals in Python. ``ideal``: noiseless, undelayed sensors.
+    between intervals in Python. ``ideal``: noiseless, undelayed sensors. ``options``: the joint
+    controllers' settings (``design.simulation.SimulationOptions``: DDC mode, ideal sensors,
+    quantisation, attitude prediction, ...; default: ``ddc`` and ``ideal`` as given, the robot
+    file's options otherwise), both robots alike.
     """
+    if options is None:
+        options = SimulationOptions(ddc=ddc, ideal=ideal)
     sc = sc or CooperativeScenario()
     t_wall = time.perf_counter()
     scene, model = chain_model(sc, robot)
     dyn = linmodel.derive(scene.robot)
-    sim = _ChainSimulation(sc, scene, model, dyn, ddc, ideal)
+    sim = _ChainSimulation(sc, scene, model, dyn, options)
     planner = InsertionPlanner(sc, scene, dyn, sim.Tp)
     FffA = scene.expected_master_wrench(planner.c_start, planner.FdB)
     sim.X = _initial_state(scene, model, dyn, planner.c_start, FffA, planner.FdB)
@@ -201,7 +212,7 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
         reading = sim.reading(Yd)
     y = {name: np.concatenate([b[name] for b in Ys]) for name in Ys[0]}
     y["cmd"] = np.concatenate(cmds)
-    return _summarise(sc, scene, ddc, y, np.array(phases), planner, time.perf_counter() - t_wall)
+    return _summarise(sc, scene, ddc_mode(options.ddc) != "off", y, np.array(phases), planner, time.perf_counter() - t_wall)
 
 
 def _summarise(sc: CooperativeScenario, scene: Scene, ddc: bool, y: dict, phase: np.ndarray,

@@ -253,10 +253,13 @@ def estimate(cm: ControllerModel, p: dict, accel, est) -> tuple:
     return ca.vertcat(a["xy"], p["ideal"] * u + (1 - p["ideal"]) * y), Ae @ est + Be * u
 
 
-def control_torque(cm: ControllerModel, p: dict, meas: Measurements, e, z, w, pred=None, est=None) -> tuple:
+def control_torque(cm: ControllerModel, p: dict, meas: Measurements, e, z, w, pred=None, est=None,
+                   tau_ff=None) -> tuple:
     """Eq. 16 with integral action, gravity compensation and DDC; then the torque limits.
 
-    ``e`` the joint error, ``z`` its integral, ``w`` the filtered joint rate. ``pred``: None
+    ``e`` the joint error, ``z`` its integral, ``w`` the filtered joint rate; ``tau_ff`` [N m] a
+    feed-forward torque added to the PID's (None: none), so that it passes through the DDC's
+    reaction-aware solve and the limits like the PID's torque. ``pred``: None
     (prescribed vehicle: ``B = 0``, naive = reaction-aware), ``"measured"`` (continuous free
     vehicle: the measurement already excludes the reaction, only the algebraic term), or
     ``(c, a_lp, b_lp)`` (sampled free vehicle: the controller state and the vehicle channels'
@@ -271,6 +274,8 @@ def control_torque(cm: ControllerModel, p: dict, meas: Measurements, e, z, w, pr
     qdhat = ca.vertcat(meas.velocity, meas.rate, w)
     Fv, fv, B = model_terms(cm, qhat, qdhat, p["m_model"])
     tau_rest = p["kp"] * e + p["ki"] * z - p["kd"] * w + Gc
+    if tau_ff is not None:
+        tau_rest = tau_rest + tau_ff
     chain = (ca.SX.zeros(N_VEHICLE), ca.SX.zeros(N_VEHICLE), ca.SX.zeros(N_VEHICLE * cm.delay),
              ca.SX.zeros(N_VEHICLE))
     dd_m = meas.dd
@@ -316,19 +321,30 @@ def sampled_sensors(cm: ControllerModel, p: dict, c: dict, m: dict, u, lowpass: 
     return meas, dict(lpy=y, lpu=u, buf=buf_next, gyp=ch["rate"], rlp=ch["roll"], vel=vel_m)
 
 
-def sampled_step(cm: ControllerModel, p: dict, c: dict, m: dict, ref) -> tuple:
+def sampled_measurements(cm: ControllerModel, p: dict, c: dict, m: dict) -> tuple:
+    """What the controller measures at one sample: ``(meas, sensors_next, lowpass)``, the
+    :class:`Measurements` (encoder angles included), the sensor chain's next state by name
+    (:func:`sampled_sensors`) and the channels' Tustin coefficients ``(a, b)``. The pose the
+    controller sees is ``measured_pose(p, meas.theta, meas.pitch)``."""
+    u = CHANNELS.join(accel=m["accel"], rate=m["gyro"], pitch=m["pitch"], roll=m["roll"])
+    lowpass = tustin_lowpass(channel_time_constants(p), cm.T)
+    meas, sensors_next = sampled_sensors(cm, p, c, m, u, lowpass)
+    theta = m["theta"]
+    meas.theta = select(p, theta, encoder(p, theta))
+    return meas, sensors_next, lowpass
+
+
+def sampled_step(cm: ControllerModel, p: dict, c: dict, m: dict, ref, tau_ff=None) -> tuple:
     """The controller's update at one sample: ``(tau, sat, c_next)``.
 
     ``c`` the state by name (:func:`sampled_layout`), ``m`` what the sensors read by name
     (:func:`measurement_layout`; the true signals pass through with ideal sensors), ``ref`` the
-    joint set-point [rad]; ``tau`` [N m] after the limits, ``sat`` 1 where a joint is at its limit.
+    joint set-point [rad], ``tau_ff`` a feed-forward torque [N m] added before the DDC and the
+    limits (None: none; :func:`control_torque`); ``tau`` [N m] after the limits, ``sat`` 1 where a
+    joint is at its limit.
     """
     T = cm.T
-    u = CHANNELS.join(accel=m["accel"], rate=m["gyro"], pitch=m["pitch"], roll=m["roll"])
-    a_lp, b_lp = tustin_lowpass(channel_time_constants(p), T)
-    meas, sensors_next = sampled_sensors(cm, p, c, m, u, (a_lp, b_lp))
-    theta = m["theta"]
-    meas.theta = select(p, theta, encoder(p, theta))
+    meas, sensors_next, (a_lp, b_lp) = sampled_measurements(cm, p, c, m)
     e = ref - meas.theta
     z = c["z"] + T * e
     a_f, b_f = tustin_derivative(p["tauf"], T)
@@ -336,7 +352,7 @@ def sampled_step(cm: ControllerModel, p: dict, c: dict, m: dict, ref) -> tuple:
     pred = None
     if cm.free:
         pred = (c, vehicle_channels(a_lp), vehicle_channels(b_lp))
-    tau, sat, (ut, yt, tbuf_next, a_m), est_next = control_torque(cm, p, meas, e, z, w, pred, c["est"])
+    tau, sat, (ut, yt, tbuf_next, a_m), est_next = control_torque(cm, p, meas, e, z, w, pred, c["est"], tau_ff)
     c_next = dict(z=z, w=w, thp=meas.theta, taup=tau, tly=yt, tlu=ut, tbuf=tbuf_next, aep=a_m, est=est_next,
                   **sensors_next)
     return tau, sat, c_next
