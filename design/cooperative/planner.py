@@ -144,7 +144,7 @@ class InsertionPlanner:
 
     def setpoints(self, c_next: np.ndarray, reading: IntervalReading) -> dict:
         """The interval's set points (``design.cooperative.chain.PARAM_LAYOUT`` names, but for the
-        run's ``t0``, ``ddc``, ``ideal``) from ``c_cmd`` to ``c_next``; the command then moves on.
+        run's ``t0`` and the robots' controller parameters ``PA``, ``PB``) from ``c_cmd`` to ``c_next``; the command then moves on.
 
         Task-space integral action (the joint PID of Table 1 is soft at the tip): the pose believed
         from the master's encoders is driven to the plan; in contact only the angle."""
