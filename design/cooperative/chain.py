@@ -103,6 +103,7 @@ class ChainModel:
     controller: ControllerModel
     est_filter: tuple | None = None   # design.blocks.sensors.thv_ddot_filter (NumPy), None: plain difference
     controllers: dict = dataclasses.field(default_factory=dict)   # role -> Function (_controller_functions)
+    parts: tuple = ()   # (plant, controller, substeps) the step was built of (design.cooperative.chain_loop)
     maps: dict = dataclasses.field(default_factory=dict)
 
     def mapaccum(self, N: int) -> ca.Function:
@@ -273,16 +274,16 @@ class _Controller:
         nxt.update(fty=fy, ftu=wr_own)
         return select(p, wr_own, fout)
 
-    def __call__(self, cs: dict, m, wr_own, role: str, p: dict, pc: dict, t) -> tuple:
-        """One sample: ``(tau, next state, measured wrench (own frame))``. ``cs``: the state by
-        :attr:`layout` name; ``m``: the readings (:meth:`readings`); ``wr_own``: the grasp wrench
-        on the robot (own frame); ``role``: "master" (position) or "slave" (force); ``p``: the
-        robot's controller parameters by name; ``pc``: the chain's by :data:`PARAM_LAYOUT` name."""
-        cm, T, nxt = self.model, self.T, {}
+    def terms(self, cs: dict, m, wr_own, role: str, p: dict, pc: dict, t) -> tuple:
+        """The master/slave terms of Fig. 12 around the joint controller at one sample: ``(ref,
+        tau_ff, next, wm)``, the joint set-point, the feed-forward torque, the wrist channel's and
+        force integral's next state by name, the measured wrench (own frame). Arguments as
+        :meth:`__call__`."""
+        T, nxt = self.T, {}
         c, ms = self.joint.split(cs["joint"]), self.measurement.split(m)
         wm = self.wrist(cs, wr_own, p, nxt)
-        # the master/slave terms act through the Jacobian at the pose the controller measures
-        meas = sampled_measurements(cm, p, c, ms)[0]
+        # the terms act through the Jacobian at the pose the controller measures
+        meas = sampled_measurements(self.model, p, c, ms)[0]
         Jt = self.dyn.J_fn(measured_pose(p, meas.theta, meas.pitch))[:, self.arm].T
         if role == "master":
             ref = pc["thdA"] + pc["thd_rateA"] * (t - pc["t0"])
@@ -292,10 +293,81 @@ class _Controller:
             Fd = _to_own(pc["FdB"], True)
             ef = Jt @ (Fd - wm)
             nxt["zf"] = cs["zf"] + T * ef
-            ref = meas.theta   # no position loop: the slave's kp, ki are zero
+            ref = meas.theta   # no position loop: zero error, the integral stays at zero
             tau_ff = -Jt @ Fd - self.kfp * ef - self.kfi * nxt["zf"] + p["kd"] * pc["thd_rateB"]
-        tau, _, c_next = sampled_step(cm, p, c, ms, ref, tau_ff)
+        return ref, tau_ff, nxt, wm
+
+    def __call__(self, cs: dict, m, wr_own, role: str, p: dict, pc: dict, t) -> tuple:
+        """One sample: ``(tau, next state, measured wrench (own frame))``. ``cs``: the state by
+        :attr:`layout` name; ``m``: the readings (:meth:`readings`); ``wr_own``: the grasp wrench
+        on the robot (own frame); ``role``: "master" (position) or "slave" (force); ``p``: the
+        robot's controller parameters by name; ``pc``: the chain's by :data:`PARAM_LAYOUT` name."""
+        ref, tau_ff, nxt, wm = self.terms(cs, m, wr_own, role, p, pc, t)
+        c, ms = self.joint.split(cs["joint"]), self.measurement.split(m)
+        tau, _, c_next = sampled_step(self.model, p, c, ms, ref, tau_ff)
         return tau, self.layout.join(joint=self.joint.join(**c_next), **nxt), wm
+
+
+@dataclass
+class SampleSymbols:
+    """The step's symbolic inputs and what the sensors read at the sample (:func:`sample_symbols`):
+    ``X``, ``t``, ``noise``, ``P`` (``pc`` by :data:`PARAM_LAYOUT` name, ``pA``, ``pB`` each robot's
+    controller parameters by name); the plant state ``x`` (``s`` by name), the controller states
+    ``cA``, ``cB`` by name, the plant's auxiliary outputs ``aux`` under the held torques, the
+    readings ``mA``, ``mB`` and the grasp wrenches on the robots in their own frames ``wrA``, ``wrB``."""
+
+    X: ca.SX
+    t: ca.SX
+    noise: ca.SX
+    P: ca.SX
+    pc: dict
+    pA: dict
+    pB: dict
+    x: ca.SX
+    s: dict
+    cA: dict
+    cB: dict
+    aux: dict
+    mA: ca.SX
+    mB: ca.SX
+    wrA: ca.SX
+    wrB: ca.SX
+
+
+def sample_symbols(plant: "_Plant", ctrl: "_Controller", state: Layout) -> SampleSymbols:
+    """The step's inputs as symbols and the sensors' readings at the sample (the plant under the
+    torques held over the last period)."""
+    X, t, noise, P = ca.SX.sym("X", state.size), ca.SX.sym("t"), ca.SX.sym("noise", 6), ca.SX.sym("P", PARAM_LAYOUT.size)
+    pc = PARAM_LAYOUT.split(P)
+    pA, pB = ctrl.parameters.split(pc["PA"]), ctrl.parameters.split(pc["PB"])
+    xs = state.split(X)
+    x, s = xs["plant"], plant.layout.split(xs["plant"])
+    cA, cB = ctrl.layout.split(xs["ctrlA"]), ctrl.layout.split(xs["ctrlB"])
+    taup = {k: ctrl.joint.split(c["joint"])["taup"] for k, c in (("A", cA), ("B", cB))}
+    _, aux = plant.rhs(x, taup["A"], taup["B"])
+    mA = ctrl.readings(s["qA"], s["qdA"], aux["qddA"], noise[:3], pA)
+    mB = ctrl.readings(s["qB"], s["qdB"], aux["qddB"], noise[3:], pB)
+    return SampleSymbols(X=X, t=t, noise=noise, P=P, pc=pc, pA=pA, pB=pB, x=x, s=s, cA=cA, cB=cB, aux=aux,
+                         mA=mA, mB=mB, wrA=_to_own(aux["wA"], False), wrB=_to_own(aux["wB"], True))
+
+
+def advance(plant: "_Plant", x, tauA, tauB, T: float, substeps: int):
+    """The plant state after one period under the held torques (classical RK4 sub-steps)."""
+    h = T / substeps
+    for _ in range(substeps):
+        x, _ = rk4_step(lambda _t, xi: plant.rhs(xi, tauA, tauB), 0.0, x, h)
+    return x
+
+
+def sample_outputs(sy: SampleSymbols, tauA, tauB, wmA, wmB) -> ca.SX:
+    """The step's outputs (:data:`Y_LAYOUT`) at the sample; ``wmA``, ``wmB`` the measured wrenches
+    (own frames)."""
+    s, aux = sy.s, sy.aux
+    return Y_LAYOUT.join(t=sy.t, **{k: s[k] for k in ("qA", "qdA", "qB", "qdB", "seg", "segd")},
+                         tauA=tauA, tauB=tauB, wA=aux["wA"], wB=aux["wB"],
+                         wmA=_to_own(wmA, False), wmB=_to_own(wmB, True), contact=aux["Fc"], fmax=aux["fmax"],
+                         npen=aux["nact"], segdd=aux["segdd"], tipA=aux["tipA"], tipB=aux["tipB"],
+                         mA=sy.mA, mB=sy.mB)
 
 
 def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool | None = None) -> ChainModel:
@@ -317,37 +389,19 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     plant = _Plant(dyn, nq, robot.world.gravity, geo)
     ctrl = _Controller(robot, dyn, T, Dn, geo["ft_bandwidth_hz"])
     state = Layout([("plant", plant.layout.size), ("ctrlA", ctrl.layout.size), ("ctrlB", ctrl.layout.size)])
-    X = ca.SX.sym("X", state.size)
-    t = ca.SX.sym("t")
-    noise = ca.SX.sym("noise", 6)
-    P = ca.SX.sym("P", PARAM_LAYOUT.size)
-    pc = PARAM_LAYOUT.split(P)
-    pA, pB = ctrl.parameters.split(pc["PA"]), ctrl.parameters.split(pc["PB"])
-    xs = state.split(X)
-    x, s = xs["plant"], plant.layout.split(xs["plant"])
-    cA, cB = ctrl.layout.split(xs["ctrlA"]), ctrl.layout.split(xs["ctrlB"])
-    taup = {k: ctrl.joint.split(c["joint"])["taup"] for k, c in (("A", cA), ("B", cB))}
-    _, aux0 = plant.rhs(x, taup["A"], taup["B"])
-    mA = ctrl.readings(s["qA"], s["qdA"], aux0["qddA"], noise[:3], pA)
-    mB = ctrl.readings(s["qB"], s["qdB"], aux0["qddB"], noise[3:], pB)
-    tauA, nA, wmA = ctrl(cA, mA, _to_own(aux0["wA"], False), "master", pA, pc, t)
-    tauB, nB, wmB = ctrl(cB, mB, _to_own(aux0["wB"], True), "slave", pB, pc, t)
-    h = T / substeps
-    for _ in range(substeps):
-        x, _ = rk4_step(lambda _t, xi: plant.rhs(xi, tauA, tauB), 0.0, x, h)
-    X_next = state.join(plant=x, ctrlA=nA, ctrlB=nB)
-    Y = Y_LAYOUT.join(t=t, **{k: s[k] for k in ("qA", "qdA", "qB", "qdB", "seg", "segd")},
-                      tauA=tauA, tauB=tauB, wA=aux0["wA"], wB=aux0["wB"],
-                      wmA=_to_own(wmA, False), wmB=_to_own(wmB, True), contact=aux0["Fc"], fmax=aux0["fmax"],
-                      npen=aux0["nact"], segdd=aux0["segdd"], tipA=aux0["tipA"], tipB=aux0["tipB"],
-                      mA=mA, mB=mB)
+    sy = sample_symbols(plant, ctrl, state)
+    tauA, nA, wmA = ctrl(sy.cA, sy.mA, sy.wrA, "master", sy.pA, sy.pc, sy.t)
+    tauB, nB, wmB = ctrl(sy.cB, sy.mB, sy.wrB, "slave", sy.pB, sy.pc, sy.t)
+    X_next = state.join(plant=advance(plant, sy.x, tauA, tauB, T, substeps), ctrlA=nA, ctrlB=nB)
+    X, t, noise, P = sy.X, sy.t, sy.noise, sy.P
+    Y = sample_outputs(sy, tauA, tauB, wmA, wmB)
     # common subexpressions once (the controller's sensor chain is read twice: for the Jacobian of
     # the master/slave terms and inside the joint controller; the dynamics at shared poses)
     step, use_jit = _compile(ca.Function("coop_step", [X, t, noise, P], [X_next, Y],
                                          ["X", "t", "noise", "P"], ["X_next", "Y"], {"cse": True}), jit)
     return ChainModel(step=step, dt=T, jit=use_jit, state=state, plant=plant.layout, cstate=ctrl.layout,
                       joint=ctrl.joint, controller=ctrl.model, est_filter=ctrl.est_np,
-                      controllers=_controller_functions(ctrl))
+                      controllers=_controller_functions(ctrl), parts=(plant, ctrl, substeps))
 
 
 def _controller_functions(ctrl: "_Controller") -> dict:

@@ -35,13 +35,15 @@ from ..blocks.sensors import filter_steady_state
 from ..simulation.motion import BaseMotion
 from ..simulation.options import SimulationOptions
 from ..simulation.parameters import parameter_vector
+from ..export.software_in_loop import CompiledController
 from .chain import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
+from .chain_loop import ChainLoop
 from .planner import PHASES, InsertionPlanner, IntervalReading
 from .scenario import CooperativeScenario
 from .scene import Scene
 from .wrist_sensing import wrist_contact_wrench
 
-__all__ = ["CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model"]
+__all__ = ["CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model", "software_loop"]
 
 _MODELS: dict[tuple, ChainModel] = {}
 
@@ -135,8 +137,8 @@ class _ChainSimulation:
     """The compiled chain run one planner interval at a time (``mapaccum`` over ``Np`` steps)."""
 
     def __init__(self, sc: CooperativeScenario, scene: Scene, model: ChainModel, dyn: linmodel.Dynamics,
-                 options: SimulationOptions):
-        self.scene, self.model, self.dyn = scene, model, dyn
+                 options: SimulationOptions, loop: ChainLoop | None = None):
+        self.scene, self.model, self.dyn, self.loop = scene, model, dyn, loop
         ideal = scene.robot.sensors.ideal if options.ideal is None else options.ideal
         self.dt = dt = model.dt
         self.Np = max(1, int(round(1.0 / (sc.plan.rate_hz * dt))))
@@ -150,6 +152,8 @@ class _ChainSimulation:
         self.fmap = model.mapaccum(self.Np)
         # each robot's controller parameters (the same robot file, the same options)
         self.P_robot = parameter_vector(scene.robot, "free", True, dt, BaseMotion(), options)
+        if loop is not None:
+            loop.load(self.P_robot)
         self.k, self.X = 0, None
 
     def interval(self, setpoints: dict) -> dict:
@@ -159,10 +163,13 @@ class _ChainSimulation:
         P = PARAM_LAYOUT.join(**vals)
         tk = (k + np.arange(Np)) * dt
         noise = self.rng.standard_normal((6, Np)) * self.ns[:, None]
-        Xall, Y = self.fmap(self.X, tk[None, :], noise, P)
-        self.X = Xall[:, -1].full().ravel()
+        if self.loop is None:
+            Xall, Y = self.fmap(self.X, tk[None, :], noise, P)
+            self.X, Y = Xall[:, -1].full().ravel(), Y.full()
+        else:   # the compiled export as each robot's joint controller, sample by sample
+            self.X, Y = self.loop.run(self.X, tk, noise, P)
         self.k += Np
-        return {name: v.T for name, v in Y_LAYOUT.split(Y.full()).items()}
+        return {name: v.T for name, v in Y_LAYOUT.split(Y).items()}
 
     def reading(self, Yd: dict) -> IntervalReading:
         """What the planner reads of the interval: the wrist-sensed contact wrench (last samples and
@@ -177,7 +184,8 @@ class _ChainSimulation:
 
 
 def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, ideal: bool = False,
-                  robot: linmodel.Robot | None = None, options: SimulationOptions | None = None) -> CooperativeRun:
+                  robot: linmodel.Robot | None = None, options: SimulationOptions | None = None,
+                  controller: CompiledController | None = None) -> CooperativeRun:
     """Simulate the whole cooperative insertion (Figs. 14-16) with or without DDC.
 
     The closed chain (both vehicles free on their suspensions, both arms, the segment, the stage
@@ -186,7 +194,10 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
     between intervals in Python. ``ideal``: noiseless, undelayed sensors. ``options``: the joint
     controllers' settings (``design.simulation.SimulationOptions``: DDC mode, ideal sensors,
     quantisation, attitude prediction, ...; default: ``ddc`` and ``ideal`` as given, the robot
-    file's options otherwise), both robots alike.
+    file's options otherwise), both robots alike. ``controller``: a compiled export
+    (``ddc export --vehicle free`` of this robot) run as both robots' joint controller, sample by
+    sample (:class:`design.cooperative.chain_loop.ChainLoop`); None: the CasADi controller inlined
+    in the compiled step.
     """
     if options is None:
         options = SimulationOptions(ddc=ddc, ideal=ideal)
@@ -194,7 +205,8 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
     t_wall = time.perf_counter()
     scene, model = chain_model(sc, robot)
     dyn = linmodel.derive(scene.robot)
-    sim = _ChainSimulation(sc, scene, model, dyn, options)
+    loop = None if controller is None else software_loop(model, controller)
+    sim = _ChainSimulation(sc, scene, model, dyn, options, loop)
     planner = InsertionPlanner(sc, scene, dyn, sim.Tp)
     FffA = scene.expected_master_wrench(planner.c_start, planner.FdB)
     sim.X = _initial_state(scene, model, dyn, planner.c_start, FffA, planner.FdB)
@@ -245,7 +257,23 @@ def _summarise(sc: CooperativeScenario, scene: Scene, ddc: bool, y: dict, phase:
                           estimates=planner.estimates, approach_rms_error_m=track)
 
 
-def compare_insertion(sc: CooperativeScenario | None = None) -> InsertionComparison:
-    """The insertion with and without DDC (same scenario, same noise seed)."""
+def software_loop(model: ChainModel, controller: CompiledController) -> ChainLoop:
+    """The software-in-the-loop chain of ``model`` with ``controller``'s export in both robots
+    (built once per model and export folder; a second instance holds the slave's state)."""
+    key = (id(model), str(controller.folder))
+    hit = _LOOPS.get(key)
+    if hit is None or hit[0] is not model:
+        hit = _LOOPS[key] = (model, ChainLoop(model, (controller, CompiledController(controller.folder))))
+    return hit[1]
+
+
+_LOOPS: dict[tuple, tuple] = {}
+
+
+def compare_insertion(sc: CooperativeScenario | None = None,
+                      controller: CompiledController | None = None) -> InsertionComparison:
+    """The insertion with and without DDC (same scenario, same noise seed); ``controller`` as
+    :func:`run_insertion`'s."""
     sc = sc or CooperativeScenario()
-    return InsertionComparison(run_insertion(sc, True), run_insertion(sc, False))
+    return InsertionComparison(run_insertion(sc, True, controller=controller),
+                               run_insertion(sc, False, controller=controller))

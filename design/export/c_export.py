@@ -26,7 +26,7 @@ __all__ = ["export_sources", "export_metadata", "generated_step_c", "MEASUREMENT
            "EXPORT_FORMAT"]
 
 #: Version of ``export.json``'s layout.
-EXPORT_FORMAT = 1
+EXPORT_FORMAT = 2   # 2: ddc_reference.tau_ff
 
 #: What each measurement field is (units, frames).
 MEASUREMENT_DOCS = {

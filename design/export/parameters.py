@@ -71,9 +71,11 @@ def _used_parts(layout: Layout, symbol: ca.SX, outputs: ca.SX) -> list[tuple[str
 class ControllerExport:
     """The controller step of one robot and vehicle mode, reduced for deployment.
 
-    ``step(c, m, ref, p) -> (c_next, tau, sat)``: ``c`` the controller state (:attr:`state`),
-    ``m`` the readings the step uses (:attr:`measurement`), ``ref`` the joint set-point [rad],
-    ``p`` the parameter struct (:attr:`parameters`, design values :attr:`defaults`);
+    ``step(c, m, ref, p, tau_ff) -> (c_next, tau, sat)``: ``c`` the controller state
+    (:attr:`state`), ``m`` the readings the step uses (:attr:`measurement`), ``ref`` the joint
+    set-point [rad], ``p`` the parameter struct (:attr:`parameters`, design values
+    :attr:`defaults`), ``tau_ff`` a feed-forward torque [N m] added before the DDC and the limits
+    (``controller_step_ff``; zero: ``controller_step``);
     ``rest(m, p) -> c``: the state at rest at the readings ``m`` (the simulator's
     ``sampled_rest_state``: every filter settled on them, the gravity compensation at the measured
     pose held, the integrals zero; ``ddc_reset``);
@@ -134,8 +136,10 @@ def controller_export(robot: linmodel.Robot, vehicle: str = "free",
     # the unused entries of P and m are zeros: the step does not depend on them
     P_in = ca.substitute(P_baked, P, full_p.join(symbolic=True, **params.split(p_red)))
     m_in = full_m.join(symbolic=True, **meas.split(m_red))
-    step = ca.Function("ddc_casadi_step", [c, m_red, ref, p_red], list(period.controller_step(c, m_in, ref, P_in)),
-                       ["c", "m", "ref", "p"], ["c_next", "tau", "sat"])
+    tau_ff = ca.SX.sym("tau_ff", robot.n)
+    step = ca.Function("ddc_casadi_step", [c, m_red, ref, p_red, tau_ff],
+                       list(period.controller_step_ff(c, m_in, ref, P_in, tau_ff)),
+                       ["c", "m", "ref", "p", "tau_ff"], ["c_next", "tau", "sat"])
     rest_fn = _rest_function(period, m_red, p_red, full_m.split(m_in), full_p.split(P_in))
     X0 = sim.initial_state(BaseMotion(), options)
     rest = sim.state.split(X0)["c"]

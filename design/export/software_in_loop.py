@@ -98,8 +98,9 @@ class CompiledController:
     """The compiled controller of an export folder, called through ctypes.
 
     ``state`` (:attr:`x`, NumPy view of ``ddc_state.x``) and ``parameters`` (:attr:`p`, view of
-    ``ddc_state.parameters``) are the C struct's own memory; :meth:`step` reads :attr:`m` and
-    :attr:`ref` (views of ``ddc_measurement`` and ``ddc_reference``) and writes :attr:`tau`.
+    ``ddc_state.parameters``) are the C struct's own memory; :meth:`step` reads :attr:`m`,
+    :attr:`ref` and :attr:`tau_ff` (views of ``ddc_measurement`` and ``ddc_reference``) and writes
+    :attr:`tau`.
     """
 
     def __init__(self, folder: str | Path, compiler: str | None = None):
@@ -109,7 +110,7 @@ class CompiledController:
         self.library = compile_export(self.folder, compiler=compiler)
         self._dll = ctypes.CDLL(str(self.library))
         Meas = _struct("ddc_measurement", _double_fields(meta["measurement"]))
-        Ref = _struct("ddc_reference", [("theta", ctypes.c_double * self.n)])
+        Ref = _struct("ddc_reference", [("theta", ctypes.c_double * self.n), ("tau_ff", ctypes.c_double * self.n)])
         Out = _struct("ddc_output", [("tau", ctypes.c_double * self.n), ("saturated", ctypes.c_int)])
         Par = _struct("ddc_parameters", _double_fields(meta["parameters"]))
         State = _struct("ddc_state", [("parameters", Par), ("x", ctypes.c_double * nx)])
@@ -118,6 +119,7 @@ class CompiledController:
         self.p = self._view(self._state.parameters, meta["parameters"])
         self.m = self._view(self._m, meta["measurement"])
         self.ref = np.ctypeslib.as_array(self._ref.theta)
+        self.tau_ff = np.ctypeslib.as_array(self._ref.tau_ff)   # zero unless a caller feeds a torque forward
         self.tau = np.ctypeslib.as_array(self._out.tau)
         try:
             self._bind(State, Meas, Ref, Out)

@@ -12,7 +12,9 @@ the composition of
   (:func:`design.simulation.controller.sampled_step`: encoder, sensor low-passes, delay line,
   differences, attitude predictor, angular-acceleration estimator, PID, gravity compensation, DDC,
   torque limits); ``ref`` the joint set-point [rad] (the simulator passes ``P["thd"]``;
-  ``controller_step`` does not read ``P["thd"]``);
+  ``controller_step`` does not read ``P["thd"]``); ``controller_step_ff(c, m, ref, P, tau_ff)`` is
+  the same with a feed-forward torque added before the DDC and the limits (the cooperative chain's
+  master/slave terms);
 - ``plant_step(x, tau, t, F, P) -> (x_next, power)``: RK4 sub-steps of Eq. 2 under the held
   ``tau``, a prescribed vehicle's part then set to the motion at ``t + T``; ``power`` [W] at every
   RK4 stage (four a sub-step) for the simulator's work integrals.
@@ -69,6 +71,7 @@ class PeriodMap:
         self.dynamic = Layout([*plant.state.parts, *controller_state.parts])
         self.measure = self._measure()
         self.controller_step = self._controller_step()
+        self.controller_step_ff = self._controller_step(feedforward=True)
         self.plant_step = self._plant_step()
         self._parts: ca.Function | None = None
         self._compiled_parts: ca.Function | None = None
@@ -86,14 +89,19 @@ class PeriodMap:
         return ca.Function("measure", [x, tau, t, noise, F, P], [m],
                            ["x", "tau_prev", "t", "noise", "F", "P"], ["m"])
 
-    def _controller_step(self) -> ca.Function:
+    def _controller_step(self, feedforward: bool = False) -> ca.Function:
+        """``controller_step(c, m, ref, P)``; with ``feedforward`` ``controller_step_ff(c, m, ref, P,
+        tau_ff)``: the same controller with a feed-forward torque [N m] added to the PID's before
+        the DDC and the limits (a task-level term such as an expected wrench through ``J^T``)."""
         n = self.model.n
         c, m = ca.SX.sym("c", self.controller_state.size), ca.SX.sym("m", self.measurement.size)
-        ref, P = ca.SX.sym("ref", n), ca.SX.sym("P", self.parameters.size)
+        ref, P, ff = ca.SX.sym("ref", n), ca.SX.sym("P", self.parameters.size), ca.SX.sym("tau_ff", n)
         tau, sat, c_next = sampled_step(self.model, self.parameters.split(P), self.controller_state.split(c),
-                                        self.measurement.split(m), ref)
-        return ca.Function("controller_step", [c, m, ref, P], [self.controller_state.join(**c_next), tau, sat],
-                           ["c", "m", "ref", "P"], ["c_next", "tau", "sat"])
+                                        self.measurement.split(m), ref, ff if feedforward else None)
+        ins, names = ([c, m, ref, P, ff], ["c", "m", "ref", "P", "tau_ff"]) if feedforward else ([c, m, ref, P],
+                                                                                                 ["c", "m", "ref", "P"])
+        return ca.Function("controller_step_ff" if feedforward else "controller_step", ins,
+                           [self.controller_state.join(**c_next), tau, sat], names, ["c_next", "tau", "sat"])
 
     def _plant_step(self) -> ca.Function:
         plant = self.plant

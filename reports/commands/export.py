@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cli import add_force_argument, add_robot_argument, load_robot_arg
+from ..cli import InputError, add_force_argument, add_robot_argument, load_robot_arg
 from ..output import EXPORT_WRITTEN_BY, MARKER, check_report_dir, report_dir
 
 NAME = "export"
@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "other directory or a file is refused (exit 2), never overwritten")
     add_force_argument(p, "replace an earlier export in --out DIR (only a directory ddc export wrote, holding "
                           "nothing added since, e.g. no build/ folder; never another directory or a file)")
+    p.add_argument("--payload-kg", metavar="KG", type=float, default=None,
+                   help="the robot's payload mass [kg] instead of the robot file's (0 for `ddc insert --controller "
+                        "c DIR`: its robots carry the segment, no payload of their own)")
     p.add_argument("--vehicle", choices=("free", "prescribed"), default="free",
                    help="free (default): the robot on its compliant vehicle, reaction-aware DDC; prescribed: a "
                         "vehicle whose motion is imposed, Eq. 16 as printed (what `ddc table2 --controller c DIR` "
@@ -32,6 +35,10 @@ def run(args: argparse.Namespace) -> int:
     from design.export import controller_export, export_sources
 
     robot = load_robot_arg(args.robot)
+    if args.payload_kg is not None:
+        if not args.payload_kg >= 0:
+            raise InputError(f"--payload-kg must be >= 0 (got {args.payload_kg:g})")
+        robot = robot.with_payload(args.payload_kg)
     files = export_sources(controller_export(robot, args.vehicle))
     with report_dir(args.out, args.force, EXPORT_WRITTEN_BY) as tmp:
         for name, text in files.items():

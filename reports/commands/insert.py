@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..cli import add_quiet_argument
+from ..cli import InputError, add_controller_argument, add_quiet_argument, load_controller_arg
 from ..progress import Progress
 
 NAME = "insert"
@@ -18,19 +18,42 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
                    help="scenario TOML file (default: the paper's scene; see design.cooperative)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_controller_argument(p, "as both robots' joint controller, sample by sample (export it for the scene's robot: "
+                               "`ddc export --vehicle free --payload-kg 0`)")
     add_quiet_argument(p)
 
 
-#: Seconds of both simulations of the paper's scene, two cores.
+#: Seconds of both simulations of the paper's scene, two cores (with the compiled export in the
+#: loop, sample by sample).
 SECONDS = 2.5
+C_SECONDS = 8.0
+
+
+def _check_export(controller, sc) -> None:
+    """InputError (one line, exit 2) unless the export fits the scene's robots (robot file with
+    the scene's payload, free vehicle, the chain's controller state)."""
+    from design.cooperative import chain_model
+    from design.cooperative import software_loop
+    from design.export import ExportMismatch
+
+    _, model = chain_model(sc)
+    try:
+        software_loop(model, controller)
+    except ExportMismatch as e:
+        raise InputError(f"--controller: {e} (the scene's robots: `ddc export --vehicle free --payload-kg "
+                         f"{sc.scene.robot_payload:g}`)") from None
 
 
 def run(args: argparse.Namespace) -> int:
     from design.cooperative import CooperativeScenario, compare_insertion, load_cooperative_scenario
     sc = CooperativeScenario() if args.scenario is None else load_cooperative_scenario(args.scenario)
+    controller = load_controller_arg(args.controller)
+    if controller is not None:
+        _check_export(controller, sc)
     label = "simulating the insertion with and without DDC"
-    with Progress("insert", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
-        res = compare_insertion(sc)
+    seconds = SECONDS if controller is None else C_SECONDS
+    with Progress("insert", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
+        res = compare_insertion(sc, controller)
     out = res.summary()
     if args.json:
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
