@@ -154,3 +154,27 @@ def test_equilibrium_batches_over_parameters():
     assert eq.X.shape == (sim.nX, 2) and eq.converged.all()
     q = sim.plant.state.split(sim.state.split(eq.X)["x"])["q"]
     np.testing.assert_allclose(q[3:, 1] - q[3:, 0], 0.05, atol=1e-9)
+
+
+@pytest.mark.parametrize("vehicle", ["prescribed", "free"])
+def test_the_feed_forward_torque_enters_before_the_ddc_and_the_limits(vehicle):
+    """controller_step_ff with tau_ff = 0 is controller_step bit for bit; without DDC and limits a
+    feed-forward torque adds to the torque as it is; on a free vehicle with the reaction-aware DDC
+    it goes through the DDC's solve (I - F_v B)^-1, so it is not just added."""
+    sim = simulator(_robot(1e-3, "tracking"), vehicle, jit=False)
+    rng = np.random.default_rng(2)
+    X, P = _states(sim, SimulationOptions(), 1, 0)
+    s = sim.state.split(X[:, 0])
+    m = sim.measure(s["x"], sim.controller_state.split(s["c"])["taup"], 0.1, rng.standard_normal(3),
+                    np.zeros(3), P)
+    ref, ff = sim.parameters.split(P)["thd"], rng.standard_normal(sim.n)
+    zero = [o.full() for o in sim.period.controller_step_ff(s["c"], m, ref, P, np.zeros(sim.n))]
+    assert all(np.array_equal(a, b.full()) for a, b in zip(zero, sim.controller_step(s["c"], m, ref, P)))
+    P_off = sim.params(BaseMotion(), SimulationOptions(ddc=False, torque_limits=False))
+    base = sim.controller_step(s["c"], m, ref, P_off)[1].full().ravel()
+    with_ff = sim.period.controller_step_ff(s["c"], m, ref, P_off, ff)[1].full().ravel()
+    np.testing.assert_allclose(with_ff - base, ff, rtol=1e-12, atol=1e-12)
+    if vehicle == "free":
+        on = sim.controller_step(s["c"], m, ref, P)[1].full().ravel()
+        on_ff = sim.period.controller_step_ff(s["c"], m, ref, P, ff)[1].full().ravel()
+        assert np.max(np.abs((on_ff - on) - ff)) > 1e-6 * np.max(np.abs(ff))

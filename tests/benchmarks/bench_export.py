@@ -68,7 +68,7 @@ int main(void)
         }
         for (i = 0; i < DDC_N_JOINTS; ++i) m[k].theta[i] += 0.5;
     }
-    for (i = 0; i < DDC_N_JOINTS; ++i) r.theta[i] = 0.5;
+    for (i = 0; i < DDC_N_JOINTS; ++i) { r.theta[i] = 0.5; r.tau_ff[i] = 0.0; }
     for (b = 0; b < BATCHES; ++b) {
         struct timespec t0, t1;
         clock_gettime(CLOCK_MONOTONIC, &t0);
