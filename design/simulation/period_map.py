@@ -71,9 +71,9 @@ class PeriodMap:
         self.dynamic = Layout([*plant.state.parts, *controller_state.parts])
         self.measure = self._measure()
         self.controller_step = self._controller_step()
-        self.controller_step_ff = self._controller_step(feedforward=True)
         self.plant_step = self._plant_step()
         self._parts: ca.Function | None = None
+        self._step_ff: ca.Function | None = None
         self._compiled_parts: ca.Function | None = None
         self._maps: dict[tuple[int, bool], ca.Function] = {}
 
@@ -102,6 +102,13 @@ class PeriodMap:
                                                                                                  ["c", "m", "ref", "P"])
         return ca.Function("controller_step_ff" if feedforward else "controller_step", ins,
                            [self.controller_state.join(**c_next), tau, sat], names, ["c_next", "tau", "sat"])
+
+    @property
+    def controller_step_ff(self) -> ca.Function:
+        """``controller_step_ff(c, m, ref, P, tau_ff) -> (c_next, tau, sat)`` (built on first use)."""
+        if self._step_ff is None:
+            self._step_ff = self._controller_step(feedforward=True)
+        return self._step_ff
 
     def _plant_step(self) -> ca.Function:
         plant = self.plant
