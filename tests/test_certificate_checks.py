@@ -89,8 +89,8 @@ def test_a_scope_that_leaves_a_required_check_out_never_certifies(capsys):
     cert = certify(PAPER, 1, scope=("sampled",), ddc_torque=False)
     assert all(c.passed for c in cert.checks if c.required)      # what ran passed ...
     assert not cert.passed                                       # ... but not everything ran
-    assert cert.not_run() == ["coupled_eigenvalues", "coupled_lyapunov_matrix"]
-    assert cert.verdict == "not certified: coupled_eigenvalues not run, coupled_lyapunov_matrix not run"
+    assert cert.not_run() == ["coupled_equilibrium", "coupled_eigenvalues", "coupled_lyapunov_matrix"]
+    assert cert.verdict == "not certified: coupled_equilibrium not run, coupled_eigenvalues not run, coupled_lyapunov_matrix not run"
     full = certify(PAPER, 1, ddc_torque=False, simulations=1)
     assert full.passed and full.verdict == "certified"
     assert set(REQUIRED_CHECKS) <= {c.name for c in full.checks}

@@ -49,7 +49,7 @@ def test_paper_robot_prescribed_loops_certified(robot):
     cert = certify(robot, 3, scope=("paper", "sampled"), simulations=2, ddc_torque=False)
     failed = [c.name for c in cert.failed()]
     assert not failed, failed
-    assert cert.not_run() == ["coupled_eigenvalues", "coupled_lyapunov_matrix"] and not cert.passed
+    assert cert.not_run() == ["coupled_equilibrium", "coupled_eigenvalues", "coupled_lyapunov_matrix"] and not cert.passed
     c = _by_name(cert)
     assert c["sampled_eigenvalues"].numbers["max_abs_z"] < 1
     assert c["joint_margins"].numbers["min_phase_margin_deg"] > 0
@@ -149,8 +149,8 @@ def test_cli_json_certificate(tmp_path):
     rc = main(["certify", "--grid", "2", "--scope", "coupled", "--out", str(out)])
     doc = json.loads(out.read_text())
     assert rc == 1 and doc["failed_checks"] == []                  # the reaction-aware DDC passes ...
-    assert doc["not_run_checks"] == ["sampled_eigenvalues", "sampled_lyapunov_matrix", "joint_margins"]
-    assert doc["verdict"].startswith("not certified: sampled_eigenvalues not run")   # ... but it is not all
+    assert doc["not_run_checks"] == ["sampled_equilibrium", "sampled_eigenvalues", "sampled_lyapunov_matrix", "joint_margins"]
+    assert doc["verdict"].startswith("not certified: sampled_equilibrium not run")   # ... but it is not all
     info = {c["name"]: c for c in doc["checks"]}["coupled_eigenvalues_naive_ddc"]
     assert info["verdict"] == "fail" and info["required"] is False  # the naive one: information
     rc = main(["certify", "--grid", "2", "--scope", "coupled", "--payload-range", "0", "4", "--out", str(out)])
