@@ -69,6 +69,7 @@ class ReportResults:
     cooperative: cooperative_section.CooperativeSection | None
     seconds: dict[str, float]           # by section module name
     failures: dict[str, str]            # by section module name: "ErrorType: message"
+    quick: bool = False                 # ``ddc report --quick``: coarser grids, fewer seeds and trials
 
     def by_section(self) -> list[tuple[ModuleType, Any]]:
         """``(section module, its result)`` in the page's order."""
@@ -148,23 +149,25 @@ class _Runner:
                 self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
 
 
-def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Progress | None = None) -> ReportResults:
+def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Progress | None = None,
+                   quick: bool = False) -> ReportResults:
     """Every section's result, computed now from ``robot`` (the dynamics derived once); a section
-    that raises has result None and its error in ``failures``."""
+    that raises has result None and its error in ``failures``. ``quick``: the sections' coarser
+    grids, fewer seeds and trials (each section's text quotes what it used)."""
     tm = _Runner(progress)
     params = tm.run(robot_section, robot_section.compute, robot, robot_source)
     dyn = tm.run(dynamics_section, linmodel.derive, robot)
     dynamics = tm.run(dynamics_section, dynamics_section.compute, robot, dyn)
-    linear = tm.run(linear_section, linear_section.compute, robot)
-    table2 = tm.run(table2_section, table2_section.compute, robot)
-    certify = tm.run(certify_section, certify_section.compute, robot)
+    linear = tm.run(linear_section, linear_section.compute, robot, quick=quick)
+    table2 = tm.run(table2_section, table2_section.compute, robot, quick=quick)
+    certify = tm.run(certify_section, certify_section.compute, robot, quick=quick)
     zmp = tm.run(zmp_section, zmp_section.compute, robot, dyn)
-    contact = tm.run(contact_section, contact_section.compute, robot)
+    contact = tm.run(contact_section, contact_section.compute, robot, quick=quick)
     coop = tm.run(cooperative_section, cooperative_section.compute, robot)
     summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
                      zmp=zmp, contact=contact, cooperative=coop)
     return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,
-                         coop, tm.seconds, tm.failures)
+                         coop, tm.seconds, tm.failures, quick)
 
 
 def required_checks(results: ReportResults) -> tuple[RequiredCheck, ...]:
@@ -175,18 +178,27 @@ def required_checks(results: ReportResults) -> tuple[RequiredCheck, ...]:
         checks.append(RequiredCheck("Stability certificate: every required check passes", certify_section.TITLE,
                                     cert.passed, ", ".join(c.name for c in cert.failed())))
     if results.zmp is not None:
+        z = results.zmp
+        checks.append(RequiredCheck("Static ZMP at the nominal pose inside the footprint (no tip-over at rest)",
+                                    zmp_section.TITLE, z.static_inside,
+                                    "" if z.static_inside else f"static ZMP {z.static_zmp_m:.3f} m, footprint "
+                                    f"[{z.static_footprint[0]:g}, {z.static_footprint[1]:g}] m"))
         checks.append(RequiredCheck("ZMP inside the footprint with the tip-over filter", zmp_section.TITLE,
                                     bool(results.zmp.scenario.inside_with_filter)))
-    if results.cooperative is not None and results.cooperative.runs is not None:
-        ok = bool(results.cooperative.runs.summary()["with_ddc"]["success"])
+    coop = results.cooperative
+    if coop is not None and coop.runs is not None:
+        ok = bool(coop.runs.summary()["with_ddc"]["success"])
         checks.append(RequiredCheck("Cooperative insertion with DDC succeeds", cooperative_section.TITLE, ok))
+    elif coop is not None and coop.out_of_reach:     # the arm is of the modelled kind but cannot reach the stage
+        checks.append(RequiredCheck("Cooperative insertion with DDC succeeds", cooperative_section.TITLE, False,
+                                    "out of reach"))
     return tuple(checks)
 
 
 def _section_errors(results: ReportResults) -> dict[str, str]:
     """Errors by section module name: those raised, and the cooperative run's own (it keeps it)."""
     errors = dict(results.failures)
-    if results.cooperative is not None and results.cooperative.runs is None:
+    if results.cooperative is not None and results.cooperative.runs is None and not results.cooperative.not_applicable:
         errors.setdefault(cooperative_section.__name__, results.cooperative.error or "the simulation failed")
     return errors
 
@@ -238,7 +250,7 @@ def build_page(results: ReportResults, stamp: _dt.datetime | None = None, timing
     html = render("base.html.j2", robot_name=results.robot.name, version=linmodel.__version__,
                   source=results.source or results.robot.name,
                   stamp=stamp.strftime("%Y-%m-%d %H:%M UTC") if stamp is not None else None,
-                  sections=[drawn[m] for m in section_modules()])
+                  sections=[drawn[m] for m in section_modules()], quick=results.quick)
     return Page(html, checks, errors_shown)
 
 
@@ -262,14 +274,15 @@ def report_time(stamp: bool, source_date_epoch: str | None = None) -> _dt.dateti
 
 def write_report(robot: linmodel.Robot, out_dir: str | Path, robot_source: str = "", *, force: bool = False,
                  stamp: _dt.datetime | None = None, timings: bool = False,
-                 progress: Progress | None = None) -> tuple[Path, Page]:
+                 progress: Progress | None = None, quick: bool = False) -> tuple[Path, Page]:
     """Write ``out_dir/index.html`` atomically (``reports.output.report_dir``: a new or empty
-    folder, or an earlier report with ``force``; checked before anything is computed).
+    folder, or an earlier report with ``force``; checked before anything is computed); ``quick``: see
+    :func:`compute_report`.
     Returns the page's path and the page."""
     out_dir = Path(out_dir)
     check_report_dir(out_dir, force)
     progress = progress or Progress("report", (), enabled=False)
-    results = compute_report(robot, robot_source, progress)
+    results = compute_report(robot, robot_source, progress, quick)
     with progress.stage(DRAW_STAGE):
         page = build_page(results, stamp, timings)
     with progress.stage(WRITE_STAGE), report_dir(out_dir, force) as tmp:

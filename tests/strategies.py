@@ -32,3 +32,26 @@ def states(nq: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     q = rng.uniform(-np.pi, np.pi, nq)
     q[:2] = rng.uniform(-0.5, 0.5, 2)
     return q, rng.uniform(-2.0, 2.0, nq)
+
+
+def example_arm(n: int, payload: float | None = None, lengths: list[float] | None = None) -> dict:
+    """The robot file a user makes from ``ddc robot --example`` for an ``n``-link arm: the paper's
+    links and gains kept up to ``n``, the last one repeated beyond (nominal angle 0 for the added
+    joints); ``payload`` [kg] and the link ``lengths`` [m] replaced when given. A dict for
+    ``linmodel.robot_from_dict`` (``linmodel.robot_to_toml`` writes the file)."""
+    import tomllib
+
+    d = tomllib.loads(linmodel.example_toml())
+    idx = [min(i, len(d["links"]) - 1) for i in range(n)]
+    d["name"] = f"{n}-link arm"
+    d["links"] = [dict(d["links"][i]) for i in idx]
+    for key in ("kp", "kd", "ki", "kfp", "kfi"):
+        d["controller"][key] = [d["controller"][key][i] for i in idx]
+    d["actuators"]["torque_limit"] = [d["actuators"]["torque_limit"][i] for i in idx]
+    nominal = d["nominal"]["joints"]
+    d["nominal"]["joints"] = [nominal[i] if i < len(nominal) else 0.0 for i in range(n)]
+    if payload is not None:
+        d["payload"]["mass"] = payload
+    for link, length in zip(d["links"], lengths or []):
+        link["length"] = length
+    return d

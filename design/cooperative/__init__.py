@@ -8,7 +8,8 @@ from .scene import (arm_ik, Scene, segment_axis)
 from .wrist_sensing import (wrist_contact_wrench, segment_inertia_wrench)
 from .planner import (PHASES, IntervalReading, InsertionPlanner)
 from .kinematics import (link_points_function, link_points)
-from .run import (CooperativeRun, InsertionComparison, run_insertion, compare_insertion, chain_model)
+from .run import (CooperativeRun, InsertionComparison, run_insertion, compare_insertion, chain_model,
+                  insertion_not_applicable)
 
 __all__ = ['ChainModel', 'build_chain', 'PARAM_LAYOUT', 'Y_LAYOUT',
            'SceneConfig', 'SegmentConfig', 'GraspConfig', 'StageConfig', 'EstimateConfig', 'PlanConfig',
@@ -17,4 +18,4 @@ __all__ = ['ChainModel', 'build_chain', 'PARAM_LAYOUT', 'Y_LAYOUT',
            'arm_ik', 'Scene', 'segment_axis',
            'wrist_contact_wrench', 'segment_inertia_wrench',
            'PHASES', 'IntervalReading', 'InsertionPlanner',
-           'CooperativeRun', 'InsertionComparison', 'run_insertion', 'compare_insertion', 'chain_model', 'link_points_function', 'link_points']
+           'CooperativeRun', 'InsertionComparison', 'run_insertion', 'compare_insertion', 'chain_model', 'insertion_not_applicable', 'link_points_function', 'link_points']

@@ -37,7 +37,8 @@ from .scenario import CooperativeScenario
 from .scene import Scene
 from .wrist_sensing import wrist_contact_wrench
 
-__all__ = ["CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model"]
+__all__ = ["CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model",
+           "insertion_not_applicable"]
 
 _MODELS: dict[tuple, ChainModel] = {}
 
@@ -234,7 +235,33 @@ def _summarise(sc: CooperativeScenario, scene: Scene, ddc: bool, y: dict, phase:
                           estimates=planner.estimates, approach_rms_error_m=track)
 
 
-def compare_insertion(sc: CooperativeScenario | None = None) -> InsertionComparison:
-    """The insertion with and without DDC (same scenario, same noise seed)."""
+def compare_insertion(sc: CooperativeScenario | None = None,
+                      robot: linmodel.Robot | None = None) -> InsertionComparison:
+    """The insertion with and without DDC (same scenario, same noise seed); ``robot``: each of the
+    two robots (None: the paper's, with the scenario's payload)."""
     sc = sc or CooperativeScenario()
-    return InsertionComparison(run_insertion(sc, True), run_insertion(sc, False))
+    return InsertionComparison(run_insertion(sc, True, robot=robot), run_insertion(sc, False, robot=robot))
+
+
+def insertion_not_applicable(sc: CooperativeScenario, robot: linmodel.Robot) -> tuple[str, str]:
+    """Why two copies of ``robot`` cannot do the scenario's insertion, as ``(kind, reason)``; ``("", "")``
+    when they can be set up.
+
+    ``kind`` is ``"structure"`` (the closed chain is modelled for 3-link arms: the grip fixes the
+    tip's x, y and angle, so a 3-link arm has one inverse-kinematics solution per segment pose) or
+    ``"reach"`` (a 3-link arm that cannot put its tip at the start, pre-insertion or seated pose of
+    the segment, for the master or the mirrored slave). A run can still fail later, on its way.
+    """
+    if robot.n != 3:
+        return "structure", (f"the cooperative insertion's closed chain and inverse kinematics are modelled for "
+                             f"3-link arms (the grip fixes the tip's x, y and angle); this robot has {robot.n} "
+                             f"link{'s' if robot.n != 1 else ''}")
+    scene = Scene(sc, robot)
+    planner = InsertionPlanner(sc, scene, linmodel.derive(robot), 1.0 / sc.plan.rate_hz)
+    for label, c in (("start", planner.c_start), ("pre-insertion", planner.c_pre), ("seated", scene.home)):
+        try:
+            scene.joints(c)
+        except ValueError as e:
+            return "reach", (f"the insertion stage is out of this arm's reach: at the segment's {label} pose "
+                             f"(centre x = {c[0]:.3f} m, y = {c[1]:.3f} m) {e}")
+    return "", ""

@@ -33,6 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "holds no clock time: the same robot gives the same bytes); the environment variable "
                         "SOURCE_DATE_EPOCH (seconds since 1970 UTC) names that time instead, without timings "
                         "unless --stamp")
+    p.add_argument("--quick", action="store_true",
+                   help="a faster, coarser report for iterating on a design: coarser grids, fewer noise seeds and "
+                        "a shorter fit window for the forced response, fewer trials (said so on the page)")
     add_quiet_argument(p)
 
 
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     source = str(args.robot) if args.robot else "built-in paper robot"
     with report_progress(enabled=not args.quiet) as progress:
         index, page = write_report(robot, args.out, robot_source=source, force=args.force, stamp=stamp,
-                                   timings=args.stamp, progress=progress)
+                                   timings=args.stamp, progress=progress, quick=args.quick)
     print(f"wrote {index}")
     for c in page.checks:
         if not c.passed:

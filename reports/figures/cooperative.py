@@ -84,7 +84,7 @@ def _runs(res: InsertionComparison) -> tuple[tuple[CooperativeRun, str, str], ..
 
 
 def endpoints_figure(res: InsertionComparison, load_per_robot_n: float, axes=None):
-    """Endpoint positions [m] and the forces each robot exerts on the segment [N] (paper's load dotted)."""
+    """Endpoint positions [m] and the forces each robot exerts on the segment [N] (half the segment's weight dotted)."""
     fig, ax = axes_or_new(axes, 2, 2, figsize=(12, 6.4), sharex=True, layout="constrained")
     for r, ls, lab in _runs(res):
         for row, key, who in ((0, "tipA", "master"), (1, "tipB", "slave")):
@@ -100,7 +100,7 @@ def endpoints_figure(res: InsertionComparison, load_per_robot_n: float, axes=Non
         for c in (0, 1):
             ax[row, c].legend(fontsize=7)
     ax[0, 0].set_title("master endpoint (world)")
-    ax[0, 1].set_title(f"master: force it exerts on the segment (paper: {load_per_robot_n:g} N, dotted)")
+    ax[0, 1].set_title(f"master: force it exerts on the segment (half the weight: {load_per_robot_n:.3g} N, dotted)")
     ax[1, 0].set_title("slave endpoint (world)")
     ax[1, 1].set_title("slave: force it exerts on the segment")
     ax[1, 0].set_xlabel("t (s)")
@@ -118,8 +118,8 @@ def segment_figure(res: InsertionComparison, target_height_m: float, insertion_a
         ax[2].plot(r.t, r.y["fmax"][:, 0], ls, label=lab)
     ax[0].axhline(target_height_m, color="k", lw=0.6, ls=":")
     ax[1].axhline(insertion_angle_deg, color="k", lw=0.6, ls=":")
-    ax[0].set_title(f"master endpoint y (m); paper {target_height_m:g} m")
-    ax[1].set_title(f"segment orientation (deg); paper {insertion_angle_deg:g}")
+    ax[0].set_title(f"master endpoint y (m); target {target_height_m:g} m")
+    ax[1].set_title(f"segment orientation (deg); target {insertion_angle_deg:g}")
     ax[2].set_title("largest contact force (N)")
     for x in ax:
         x.set_xlabel("t (s)")

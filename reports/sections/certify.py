@@ -6,7 +6,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import linmodel
-from design.stability.grid import DEFAULT_GRID
+from design.stability.grid import DEFAULT_GRID, default_points_per_axis, grid_points
 from design.stability.certificate import Certificate, Check, certify
 from design.stability.lyapunov import LyapunovMotion
 
@@ -21,6 +21,20 @@ TITLE = "Stability certificate (Eqs. 17-19 and beyond)"
 REPORT_GRID = 4
 CLI_GRID = DEFAULT_GRID
 SIMULATIONS = 2
+#: ``ddc report --quick``: points per axis and V(t) simulations.
+QUICK_GRID = 3
+QUICK_SIMULATIONS = 1
+#: With more links the report's grid is coarser (down to 2 per axis, the box's vertices), so that it
+#: holds at most this many points: the paper's robot's 4^4 (``ddc certify`` checks the finer grid).
+REPORT_MAX_POINTS = 256
+
+
+def report_points_per_axis(n_links: int, quick: bool = False) -> int:
+    """Points per axis of the report's certificate grid for an ``n_links`` arm (joints and payload)."""
+    g = QUICK_GRID if quick else REPORT_GRID
+    while g > 2 and grid_points(n_links, g) > REPORT_MAX_POINTS:
+        g -= 1
+    return g
 
 
 @dataclass(frozen=True)
@@ -37,14 +51,16 @@ class CertifySection:
     motion: LyapunovMotion = field(default_factory=LyapunovMotion)   # of the V(t) simulations
 
 
-def compute(robot: linmodel.Robot, certificate: Certificate | None = None) -> CertifySection:
+def compute(robot: linmodel.Robot, certificate: Certificate | None = None, quick: bool = False) -> CertifySection:
+    """The certificate on ``report_points_per_axis`` points per axis (``quick``: coarser, one V(t) simulation)."""
+    grid = report_points_per_axis(robot.n, quick)
     if certificate is None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            certificate = certify(robot, REPORT_GRID, simulations=SIMULATIONS)
+            certificate = certify(robot, grid, simulations=QUICK_SIMULATIONS if quick else SIMULATIONS)
     return CertifySection(certificate=certificate, checks={c.name: c for c in certificate.checks},
-                          report_grid=REPORT_GRID, cli_grid=CLI_GRID,
-                          cli_points=CLI_GRID ** (robot.n + 1),     # every joint and the payload
+                          report_grid=grid, cli_grid=default_points_per_axis(robot.n),
+                          cli_points=grid_points(robot.n, default_points_per_axis(robot.n)),
                           vehicle_mass=robot.vehicle.mass, is_paper_robot=robot == linmodel.paper_robot())
 
 

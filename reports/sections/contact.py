@@ -22,6 +22,7 @@ TITLE = "Contact-state estimation and insertion (Eqs. 21-25, Figs. 5-11)"
 
 REPORT_TRIALS = 60   # per noise level; `ddc contact` runs DEFAULT_TRIALS
 REPORT_RUNS = 3      # insertion runs per planner; `ddc contact` runs DEFAULT_RUNS
+QUICK_TRIALS, QUICK_RUNS = 20, 2     # ``ddc report --quick``
 #: Normal force of the Monte Carlo trials [N]; largest initial tilt of the insertion runs [rad].
 FORCE_RANGE = (5.0, 20.0)
 MAX_TILT = math.radians(3.0)
@@ -53,13 +54,15 @@ class ContactSection:
     insertion_paper: dict
 
 
-def compute(robot: linmodel.Robot | None = None) -> ContactSection:
-    """The contact studies (on the paper's insertion geometry: ``robot`` does not enter)."""
+def compute(robot: linmodel.Robot | None = None, quick: bool = False) -> ContactSection:
+    """The contact studies (on the paper's insertion geometry: ``robot`` does not enter);
+    ``quick``: ``QUICK_TRIALS`` trials per level and ``QUICK_RUNS`` runs per planner."""
     geom = paper_geometry()
-    st = location_error_study(geom, trials=REPORT_TRIALS, force_range=FORCE_RANGE)
-    studies = tuple(insertion_study(geom, runs=REPORT_RUNS, max_tilt=MAX_TILT, planner=p)
+    trials, runs = (QUICK_TRIALS, QUICK_RUNS) if quick else (REPORT_TRIALS, REPORT_RUNS)
+    st = location_error_study(geom, trials=trials, force_range=FORCE_RANGE)
+    studies = tuple(insertion_study(geom, runs=runs, max_tilt=MAX_TILT, planner=p)
                     for p in ("least_resistance", "blind"))
-    return ContactSection(geometry=geom, fig11=st, insertions=studies, trials=REPORT_TRIALS, runs=REPORT_RUNS,
+    return ContactSection(geometry=geom, fig11=st, insertions=studies, trials=trials, runs=runs,
                           cli_trials=DEFAULT_TRIALS, cli_runs=DEFAULT_RUNS, force_range_n=FORCE_RANGE,
                           max_tilt_rad=MAX_TILT, insertion_paper=dict(paper.INSERTION))
 

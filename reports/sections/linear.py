@@ -79,8 +79,12 @@ def _gain_rows(data: BodeData, with_paper: bool) -> tuple[GainRow, ...]:
     return tuple(rows)
 
 
-def compute(robot: linmodel.Robot, bode: BodeData | None = None) -> LinearSection:
-    data = bode or bode_data(robot, dense=200)
+#: Bode points between the requested frequencies (``ddc report --quick``: QUICK_DENSE).
+DENSE, QUICK_DENSE = 200, 80
+
+
+def compute(robot: linmodel.Robot, bode: BodeData | None = None, quick: bool = False) -> LinearSection:
+    data = bode or bode_data(robot, dense=QUICK_DENSE if quick else DENSE)
     lin = data.blocks.linearisation
     n = lin.n
     at = lambda out, f: (float(data.suppression(out, "theta_v")[data.marked[data.requested_hz.index(f)]])

@@ -44,6 +44,7 @@ class RobotSection:
     damping: tuple[float, ...]          # x, y [N s/m], theta [N m s/rad]
     nominal_joints_rad: tuple[float, ...]
     paper_vehicle: dict
+    is_paper_robot: bool = True         # Table 1's values are shown beside the paper's robot only
 
 
 def _link_row(robot: linmodel.Robot, i: int) -> LinkRow:
@@ -62,7 +63,7 @@ def compute(robot: linmodel.Robot, robot_source: str = "") -> RobotSection:
                         stiffness=tuple(float(k) for k in np.diagonal(K)),
                         damping=tuple(float(d) for d in np.diagonal(D)),
                         nominal_joints_rad=tuple(float(x) for x in robot.nominal_joints),
-                        paper_vehicle=dict(paper.VEHICLE))
+                        paper_vehicle=dict(paper.VEHICLE), is_paper_robot=robot == linmodel.paper_robot())
 
 
 def render(result: RobotSection) -> str:

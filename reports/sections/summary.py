@@ -52,11 +52,13 @@ class SummarySection:
     cooperative: dict | None            # ``InsertionComparison.summary()``
     paper_range: tuple[float, float]
     insertion_paper: dict
+    is_paper_robot: bool = True         # the paper's column is shown for the paper's robot only
+    cooperative_not_applicable: str = ""
 
     @property
     def empty(self) -> bool:
         return not (self.suppression or self.table2 or self.certify or self.zmp or self.contact
-                    or self.cooperative)
+                    or self.cooperative or self.cooperative_not_applicable)
 
 
 def _suppression(linear: LinearSection | None) -> tuple[SuppressionRow, ...]:
@@ -83,9 +85,13 @@ def compute(linear: LinearSection | None = None, table2: Table2Section | None = 
             certify: CertifySection | None = None, zmp: ZmpSection | None = None,
             contact: ContactSection | None = None, cooperative: CooperativeSection | None = None) -> SummarySection:
     coop = cooperative.runs.summary() if cooperative is not None and cooperative.runs is not None else None
+    firsts = [s for s in (linear, table2, certify, zmp, cooperative) if s is not None]
+    is_paper = all(s.is_paper_robot for s in firsts)
     return SummarySection(suppression=_suppression(linear), table2=_table2(table2), certify=certify,
                           zmp=zmp.summary if zmp is not None else None, contact=contact, cooperative=coop,
-                          paper_range=paper.table2_reduction_range(HEADLINE_HZ), insertion_paper=dict(paper.INSERTION))
+                          paper_range=paper.table2_reduction_range(HEADLINE_HZ), insertion_paper=dict(paper.INSERTION),
+                          is_paper_robot=is_paper,
+                          cooperative_not_applicable=cooperative.not_applicable if cooperative is not None else "")
 
 
 def render(result: SummarySection) -> str:

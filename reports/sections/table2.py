@@ -24,6 +24,14 @@ MASS_ERRORS = (-0.2, -0.1, 0.0, 0.1, 0.2)
 SENS_HZ = 0.5
 #: Where DDC's limits are shown [Hz] (Table 2's last row).
 LIMITS_HZ = 100.0
+#: ``ddc report --quick``: a coarser sensitivity grid, fewer seeds and a shorter fit window for the forced
+#: response (the page says so: its tables quote the seeds and the window).
+QUICK_NOISE_SCALES = (0.0, 1.0, 10.0)
+QUICK_MASS_ERRORS = (-0.2, 0.0, 0.2)
+QUICK_SEEDS = 2
+#: Table 2's frequencies less 0.1 Hz (Fig. 13 needs 0.06 and 0.5 Hz, the acceptance 0.5 and 1 Hz, the limits 100 Hz).
+QUICK_FREQUENCIES_HZ = (0.06, 0.5, 1.0, 100.0)
+QUICK_FIT_WINDOW_S = 8.0
 #: Frequencies of the acceptance check [Hz] and the reduction it asks for there.
 ACCEPT_HZ = (0.5, 1.0)
 ACCEPT_REDUCTION = 10.0
@@ -47,18 +55,23 @@ class Table2Section:
     accept_reduction: float = ACCEPT_REDUCTION
 
 
-def compute(robot: linmodel.Robot, table2: Table2Result | None = None) -> Table2Section:
-    """``table2``: a sweep already run (its 0.5 and 0.06 Hz rows keeping their time series)."""
+def compute(robot: linmodel.Robot, table2: Table2Result | None = None, quick: bool = False) -> Table2Section:
+    """``table2``: a sweep already run (its 0.5 and 0.06 Hz rows keeping their time series);
+    ``quick``: ``QUICK_FREQUENCIES_HZ``, ``QUICK_SEEDS`` seeds, a ``QUICK_FIT_WINDOW_S`` fit window
+    and the coarser sensitivity grid."""
     seconds = float("nan")
     if table2 is None:
         t0 = time.perf_counter()
-        table2 = run_table2(robot, Table2Scenario(), keep={0.5, 0.06}, forced=True)
+        sc = (Table2Scenario(frequencies_hz=QUICK_FREQUENCIES_HZ, seeds=QUICK_SEEDS, fit_window_s=QUICK_FIT_WINDOW_S)
+              if quick else Table2Scenario())
+        table2 = run_table2(robot, sc, keep={0.5, 0.06}, forced=True)
         seconds = time.perf_counter() - t0
+    noise, mass = (QUICK_NOISE_SCALES, QUICK_MASS_ERRORS) if quick else (NOISE_SCALES, MASS_ERRORS)
     r, sc = table2.robot, table2.scenario
     accepted = tuple(row for row in table2.rows if row.frequency_hz in ACCEPT_HZ)
     return Table2Section(
         table2=table2, seconds=seconds,
-        sensitivity=ddc_sensitivity(r, sc, SENS_HZ, NOISE_SCALES, MASS_ERRORS),
+        sensitivity=ddc_sensitivity(r, sc, SENS_HZ, noise, mass),
         limits=high_frequency_limits(r, sc, LIMITS_HZ),
         paper_rows=tuple(paper.table2_row(row.frequency_hz) for row in table2.rows),
         accepted=accepted, passed=all(row.reduction >= ACCEPT_REDUCTION for row in accepted),
@@ -75,5 +88,6 @@ def _paper_without_mm(f: float, axis: str) -> float | None:
 def render(result: Table2Section) -> str:
     return _render("table2.html.j2", r=result, t2=result.table2, sc=result.table2.scenario,
                    robot=result.table2.robot, sens=result.sensitivity, lim=result.limits,
-                   fig13_png=png_data_uri(fig13_figure(result.table2, _paper_without_mm)),
+                   fig13_png=png_data_uri(fig13_figure(result.table2, _paper_without_mm if result.is_paper_robot
+                                                       else lambda f, axis: None)),
                    sens_png=png_data_uri(sensitivity_figure(result.sensitivity)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import linmodel
+from design.zmp.point import footprint_world, zero_moment_point
 from design.zmp.scenario import ZmpScenarioResult, run_zmp_scenario
 
 from ..figures import png_data_uri
@@ -26,14 +27,28 @@ class ZmpSection:
     payload_kg: float
     sample_rate_hz: float
     is_paper_robot: bool
+    cg_height_m: float = float("nan")
+    static_zmp_m: float = float("nan")  # at rest at the nominal pose, suspension undeflected (world x)
+    static_footprint: tuple[float, float] = (float("nan"), float("nan"))
+
+    @property
+    def static_inside(self) -> bool:
+        """The static ZMP at the nominal pose lies inside the footprint (False: the vehicle tips over at rest)."""
+        z, (lo, hi) = self.static_zmp_m, self.static_footprint
+        return bool(z == z and lo <= z <= hi)
 
 
 def compute(robot: linmodel.Robot, dynamics: linmodel.Dynamics | None = None) -> ZmpSection:
-    res = run_zmp_scenario(dynamics or linmodel.derive(robot))
+    dyn = dynamics or linmodel.derive(robot)
+    res = run_zmp_scenario(dyn)
+    q0 = [0.0, 0.0, 0.0, *robot.nominal_joints]
+    static = zero_moment_point(dyn, q0, [0.0] * dyn.nq, [0.0] * dyn.nq)
     ref = res.without_filter.ref
     return ZmpSection(scenario=res, summary=res.summary(), start_rad=tuple(float(x) for x in ref[0]),
                       goal_rad=tuple(float(x) for x in ref[-1]), payload_kg=robot.payload.mass,
-                      sample_rate_hz=robot.controller.sample_rate_hz, is_paper_robot=robot == linmodel.paper_robot())
+                      sample_rate_hz=robot.controller.sample_rate_hz, is_paper_robot=robot == linmodel.paper_robot(),
+                      cg_height_m=robot.vehicle.cg_height, static_zmp_m=static,
+                      static_footprint=footprint_world(robot))
 
 
 def render(result: ZmpSection) -> str:
