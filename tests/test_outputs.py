@@ -34,7 +34,7 @@ def _one_error_line(capsys, *words):
 @pytest.fixture
 def quick_report(monkeypatch):
     """``ddc report`` without its computations: every section empty (the output rules only)."""
-    def quick(robot, robot_source="", progress=None):
+    def quick(robot, robot_source="", progress=None, quick=False):
         return report.ReportResults(robot, robot_source, *([None] * 9), seconds={}, failures={})
     monkeypatch.setattr(report, "compute_report", quick)
 

@@ -193,3 +193,14 @@ def test_report_on_an_arm_that_cannot_reach_the_stage_exits_1(tmp_path, capsys):
     assert rc == 1 and "Traceback" not in out.err and page.errors == ()
     assert cooperative_section.TITLE in {c.section for c in page.checks if not c.passed}
     assert "required check failed: Cooperative insertion with DDC succeeds (out of reach)" in out.out
+
+
+def test_forced_response_in_two_processes_gives_the_same_numbers():
+    """The report runs Table 2's forced response without and with DDC in two processes: the same
+    numbers as one process (each series keeps its seeds)."""
+    from design.simulation.table2 import Table2Scenario, run_table2
+    robot = linmodel.robot_from_dict(example_arm(2))
+    sc = Table2Scenario(frequencies_hz=[1.0], seeds=1, fit_window_s=1.0, settle_s=0.5, window_s=0.5)
+    one, two = (run_table2(robot, sc, forced=True, n_jobs=k).to_dict() for k in (1, 2))
+    assert one["rows"][0]["forced"]["with_ddc"]["forced_x_mm"] > 0
+    assert one == two

@@ -257,9 +257,21 @@ FORCED_METHOD = ("amplitude of the excitation-frequency component: least-squares
                  "its fitted periodic part; mean, spread (max - min)/mean and values over the seeds")
 
 
+def _forced(r: linmodel.Robot, scenario: Table2Scenario, options: SimulationOptions | None,
+            n_jobs: int) -> dict[str, list]:
+    """The forced responses without and with DDC, in ``min(n_jobs, 2)`` processes."""
+    keys = (("without_ddc", False), ("with_ddc", True))
+    if n_jobs <= 1:
+        return {key: forced_responses(r, scenario, ddc, options) for key, ddc in keys}
+    import joblib   # the workers build their own simulators (CasADi functions do not cross processes)
+    out = joblib.Parallel(n_jobs=min(n_jobs, 2), backend="loky")(
+        joblib.delayed(forced_responses)(r, scenario, ddc, options) for _, ddc in keys)
+    return {key: v for (key, _), v in zip(keys, out)}
+
+
 def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
                options: SimulationOptions | None = None, keep: bool | set[float] = False,
-               controller=None, forced: bool = False) -> Table2Result:
+               controller=None, forced: bool = False, n_jobs: int = 1) -> Table2Result:
     """Table 2 by nonlinear simulation: every frequency with and without DDC.
 
     ``robot``: the robot file's description (the scenario sets payload and nominal pose).
@@ -268,12 +280,13 @@ def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
     ``controller``: as :func:`run_case` (the compiled export of a prescribed vehicle in the loop).
     ``forced``: also measure the forced response and the residual over ``scenario.seeds``
     seeds (:func:`design.simulation.forced_response.forced_responses`, in :attr:`Table2Row.forced`).
+    ``n_jobs``: processes for the forced response (2: without and with DDC at once, joblib's loky
+    workers; the same numbers as one process, each series keeps its seeds).
     """
     scenario = scenario or Table2Scenario()
     r = scenario_robot(robot, scenario)
     rows = []
-    fr = {key: forced_responses(r, scenario, ddc, options) for key, ddc in (("without_ddc", False), ("with_ddc", True))} \
-        if forced else None
+    fr = _forced(r, scenario, options, n_jobs) if forced else None
     for i, f in enumerate(scenario.frequencies_hz):
         k = keep if isinstance(keep, bool) else (f in keep)
         rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k, controller=controller),

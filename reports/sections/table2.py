@@ -32,6 +32,8 @@ QUICK_SEEDS = 2
 #: Table 2's frequencies less 0.1 Hz (Fig. 13 needs 0.06 and 0.5 Hz, the acceptance 0.5 and 1 Hz, the limits 100 Hz).
 QUICK_FREQUENCIES_HZ = (0.06, 0.5, 1.0, 100.0)
 QUICK_FIT_WINDOW_S = 8.0
+#: Processes for the forced response (without and with DDC at once; the same numbers as one).
+REPORT_JOBS = 2
 #: Frequencies of the acceptance check [Hz] and the reduction it asks for there.
 ACCEPT_HZ = (0.5, 1.0)
 ACCEPT_REDUCTION = 10.0
@@ -64,7 +66,7 @@ def compute(robot: linmodel.Robot, table2: Table2Result | None = None, quick: bo
         t0 = time.perf_counter()
         sc = (Table2Scenario(frequencies_hz=QUICK_FREQUENCIES_HZ, seeds=QUICK_SEEDS, fit_window_s=QUICK_FIT_WINDOW_S)
               if quick else Table2Scenario())
-        table2 = run_table2(robot, sc, keep={0.5, 0.06}, forced=True)
+        table2 = run_table2(robot, sc, keep={0.5, 0.06}, forced=True, n_jobs=REPORT_JOBS)
         seconds = time.perf_counter() - t0
     noise, mass = (QUICK_NOISE_SCALES, QUICK_MASS_ERRORS) if quick else (NOISE_SCALES, MASS_ERRORS)
     r, sc = table2.robot, table2.scenario
