@@ -204,3 +204,17 @@ def test_forced_response_in_two_processes_gives_the_same_numbers():
     one, two = (run_table2(robot, sc, forced=True, n_jobs=k).to_dict() for k in (1, 2))
     assert one["rows"][0]["forced"]["with_ddc"]["forced_x_mm"] > 0
     assert one == two
+
+
+def test_ddc_insert_takes_the_users_robot(tmp_path, capsys):
+    """``ddc insert --robot``: two copies of it; a 2-link arm is bad input for it (one line, exit 2),
+    a 3-link arm out of reach is the analysis's no (exit 1, the reason)."""
+    two = _write(tmp_path, example_arm(2), "two.toml")
+    assert main(["insert", "--quiet", "--robot", str(two)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "this robot has 2 links" in err
+    short = _write(tmp_path, example_arm(3, lengths=[0.3, 0.2, 0.2]), "short.toml")
+    assert main(["insert", "--quiet", "--json", "--robot", str(short)]) == 1
+    import json
+    out = json.loads(capsys.readouterr().out)
+    assert out["applicable"] is False and "out of this arm's reach" in out["reason"]

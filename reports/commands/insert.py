@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..cli import add_quiet_argument
+from ..cli import InputError, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..progress import Progress
 
 NAME = "insert"
@@ -17,6 +17,7 @@ HELP = "simulate the cooperative truss insertion with and without DDC (exit 0 if
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
                    help="scenario TOML file (default: the paper's scene; see design.cooperative)")
+    add_robot_argument(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_quiet_argument(p)
 
@@ -26,11 +27,22 @@ SECONDS = 2.5
 
 
 def run(args: argparse.Namespace) -> int:
-    from design.cooperative import CooperativeScenario, compare_insertion, load_cooperative_scenario
+    from design.cooperative import (CooperativeScenario, compare_insertion, insertion_not_applicable,
+                                    load_cooperative_scenario)
     sc = CooperativeScenario() if args.scenario is None else load_cooperative_scenario(args.scenario)
+    # two copies of --robot, the scenario's payload each (the segment is the load)
+    robot = None if args.robot is None else load_robot_arg(args.robot).with_payload(sc.scene.robot_payload)
+    if robot is not None:
+        kind, reason = insertion_not_applicable(sc, robot)
+        if kind == "structure":
+            raise InputError(f"--robot {args.robot}: {reason}")
+        if kind == "reach":           # the analysis's answer: it cannot be done (exit 1)
+            out = {"applicable": False, "reason": reason}
+            sys.stdout.write(json.dumps(out, indent=2) + "\n" if args.json else f"not applicable to this robot: {reason}\n")
+            return 1
     label = "simulating the insertion with and without DDC"
     with Progress("insert", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
-        res = compare_insertion(sc)
+        res = compare_insertion(sc, robot)
     out = res.summary()
     if args.json:
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
