@@ -52,12 +52,15 @@ class CertifySection:
 
 
 def compute(robot: linmodel.Robot, certificate: Certificate | None = None, quick: bool = False) -> CertifySection:
-    """The certificate on ``report_points_per_axis`` points per axis (``quick``: coarser, one V(t) simulation)."""
+    """The certificate on ``report_points_per_axis`` points per axis (``quick``: coarser, one V(t)
+    simulation, without the informational peak torques of Table 2's cases)."""
     grid = report_points_per_axis(robot.n, quick)
     if certificate is None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            certificate = certify(robot, grid, simulations=QUICK_SIMULATIONS if quick else SIMULATIONS)
+            # quick: no informational peak-torque runs (Table 2's cases again; its section shows the torques)
+            certificate = certify(robot, grid, simulations=QUICK_SIMULATIONS if quick else SIMULATIONS,
+                                  ddc_torque=not quick)
     return CertifySection(certificate=certificate, checks={c.name: c for c in certificate.checks},
                           report_grid=grid, cli_grid=default_points_per_axis(robot.n),
                           cli_points=grid_points(robot.n, default_points_per_axis(robot.n)),
