@@ -18,6 +18,8 @@ import pytest
 
 from reports.cli import main
 
+from conftest import cli_output
+
 GOLDEN = Path(__file__).parent / "golden"
 COMMANDS = {
     "bode.json": ["bode", "--json"],
@@ -51,8 +53,9 @@ def _differences(a, b, path="$"):
 
 
 def _run(argv, capsys) -> str:
-    assert main(argv) in (0, 1)
-    return capsys.readouterr().out
+    rc, out = cli_output(argv)
+    assert rc in (0, 1)
+    return out
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))

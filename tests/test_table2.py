@@ -18,13 +18,10 @@ ROBOT = linmodel.paper_robot()
 
 @pytest.fixture(scope="module")
 def table2_json():
-    import contextlib
-    import io
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = main(["table2", "--json"])
+    from conftest import cli_output
+    rc, out = cli_output(["table2", "--json"])   # the golden test reads the same run
     assert rc == 0
-    return json.loads(buf.getvalue())
+    return json.loads(out)
 
 
 def test_json_structure_is_the_issues(table2_json):

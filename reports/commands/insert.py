@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from .. import strict_json
-from ..cli import InputError, add_controller_argument, add_quiet_argument, load_controller_arg
+from ..cli import InputError, add_controller_argument, add_quiet_argument, add_robot_argument, load_controller_arg, load_robot_arg
 from ..progress import Progress
 
 NAME = "insert"
@@ -17,6 +17,7 @@ HELP = "simulate the cooperative truss insertion with and without DDC (exit 0 if
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", type=Path, default=None,
                    help="scenario TOML file (default: the paper's scene; see design.cooperative)")
+    add_robot_argument(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_controller_argument(p, "as both robots' joint controller, sample by sample (export it for the scene's robot: "
                                "`ddc export --vehicle free --payload-kg 0`)")
@@ -29,14 +30,14 @@ SECONDS = 2.5
 C_SECONDS = 8.0
 
 
-def _check_export(controller, sc) -> None:
+def _check_export(controller, sc, robot=None) -> None:
     """InputError (one line, exit 2) unless the export fits the scene's robots (robot file with
     the scene's payload, free vehicle, the chain's controller state)."""
     from design.cooperative import chain_model
     from design.cooperative import software_loop
     from design.export import ExportMismatch
 
-    _, model = chain_model(sc)
+    _, model = chain_model(sc, robot)
     try:
         software_loop(model, controller)
     except ExportMismatch as e:
@@ -45,15 +46,27 @@ def _check_export(controller, sc) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from design.cooperative import CooperativeScenario, compare_insertion, load_cooperative_scenario
+    from design.cooperative import (CooperativeScenario, compare_insertion, insertion_not_applicable,
+                                    load_cooperative_scenario)
     sc = CooperativeScenario() if args.scenario is None else load_cooperative_scenario(args.scenario)
+    # two copies of --robot, the scenario's payload each (the segment is the load)
+    robot = None if args.robot is None else load_robot_arg(args.robot).with_payload(sc.scene.robot_payload)
+    if robot is not None:
+        kind, reason = insertion_not_applicable(sc, robot)
+        if kind == "structure":
+            raise InputError(f"--robot {args.robot}: {reason}")
+        if kind == "reach":           # the analysis's answer: it cannot be done (exit 1)
+            out = {"applicable": False, "reason": reason}
+            sys.stdout.write(strict_json.dumps(out, indent=2) + "\n" if args.json
+                             else f"not applicable to this robot: {reason}\n")
+            return 1
     controller = load_controller_arg(args.controller)
     if controller is not None:
-        _check_export(controller, sc)
+        _check_export(controller, sc, robot)
     label = "simulating the insertion with and without DDC"
     seconds = SECONDS if controller is None else C_SECONDS
     with Progress("insert", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
-        res = compare_insertion(sc, controller)
+        res = compare_insertion(sc, controller, robot)
     out = res.summary()
     if args.json:
         sys.stdout.write(strict_json.dumps(out, indent=2) + "\n")
