@@ -2,7 +2,7 @@
 
 blocks (sensors, PID, DDC) -> loops (closed loops, Bode) -> simulation (time domain, Table 2)
 -> stability (certificates) ; zmp (tip-over) ; contact (estimation, planning) ; cooperative (insertion)
-; export (the controller as C99, and that C in the loop).
+; export (the controller as C99, and that C in the loop) ; tuning (gains to a specification).
 Returns data; never plots, reads files other than scenarios, or parses command lines.
 """
 
@@ -26,8 +26,12 @@ from .export import *  # noqa: F401,F403
 from .export import __all__ as _export_all
 from .mpc import *  # noqa: F401,F403
 from .mpc import __all__ as _mpc_all
+from . import tuning
+from .tuning import *  # noqa: F401,F403
+from .tuning import __all__ as _tuning_all
 
 __all__ = ["blocks", "contact", "cooperative", "export", "loops", "mpc", "simulation", "stability", "zmp"]
 for _names in (_blocks_all, _loops_all, _simulation_all, _stability_all, _zmp_all, _contact_all, _cooperative_all,
                _export_all, _mpc_all):
     __all__ += [n for n in _names if n not in __all__]
+__all__ += ["tuning"] + [n for n in _tuning_all if n not in __all__]
