@@ -2,11 +2,12 @@
 
 The search runs on the linear model (:mod:`design.tuning.linear`) over the logarithms of the
 gains (``kp, kd, ki`` per joint, the derivative filter [s], the estimator bandwidth [Hz]) in the
-box of :attr:`TuningSpec.gain_range` about the starting gains: SciPy's differential evolution
-(seeded with the starting gains, stopped at ``time_limit_s`` / 2) then Nelder-Mead from its best
-point for the rest of the time, both on the objective plus a penalty of 100 times the sum of the
-normalised constraint violations (:func:`violations`). The result is then checked exactly: the
-multi-loop disk margin with its ``mu`` bounds and refined peak
+box of :func:`_bounds` about the starting gains: SciPy's SLSQP (the objective over its starting
+value, the constraints' normalised violations :func:`violations` as inequalities, finite
+differences) until half of ``time_limit_s``, then Nelder-Mead on the objective plus 100 times the
+sum of the violations from the better of its result and the start, until ``time_limit_s``. The
+best feasible point any evaluation met is the result (else the best penalised one). It is then
+checked exactly: the multi-loop disk margin with its ``mu`` bounds and refined peak
 (:func:`design.loops.disk_margins.multiloop_disk_margin`) and, with ``spec.certify``, the
 certificate over the default box (:func:`design.stability.certify`) on the tuned robot.
 """
@@ -186,11 +187,11 @@ def _bounds(start: Gains, spec: TuningSpec, n: int, sample_rate_hz: float) -> li
 def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table2Scenario | None = None,
          progress: Callable[[str], None] | None = None) -> TuningResult:
     """Tune ``robot``'s gains to ``spec`` (module docstring). ``scenario``: the base oscillation
-    of the objective (default Table 2's: payload, pose and amplitudes). ``progress(stage)`` is
+    of the objective (default Table 2's amplitudes with the robot's own payload and pose). ``progress(stage)`` is
     called as each stage starts."""
     t0 = time.perf_counter()
     say = progress or (lambda stage: None)
-    scenario = scenario or Table2Scenario()
+    scenario = scenario or Table2Scenario(payload_kg=robot.payload.mass)
     r = scenario_robot(robot, scenario)
     band = band_frequencies(spec, scenario)
     t2 = tuple(f for f in scenario.frequencies_hz if spec.band_hz[0] <= f <= spec.band_hz[1])

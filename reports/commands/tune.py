@@ -26,7 +26,7 @@ HEADER = f"# Written by {SIGNATURE}: ddc tune"
 #: Expected seconds of each stage on the paper's robot (two shared cores): the search is bounded by
 #: the specification's time limit; the certificate takes about 30 s (plus the compilation of the
 #: sampled loop's Jacobians, about 40-80 s, the first time a tuned estimator bandwidth is seen).
-CERTIFY_SECONDS = 40.0
+CERTIFY_SECONDS = 90.0
 
 
 #: What a positive normalised violation of each constraint means.
@@ -56,12 +56,16 @@ def robot_file_is_ours(head: bytes) -> bool:
 
 def tuned_robot_toml(result, source: str) -> str:
     """The tuned robot as TOML, with a header saying where it came from."""
+    import dataclasses
+
     from linmodel.config import to_toml
 
     lines = [HEADER, f"# from {source}; multi-loop disk margin {result.alpha_after:.3f} (was {result.alpha_before:.3f}), "
              f"min damping {result.after.damping:.3f} (was {result.before.damping:.3f}), worst-case tip error "
              f"{1e3 * result.after.objective:.3f} mm (was {1e3 * result.before.objective:.3f} mm) on the linear model"]
-    return "\n".join(lines) + "\n" + to_toml(result.tuned_robot)
+    robot = result.tuned_robot
+    robot = dataclasses.replace(robot, name=f"{robot.name}, gains by ddc tune")
+    return "\n".join(lines) + "\n" + to_toml(robot)
 
 
 def tune_json(result, spec) -> dict[str, Any]:
