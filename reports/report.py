@@ -34,6 +34,7 @@ from .sections import linear as linear_section
 from .sections import robot as robot_section
 from .sections import summary as summary_section
 from .sections import table2 as table2_section
+from .sections import tuning as tuning_section
 from .sections import zmp as zmp_section
 from .templating import render
 
@@ -43,7 +44,7 @@ __all__ = ["ReportResults", "RequiredCheck", "Page", "compute_report", "build_pa
 #: Seconds each section's computation takes on the paper's robot (two cores), for the time left.
 EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, table2_section: 20.0,
               certify_section: 8.3, zmp_section: 0.5, contact_section: 1.3, cooperative_section: 2.0,
-              summary_section: 0.01}
+              summary_section: 0.01, tuning_section: 8.0}
 DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"
 _DRAW_S, _WRITE_S = 4.0, 0.05
 
@@ -69,13 +70,14 @@ class ReportResults:
     cooperative: cooperative_section.CooperativeSection | None
     seconds: dict[str, float]           # by section module name
     failures: dict[str, str]            # by section module name: "ErrorType: message"
+    tuning: tuning_section.TuningSection | None = None
 
     def by_section(self) -> list[tuple[ModuleType, Any]]:
         """``(section module, its result)`` in the page's order."""
         pairs = [(summary_section, self.summary), (robot_section, self.parameters),
                  (dynamics_section, self.dynamics), (linear_section, self.linear), (table2_section, self.table2),
                  (certify_section, self.certify), (zmp_section, self.zmp), (contact_section, self.contact),
-                 (cooperative_section, self.cooperative)]
+                 (cooperative_section, self.cooperative), (tuning_section, self.tuning)]
         return sorted(pairs, key=lambda p: p[0].ORDER)
 
 
@@ -108,7 +110,7 @@ class Page:
 def section_modules() -> list[ModuleType]:
     """The section modules in the page's order (``ORDER``)."""
     mods = [summary_section, robot_section, dynamics_section, linear_section, table2_section,
-            certify_section, zmp_section, contact_section, cooperative_section]
+            certify_section, zmp_section, contact_section, cooperative_section, tuning_section]
     return sorted(mods, key=lambda m: m.ORDER)
 
 
@@ -163,8 +165,10 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Prog
     coop = tm.run(cooperative_section, cooperative_section.compute, robot)
     summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
                      zmp=zmp, contact=contact, cooperative=coop)
+    tuning = tm.run(tuning_section, tuning_section.compute, robot,
+                    own_table2=None if table2 is None else table2.table2)
     return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,
-                         coop, tm.seconds, tm.failures)
+                         coop, tm.seconds, tm.failures, tuning)
 
 
 def required_checks(results: ReportResults) -> tuple[RequiredCheck, ...]:

@@ -125,3 +125,24 @@ def test_infeasible_spec_exits_1_naming_the_binding_constraint(tmp_path, capsys)
     text = capsys.readouterr().out
     assert "specification not met: disk_margin binds" in text
     assert out.exists()                          # the best gains found are still written
+
+
+def test_shipped_tuned_robot_meets_the_default_spec_on_the_linear_model():
+    from reports.sections import tuning as section
+
+    tuned = section.tuned_paper_robot()
+    paper = linmodel.paper_robot()
+    assert tuned.links == paper.links and tuned.vehicle == paper.vehicle and tuned.payload == paper.payload
+    assert tuned.controller.kp != paper.controller.kp
+    spec = TuningSpec()
+    blocks = default_blocks(tuned)
+    assert multiloop_disk_margin(joint_loops_broken(blocks)).alpha >= spec.min_disk_margin
+    ev = np.linalg.eigvals(closed_loop(blocks, True).motion.A)
+    assert (-ev.real / np.abs(ev)).min() >= spec.min_damping
+    # the report section: both gain sets, the tuned one better on the linear objective
+    r = section.compute(paper, table2=False)
+    assert [s.label for s in r.sets] == ["Table 1's gains", "tuned (ddc tune)"]
+    assert r.sets[1].evaluation.objective < r.sets[0].evaluation.objective
+    assert r.sets[1].disk_margin >= spec.min_disk_margin > r.sets[0].disk_margin
+    html = section.render(r)
+    assert "multi-loop disk margin alpha" in html and "Table 2 by nonlinear simulation" not in html
