@@ -95,7 +95,7 @@ def _noise_torque_rms(robot: linmodel.Robot) -> np.ndarray:
 def test_tune_meets_its_spec_on_a_small_arm(tmp_path, capsys):
     spec = tmp_path / "spec.toml"
     spec.write_text("[tune]\ngain_margin_db = 4.0\nphase_margin_deg = 30.0\nmin_damping = 0.3\n"
-                    "torque_noise_fraction = 0.2\ntime_limit_s = 20.0\ncertify = false\n")
+                    "torque_noise_fraction = 0.2\nmax_evaluations = 400\ncertify = false\n")
     out = tmp_path / "tuned.toml"
     robot = _two_link()
     assert main(["tune", "--robot", _write_robot(tmp_path, robot), "--spec", str(spec), "--out", str(out),
@@ -118,7 +118,7 @@ def test_tune_meets_its_spec_on_a_small_arm(tmp_path, capsys):
 @pytest.mark.slow
 def test_infeasible_spec_exits_1_naming_the_binding_constraint(tmp_path, capsys):
     spec = tmp_path / "spec.toml"
-    spec.write_text("[tune]\ngain_margin_db = 30.0\ntime_limit_s = 4.0\ncertify = false\n")
+    spec.write_text("[tune]\ngain_margin_db = 30.0\nmax_evaluations = 60\ncertify = false\n")
     out = tmp_path / "tuned.toml"
     assert main(["tune", "--robot", _write_robot(tmp_path, _two_link()), "--spec", str(spec), "--out", str(out),
                  "--quiet"]) == 1

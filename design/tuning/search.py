@@ -4,9 +4,11 @@ The search runs on the linear model (:mod:`design.tuning.linear`) over the logar
 gains (``kp, kd, ki`` per joint, the derivative filter [s], the estimator bandwidth [Hz]) in the
 box of :func:`_bounds` about the starting gains: SciPy's SLSQP (the objective over its starting
 value, the constraints' normalised violations :func:`violations` as inequalities, finite
-differences) until half of ``time_limit_s``, then Nelder-Mead on the objective plus 100 times the
-sum of the violations from the better of its result and the start, until ``time_limit_s``. The
-best feasible point any evaluation met is the result (else the best penalised one). It is then
+differences) for 60 % of ``max_evaluations``, then Nelder-Mead on the objective plus 100 times
+the sum of the violations from the better of its result and the start for the rest
+(``time_limit_s`` a safety). The best feasible point any evaluation met, to four significant
+digits, is the result (else the best penalised one); the same robot and specification give the
+same gains. It is then
 checked exactly: the multi-loop disk margin with its ``mu`` bounds and refined peak
 (:func:`design.loops.disk_margins.multiloop_disk_margin`) and, with ``spec.certify``, the
 certificate over the default box (:func:`design.stability.certify`) on the tuned robot.
@@ -41,6 +43,10 @@ GRAVITY_FLOOR = 0.1
 MIN_FILTER_PERIODS = 2.0
 #: The estimator's bandwidth is at most this fraction of the sample rate.
 MAX_ESTIMATOR_FRACTION = 0.1
+#: Significant digits of the tuned gains.
+DIGITS = 4
+#: The share of the evaluation budget (and of the time limit) SLSQP has.
+SLSQP_SHARE = 0.6
 #: A normalised violation up to this counts as met (the SLSQP's constraint tolerance).
 FEASIBLE_TOL = 1e-6
 #: Stand-in cost of an unstable or failing gain set.
@@ -138,34 +144,48 @@ class TuningResult:
         return robot_with_gains(self.robot, self.gains)
 
 
-def _deadline(at: float) -> Callable[..., None]:
-    """A SciPy callback that stops the optimiser at the wall-clock time ``at``."""
+def _budget(count: list[int], evaluations: int, at: float) -> Callable[..., None]:
+    """A SciPy callback that stops the optimiser after ``evaluations`` evaluations (``count[0]``)
+    or at the wall-clock time ``at``, whichever comes first."""
     def callback(*args: Any, **kwargs: Any) -> None:
-        if time.perf_counter() > at:
+        if count[0] >= evaluations or time.perf_counter() > at:
             raise StopIteration
     return callback
 
 
-def _search(both: Callable, x0: np.ndarray, bounds: list, spec: TuningSpec, t0: float,
+def _search(both: Callable, count: list[int], x0: np.ndarray, bounds: list, spec: TuningSpec, t0: float,
             say: Callable[[str], None]) -> None:
-    """SLSQP on (objective, constraints) from ``x0`` until ``time_limit_s`` / 2, then Nelder-Mead
-    on the penalised objective from the best point so far until ``time_limit_s``; ``both``
-    records the best points itself."""
+    """SLSQP on (objective, constraints) from ``x0`` for :data:`SLSQP_SHARE` of the evaluation
+    budget, then Nelder-Mead on the penalised objective from the better of its result and the
+    start for the rest (each also stopped at its share of ``time_limit_s``); ``both`` records the
+    best points itself. Without the clock stopping it, the result depends on the robot and the
+    specification alone."""
     def cost(x: np.ndarray) -> float:
         xc = np.clip(x, [b[0] for b in bounds], [b[1] for b in bounds])
         f, v = both(xc)
         return f + _PENALTY * float(np.maximum(v, 0.0).sum()) + float(np.sum((x - xc) ** 2))
 
     say("local search (SLSQP)")
+    first = int(SLSQP_SHARE * spec.max_evaluations)
     sq = minimize(lambda x: both(x)[0], x0, method="SLSQP", bounds=bounds,
                   constraints=[{"type": "ineq", "fun": lambda x: -both(x)[1]}],
-                  options={"maxiter": 200, "ftol": 1e-6, "eps": 1e-4},
-                  callback=_deadline(t0 + 0.5 * spec.time_limit_s))
+                  options={"maxiter": 500, "ftol": 1e-6, "eps": 1e-4},
+                  callback=_budget(count, first, t0 + SLSQP_SHARE * spec.time_limit_s))
     start = sq.x if cost(sq.x) <= cost(x0) else x0
-    if time.perf_counter() < t0 + spec.time_limit_s:
+    left = spec.max_evaluations - count[0]
+    if left > 0 and time.perf_counter() < t0 + spec.time_limit_s:
         say("local search (Nelder-Mead, penalised)")
-        minimize(cost, start, method="Nelder-Mead", callback=_deadline(t0 + spec.time_limit_s),
-                 options={"maxfev": 100_000, "xatol": 1e-4, "fatol": 1e-7, "adaptive": True})
+        minimize(cost, start, method="Nelder-Mead", callback=_budget(count, spec.max_evaluations,
+                                                                     t0 + spec.time_limit_s),
+                 options={"maxfev": left, "xatol": 1e-4, "fatol": 1e-7, "adaptive": True})
+
+
+def _rounded(g: Gains) -> Gains:
+    """The gains to :data:`DIGITS` significant digits (a robot file a person reads; every check
+    after the search is made on these)."""
+    r = lambda v: float(f"{v:.{DIGITS}g}")  # noqa: E731
+    return Gains(tuple(map(r, g.kp)), tuple(map(r, g.kd)), tuple(map(r, g.ki)), r(g.derivative_filter_s),
+                 r(g.estimator_bandwidth_hz))
 
 
 def _bounds(start: Gains, spec: TuningSpec, n: int, sample_rate_hz: float) -> list[tuple[float, float]]:
@@ -228,9 +248,9 @@ def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table
                 seen["any"] = (pen, np.array(x, float))
         return cache[key]
 
-    _search(both, np.clip(start.vector(), lo_b, hi_b), bounds, spec, t0, say)
+    _search(both, count, np.clip(start.vector(), lo_b, hi_b), bounds, spec, t0, say)
     best = seen["feasible"][1] if seen["feasible"][1] is not None else seen["any"][1]
-    gains = Gains.from_vector(np.clip(best, lo_b, hi_b), n)
+    gains = _rounded(Gains.from_vector(np.clip(best, lo_b, hi_b), n))
     say("exact disk margins")
     after = evaluate_gains(d, gains)
     a_before, a_after = final_margin(d, start).alpha, final_margin(d, gains).alpha

@@ -67,8 +67,11 @@ class TuningSpec:
     bandwidth_range_hz: tuple[float, ...] = spec([2.0, 100.0], length=2, rule=_band,
                                                  doc="search range of the angular-acceleration estimator's bandwidth",
                                                  unit="Hz")
-    time_limit_s: float = spec(60.0, rule=in_range(1.0, 3600.0, "the search's wall time"),
-                               doc="wall time of the search (the final checks come after)", unit="s")
+    max_evaluations: int = spec(1000, rule=in_range(10, 1_000_000, "a bound on run time"),
+                                doc="evaluations of the linear model in the search (its result is reproducible)")
+    time_limit_s: float = spec(180.0, rule=in_range(1.0, 3600.0, "the search's wall time"),
+                               doc="wall time of the search at most (a safety; the evaluation budget normally "
+                                   "ends it first)", unit="s")
     seed: int = spec(0, rule="nonnegative", doc="seed of the global search")
 
     @property

@@ -27,6 +27,8 @@ HEADER = f"# Written by {SIGNATURE}: ddc tune"
 #: the specification's time limit; the certificate takes about 30 s (plus the compilation of the
 #: sampled loop's Jacobians, about 40-80 s, the first time a tuned estimator bandwidth is seen).
 CERTIFY_SECONDS = 90.0
+#: Seconds per evaluation of the linear model (paper's robot, loaded two-core machine).
+SECONDS_PER_EVALUATION = 0.06
 
 
 #: What a positive normalised violation of each constraint means.
@@ -89,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_arg(args.robot)
     spec = load_tuning_spec(args.spec) if args.spec is not None else TuningSpec()
     check_file(args.out, args.force, robot_file_is_ours)
-    stages = [("search (linear model)", spec.time_limit_s), ("exact disk margins", 1.0)]
+    per = SECONDS_PER_EVALUATION * robot.n / 3
+    stages = [("search (linear model)", min(spec.time_limit_s, per * spec.max_evaluations)), ("exact disk margins", 1.0)]
     if spec.certify:
         stages.append(("certificate of the tuned gains", CERTIFY_SECONDS))
     names = {"local search (SLSQP)": stages[0][0], "local search (Nelder-Mead, penalised)": stages[0][0],
