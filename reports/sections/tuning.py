@@ -73,7 +73,9 @@ def compute(robot: linmodel.Robot, table2: bool = True, own_table2: Table2Result
         sweep = None
         if table2:
             sweep = own_table2 if (r is robot and own_table2 is not None) else run_table2(r)
-        sets.append(GainSet(label, g, evaluate_gains(d, g), final_margin(d, g).alpha, sweep))
+        e = evaluate_gains(d, g)
+        # an unstable loop has no disk margin (shown as -1, as the certificate's check does)
+        sets.append(GainSet(label, g, e, final_margin(d, g).alpha if e.stable else -1.0, sweep))
     return TuningSection(tuple(sets), tuple(float(f) for f in band), t2, spec, paper)
 
 
