@@ -172,7 +172,7 @@ def test_certify_out_refuses_a_users_file_before_computing(tmp_path, capsys):
 def test_every_command_that_writes_states_the_rule_in_its_help():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     writers = [name for name, p in sub.choices.items() if any("--out" in a.option_strings for a in p._actions)]
-    assert sorted(writers) == ["bode", "certify", "export", "report"]
+    assert sorted(writers) == ["bode", "certify", "export", "report", "tune"]
     for name in writers:
         actions = {o: a for a in sub.choices[name]._actions for o in a.option_strings}
         assert "--force" in actions and "--force" in actions["--out"].help
