@@ -66,7 +66,7 @@ def compute(robot: linmodel.Robot | None = None) -> CooperativeSection:
                                   kind == "reach")
     scene = Scene(sc, r)
     try:
-        res = compare_insertion(sc, r)
+        res = compare_insertion(sc, robot=r)
     except Exception as e:  # noqa: BLE001  a section must never break the report
         return CooperativeSection(None, str(e), sc, scene, r, (), dict(paper.INSERTION), k, is_paper)
     return CooperativeSection(res, "", sc, scene, r, _snapshots(res, scene, linmodel.derive(r)),
