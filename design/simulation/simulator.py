@@ -174,6 +174,7 @@ class Simulator:
             except CompileError:  # no working compiler: the SX virtual machine
                 self.jit = False
         self._maps: dict[int, ca.Function] = {}
+        self._batched: dict[tuple[str, int], ca.Function] = {}
         self._jac: tuple[ca.Function, ca.Function] | None = None
         self._A: dict[bytes, np.ndarray] = {}
 
@@ -316,7 +317,7 @@ class Simulator:
         K = max(q.shape[1], np.asarray(P).reshape(self.parameters.size, -1).shape[1])
         X2, P2 = self._batch_args(np.zeros((self.nX, K)), P)
         X2[self.state.slices["x"]][self.plant.state.slices["q"]] = q
-        init = self.init_fn.map(K)
+        init = self._batch_of("init", K)
         X0 = init(X2, 0.0, P2).full()
         X, res, ok, it = newton_fixed_point(lambda Xk, k: self._step_at_rest(Xk, P2[:, k]),
                                             lambda Xk, k: self.period_jacobian(Xk, P2[:, k], 0.0, compiled)[0],
@@ -329,7 +330,15 @@ class Simulator:
         """One period from the states ``X`` (nX, K) at ``t = 0``, zero noise and tip force."""
         K = X.shape[1]
         zeros = np.zeros((3, K))
-        return self.step_fn_c.map(K)(X, 0.0, zeros, zeros, P)[0].full()
+        return self._batch_of("step", K)(X, 0.0, zeros, zeros, P)[0].full()
+
+    def _batch_of(self, which: str, K: int) -> ca.Function:
+        """``init_fn`` or ``step_fn_c`` mapped over ``K`` points (built once per ``K``: a certificate
+        scan calls them many times)."""
+        key = (which, K)
+        if key not in self._batched:
+            self._batched[key] = (self.init_fn if which == "init" else self.step_fn_c).map(K)
+        return self._batched[key]
 
     def _batch_args(self, X: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``X`` as (nX, K) and ``P`` as (nP, K) (a single parameter vector repeated)."""
