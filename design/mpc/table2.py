@@ -23,11 +23,10 @@ import numpy as np
 
 import linmodel
 
-from ..simulation.accuracy import steady_amplitude
 from ..simulation.options import SimulationOptions, SimulationResult
 from ..simulation.plant import plant_parameters
 from ..simulation.simulator import simulator
-from ..simulation.table2 import Amplitude, Table2Scenario, _windows
+from ..simulation.table2 import Amplitude, Table2Scenario, _windows, run_amplitude
 from .controller import MpcController, MpcSettings
 
 __all__ = ["MpcRunStats", "MpcCase", "run_mpc_case", "simulate_mpc"]
@@ -121,21 +120,11 @@ def run_mpc_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: 
     base = options or SimulationOptions()
     opts = dataclasses.replace(base, ddc=False, gravity_attitude=scenario.gravity_attitude)
     motion = scenario.motion(frequency_hz)
-    period, periods, duration = _windows(frequency_hz, scenario)
+    duration = _windows(frequency_hz, scenario)[2]
     P = sim.params(motion, opts)
     ctrl = MpcController(sim, P, settings)
     rng = rng if rng is not None else np.random.default_rng([scenario.seed, int(round(frequency_hz * 1e3)), 2])
     X0 = sim.periodic_start(motion, opts) if scenario.periodic_start else None
     res, stats = simulate_mpc(sim, ctrl, duration, motion, opts, rng, X0=X0)
-    err = res.error if scenario.error_frame == "vehicle" else res.error_world
-    w1 = scenario.settle_s
-    w2 = w1 + periods * period
-    a1 = [steady_amplitude(res.t, err[:, i], period, w1, periods) for i in (0, 1)]
-    a2 = [steady_amplitude(res.t, err[:, i], period, w2, periods) for i in (0, 1)]
-    k0 = int(round(w1 / res.dt))
-    amp = Amplitude(x=a2[0][0], y=a2[1][0], x_previous=a1[0][0], y_previous=a1[1][0],
-                    x_fundamental=a2[0][1], y_fundamental=a2[1][1],
-                    max_torque=[float(v) for v in np.max(np.abs(res.tau[k0:]), axis=0)],
-                    saturated_fraction=float(np.mean(res.saturated[k0:])), energy_residual=float("nan"),
-                    result=res if keep else None)
+    amp = run_amplitude(res, scenario, frequency_hz, keep, energy_residual=float("nan"))
     return MpcCase(amp, stats, res if keep else None)

@@ -90,18 +90,19 @@ class Plant:
 
     def _hcg(self, q, qd, pm) -> tuple:
         """``(H, C qd, G)`` of Eq. 2 at the plant's payload."""
-        if self.affine is None:
-            return self.dyn.HCG_fn(q, qd)
-        m = self.parameters.split(pm)["payload"]
-        a, b = self.affine[0].HCG_fn(q, qd), self.affine[1].HCG_fn(q, qd)
-        return tuple(x0 + m * (x1 - x0) for x0, x1 in zip(a, b))
+        return self._at_payload("HCG_fn", q, qd, pm)
 
     def _energies(self, q, qd, pm) -> tuple:
         """``(T, V)`` [J] at the plant's payload."""
+        return self._at_payload("energy_fn", q, qd, pm)
+
+    def _at_payload(self, name: str, q, qd, pm) -> tuple:
+        """The outputs of ``dyn.<name>(q, qd)``: the robot's own, or ``X0 + m (X1 - X0)`` of the
+        0 kg and 1 kg models at the run-time payload ``m`` (affine in the tip's point mass)."""
         if self.affine is None:
-            return self.dyn.energy_fn(q, qd)
+            return getattr(self.dyn, name)(q, qd)
         m = self.parameters.split(pm)["payload"]
-        a, b = self.affine[0].energy_fn(q, qd), self.affine[1].energy_fn(q, qd)
+        a, b = (getattr(d, name)(q, qd) for d in self.affine)
         return tuple(x0 + m * (x1 - x0) for x0, x1 in zip(a, b))
 
     def split(self, x) -> tuple:

@@ -54,7 +54,7 @@ from .options import SimulationOptions, SimulationResult
 from .simulator import simulator
 
 __all__ = ["Table2Scenario", "Amplitude", "Table2Row", "Table2Result", "load_table2_scenario",
-           "table2_scenario_from_dict", "scenario_robot", "run_table2", "run_case"]
+           "table2_scenario_from_dict", "scenario_robot", "run_table2", "run_case", "run_amplitude"]
 
 
 def _one_of(*choices: str):
@@ -223,7 +223,7 @@ def run_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: floa
     base = options or SimulationOptions()
     opts = dataclasses.replace(base, ddc=ddc, gravity_attitude=scenario.gravity_attitude)
     motion = scenario.motion(frequency_hz)
-    period, periods, duration = _windows(frequency_hz, scenario)
+    duration = _windows(frequency_hz, scenario)[2]
     X0 = sim.periodic_start(motion, opts) if scenario.periodic_start else None
     rng = rng if rng is not None else np.random.default_rng([scenario.seed, int(round(frequency_hz * 1e3)), int(ddc)])
     if controller is None:
@@ -231,19 +231,27 @@ def run_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: floa
     else:
         from ..export.software_in_loop import run_in_loop  # design.export builds on this package
         res = run_in_loop(sim, controller, duration, motion, opts, rng=rng, X0=X0)
+    return run_amplitude(res, scenario, frequency_hz, keep)
+
+
+def run_amplitude(res, scenario: Table2Scenario, frequency_hz: float, keep: bool = False,
+                  energy_residual: float | None = None) -> Amplitude:
+    """Table 2's reading of one run ``res`` (:class:`SimulationResult`) at ``frequency_hz``: the
+    amplitude in two successive windows of whole periods after ``scenario.settle_s``, peak torques
+    and the fraction of samples at a limit over them. ``energy_residual``: default the run's."""
+    period, periods, _ = _windows(frequency_hz, scenario)
     err = res.error if scenario.error_frame == "vehicle" else res.error_world
     w1 = scenario.settle_s
     w2 = w1 + periods * period
     a1 = [steady_amplitude(res.t, err[:, i], period, w1, periods) for i in (0, 1)]
     a2 = [steady_amplitude(res.t, err[:, i], period, w2, periods) for i in (0, 1)]
     k0 = int(round(w1 / res.dt))
-    sat = float(np.mean(res.saturated[k0:]))
     return Amplitude(x=a2[0][0], y=a2[1][0], x_previous=a1[0][0], y_previous=a1[1][0],
                      x_fundamental=a2[0][1], y_fundamental=a2[1][1],
                      max_torque=[float(v) for v in np.max(np.abs(res.tau[k0:]), axis=0)],
-                     saturated_fraction=sat, energy_residual=res.relative_energy_residual,
+                     saturated_fraction=float(np.mean(res.saturated[k0:])),
+                     energy_residual=res.relative_energy_residual if energy_residual is None else energy_residual,
                      result=res if keep else None)
-
 
 _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotation; roll tilts the arm's "
             "plane, scaling the in-plane gravity by cos(roll); both sinusoidal and in phase")
