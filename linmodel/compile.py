@@ -16,6 +16,13 @@
 Where no compiler works (or compiling or loading fails) callers keep the Function itself,
 evaluated by CasADi's SX virtual machine: same results, slower; the reason is a string
 (``build_library``'s second result, :func:`compile_status`).
+
+Deriving a large symbolic Function (a period map's Jacobian: seconds) is also cached there
+(:func:`stored_function`): saved with ``Function.save`` under a content key (the serialised
+Functions it is derived from, the CasADi version and a digest of the package's own source, so
+any change of either derives it again) and loaded on later runs; the compiled library of such a
+Function is named by the same key (:func:`compile_function`'s ``key``), so a run that finds both
+generates no C at all.
 """
 
 from __future__ import annotations
@@ -29,13 +36,14 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
 
 __all__ = ["compile_function", "compiler_available", "compile_status", "CompileError", "cache_dir",
-           "find_compiler", "build_library", "SharedLibrary", "NativeCall"]
+           "find_compiler", "build_library", "SharedLibrary", "NativeCall", "stored_function",
+           "source_digest"]
 
 #: Flags always passed to the compiler after the caller's (part of the cache key).
 LIBRARY_FLAGS: tuple[str, ...] = ("-fPIC", "-shared")
@@ -135,16 +143,26 @@ def _compile_source(source: str, target: Path, key: str, flags: Sequence[str], c
 
 
 def build_library(functions: Sequence[ca.Function], flags: Sequence[str] = ("-O1",),
-                  compiler: str | bool | None = None) -> tuple[SharedLibrary | None, str]:
+                  compiler: str | bool | None = None, key: str | None = None) -> tuple[SharedLibrary | None, str]:
     """Generate C for ``functions``, compile it (or reuse the cached library) and load it.
 
     ``flags`` are the optimisation flags (``-fPIC -shared`` are added); ``compiler`` as
     :func:`find_compiler`, ``False`` to refuse. A library already in the cache loads without
-    a compiler. Returns ``(library, "")``, or ``(None, reason)`` when it cannot be done.
+    a compiler. ``key``: a content key of ``functions`` (:func:`stored_function`); the library
+    built for it is recorded under that key, so a later run loads it without generating C (the
+    library itself stays named by its source, so a new key with the same code compiles nothing). Returns ``(library, "")``, or ``(None, reason)`` when it cannot be done.
     """
     if compiler is False:
         return None, "compilation disabled (compiler=False)"
     all_flags = (*flags, *LIBRARY_FLAGS)
+    folder = _folder()
+    index = None
+    if key is not None:   # the library this content key was built into by an earlier run
+        index = folder / f"{functions[0].name()}_{_digest([key, ' '.join(all_flags)])}.lib"
+        try:
+            return SharedLibrary(folder / index.read_text(encoding="utf-8").strip()), ""
+        except OSError:
+            pass                                     # none yet, or gone: generate below
     try:
         cg = ca.CodeGenerator("mddc_lib", _CG_OPTS)
         for f in functions:
@@ -152,14 +170,14 @@ def build_library(functions: Sequence[ca.Function], flags: Sequence[str] = ("-O1
         source = cg.dump()
     except Exception as e:  # a function CasADi cannot generate C for
         return None, f"code generation failed: {e}"
-    key = hashlib.sha256("\0".join([source, " ".join(all_flags), platform.machine(),
-                                    platform.system()]).encode()).hexdigest()[:24]
-    folder = _folder()
-    target = folder / f"{functions[0].name()}_{key}.so"
+    digest = _digest([source, " ".join(all_flags), platform.machine(), platform.system()])
+    target = folder / f"{functions[0].name()}_{digest}.so"
     if not target.exists():
-        reason = _compile_source(source, target, key, all_flags, compiler or None)
+        reason = _compile_source(source, target, digest, all_flags, compiler or None)
         if reason:
             return None, reason
+    if index is not None:
+        _write_atomic(index, target.name)
     try:
         return SharedLibrary(target), ""
     except OSError as e:
@@ -220,7 +238,7 @@ def compile_status() -> str:
 
 
 def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O1",),
-                     enabled: bool | None = None) -> ca.Function:
+                     enabled: bool | None = None, key: str | None = None) -> ca.Function:
     """``fn`` compiled to C and loaded with ``casadi.external`` (same name and signature).
 
     ``enabled`` None: compiled when :func:`compiler_available`, else ``fn`` itself (the SX
@@ -232,7 +250,7 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O1",),
         return fn
     if enabled is None and not compiler_available():
         return fn
-    lib, reason = build_library([fn], flags)
+    lib, reason = build_library([fn], flags, key=key)
     if lib is not None:
         try:
             return ca.external(fn.name(), str(lib.path))
@@ -242,3 +260,60 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O1",),
         raise CompileError(f"compiling {fn.name()} failed: {reason}")
     _LAST_FALLBACK[:] = [reason]
     return fn
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """``text`` into ``path`` through a temporary name and a rename; an unwritable cache is skipped."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def _digest(parts: Sequence[str]) -> str:
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
+
+
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+    """A digest of the package's Python source (``linmodel``, ``design``) and the CasADi version:
+    part of every stored Function's key, so a changed derivation is never loaded from the cache."""
+    h = hashlib.sha256(ca.__version__.encode())
+    root = Path(__file__).resolve().parent.parent
+    for package in ("linmodel", "design"):
+        for path in sorted((root / package).rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:24]
+
+
+def stored_function(name: str, sources: Sequence[ca.Function | str],
+                    build: Callable[[], ca.Function]) -> tuple[ca.Function, str]:
+    """The Function ``build()`` derives from ``sources`` (Functions, serialised into the key, and
+    strings), loaded from the cache folder when an earlier run stored it, else built and stored
+    (``Function.save`` to a temporary name, then an atomic rename). Returns ``(function, key)``;
+    ``key`` names its compiled library too (:func:`compile_function`). An unreadable or damaged
+    stored file is derived again; an unwritable cache only costs the saving."""
+    parts = [name, source_digest()] + [s.serialize() if isinstance(s, ca.Function) else str(s) for s in sources]
+    key = _digest(parts)
+    folder = _folder()
+    target = folder / f"{name}_{key}.casadi"
+    if target.exists():
+        try:
+            return ca.Function.load(str(target)), key
+        except Exception:                            # damaged or from another CasADi build
+            pass
+    fn = build()
+    fd, tmp = tempfile.mkstemp(suffix=".casadi", prefix=f".{key}-", dir=folder)
+    os.close(fd)
+    try:
+        fn.save(tmp)
+        os.replace(tmp, target)
+    except Exception:
+        pass
+    finally:
+        _unlink(tmp)
+    return fn, key

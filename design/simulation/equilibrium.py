@@ -27,13 +27,16 @@ class Equilibrium:
 
     ``X`` (nX, K) the closed-loop states (:attr:`design.simulation.Simulator.state`, the energy
     integrals restarted there); ``residual`` (K,) ``max |F(d) - d|`` at ``X`` in the state's units;
-    ``converged`` (K,) residual within the tolerance; ``iterations`` Newton steps taken.
+    ``converged`` (K,) residual within the tolerance; ``iterations`` Newton steps taken;
+    ``jacobian``: what the caller's Jacobian function returned at each point's last Newton step
+    (at an iterate within that step, at most the tolerance, of ``X``), or None.
     """
 
     X: np.ndarray
     residual: np.ndarray
     converged: np.ndarray
     iterations: int
+    jacobian: object = None
 
 
 def newton_fixed_point(step: Callable[[np.ndarray, np.ndarray], np.ndarray],

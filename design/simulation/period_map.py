@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from linmodel import Layout, compile_function
+from linmodel.compile import stored_function
 
 from .controller import NOISE, ControllerModel, measurement_layout, sampled_step, sensor_readings
 from .plant import Plant, plant_parameters
@@ -75,6 +76,7 @@ class PeriodMap:
         self._parts: ca.Function | None = None
         self._step_ff: ca.Function | None = None
         self._compiled_parts: ca.Function | None = None
+        self._parts_key: str | None = None
         self._maps: dict[tuple[int, bool], ca.Function] = {}
 
     # -- the three Functions ----------------------------------------------------------------------
@@ -122,28 +124,38 @@ class PeriodMap:
     # -- the Jacobian -----------------------------------------------------------------------------
     def _jacobian_parts(self) -> ca.Function:
         """``(x, c, t, P) ->`` the three Jacobians of :class:`JacobianParts` at zero noise and
-        tip force, each of one Function at its own operating point along the period."""
+        tip force, each of one Function at its own operating point along the period. Derived
+        once per machine and stored (:func:`linmodel.compile.stored_function`, keyed by the three
+        Functions it differentiates): deriving takes seconds, loading a fraction."""
         if self._parts is None:
-            n, nx = self.model.n, self.plant.state.size
-            x, c = ca.SX.sym("x", nx), ca.SX.sym("c", self.controller_state.size)
-            t, P = ca.SX.sym("t"), ca.SX.sym("P", self.parameters.size)
-            tau_p, m = ca.SX.sym("tau_prev", n), ca.SX.sym("m", self.measurement.size)
-            tau, z3 = ca.SX.sym("tau", n), ca.DM.zeros(3)
-            ref = self.parameters.split(P)["thd"]
-            m_out = self.measure(x, tau_p, t, z3, z3, P)
-            c_next = self.controller_step(c, m, ref, P)[0]
-            jm = ca.Function("jac_measure", [x, tau_p, t, P], [ca.jacobian(m_out, ca.vertcat(x, tau_p))])
-            jc = ca.Function("jac_controller", [c, m, P], [ca.jacobian(c_next, ca.vertcat(c, m))])
-            jp = ca.Function("jac_plant", [x, tau, t, P], [self._plant_jacobian(x, tau, t, P)])
-            # the operating point of each: the readings, then the torque, along the period
-            taup = self.controller_state.split(c)["taup"]
-            m_at = self.measure(x, taup, t, z3, z3, P)
-            tau_at = self.controller_step(c, m_at, ref, P)[1]
-            # dense outputs: converting a sparse DM to NumPy costs more than evaluating it
-            outs = [ca.densify(j) for j in (jm(x, taup, t, P), jc(c, m_at, P), jp(x, tau_at, t, P))]
-            # common subexpressions of the three (e.g. the dynamics at the measured pose) once
-            self._parts = ca.Function("period_jacobian_parts", [x, c, t, P], outs, {"cse": True})
+            self._parts, self._parts_key = stored_function(
+                "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
+                                          f"substeps={self.substeps} T={self.T!r}"],
+                self._derive_jacobian_parts)
         return self._parts
+
+    def _derive_jacobian_parts(self) -> ca.Function:
+        """The three Jacobians by CasADi's ``jacobian`` of :attr:`measure`, :attr:`controller_step`
+        and the plant's variational equations, in one Function with common subexpressions shared."""
+        n, nx = self.model.n, self.plant.state.size
+        x, c = ca.SX.sym("x", nx), ca.SX.sym("c", self.controller_state.size)
+        t, P = ca.SX.sym("t"), ca.SX.sym("P", self.parameters.size)
+        tau_p, m = ca.SX.sym("tau_prev", n), ca.SX.sym("m", self.measurement.size)
+        tau, z3 = ca.SX.sym("tau", n), ca.DM.zeros(3)
+        ref = self.parameters.split(P)["thd"]
+        m_out = self.measure(x, tau_p, t, z3, z3, P)
+        c_next = self.controller_step(c, m, ref, P)[0]
+        jm = ca.Function("jac_measure", [x, tau_p, t, P], [ca.jacobian(m_out, ca.vertcat(x, tau_p))])
+        jc = ca.Function("jac_controller", [c, m, P], [ca.jacobian(c_next, ca.vertcat(c, m))])
+        jp = ca.Function("jac_plant", [x, tau, t, P], [self._plant_jacobian(x, tau, t, P)])
+        # the operating point of each: the readings, then the torque, along the period
+        taup = self.controller_state.split(c)["taup"]
+        m_at = self.measure(x, taup, t, z3, z3, P)
+        tau_at = self.controller_step(c, m_at, ref, P)[1]
+        # dense outputs: converting a sparse DM to NumPy costs more than evaluating it
+        outs = [ca.densify(j) for j in (jm(x, taup, t, P), jc(c, m_at, P), jp(x, tau_at, t, P))]
+        # common subexpressions of the three (e.g. the dynamics at the measured pose) once
+        return ca.Function("period_jacobian_parts", [x, c, t, P], outs, {"cse": True})
 
     def _plant_jacobian(self, x, tau, t, P) -> ca.SX:
         """``d x_next / d (x, tau)`` of ``plant_step`` at zero tip force (:meth:`Plant.hold_jacobian`)."""
@@ -159,7 +171,7 @@ class PeriodMap:
             fn = self._jacobian_parts()
             if compiled:
                 if self._compiled_parts is None:
-                    self._compiled_parts = compile_function(fn, ("-O1",))
+                    self._compiled_parts = compile_function(fn, ("-O1",), key=self._parts_key)
                 fn = self._compiled_parts
             self._maps[(K, compiled)] = fn.map(K)
         return self._maps[(K, compiled)]
@@ -213,3 +225,31 @@ def _evaluate(fn: ca.Function, args: list[np.ndarray]) -> list[np.ndarray]:
         buf.set_res(i, memoryview(out))
     run()
     return outs
+
+
+class LastJacobians:
+    """Newton's Jacobian callback: the period map's Jacobian parts at the points asked for,
+    composed; the parts of each point's last evaluation kept (the loop's linearisation at the
+    equilibrium, to within Newton's last step, without evaluating it once more)."""
+
+    def __init__(self, period: "PeriodMap", state: Layout, P: np.ndarray, compiled: bool):
+        self.period, self.state, self.P, self.compiled = period, state, P, compiled
+        self.store: list[np.ndarray] | None = None
+        self.seen = np.zeros(P.shape[1], dtype=bool)
+
+    def __call__(self, X: np.ndarray, k: np.ndarray) -> np.ndarray:
+        s = self.state.split(X)
+        parts = self.period.jacobian_parts(s["x"], s["c"], self.P[:, k], 0.0, self.compiled)
+        arrays = (parts.measure, parts.controller, parts.plant)
+        if self.store is None:
+            self.store = [np.zeros((self.P.shape[1],) + a.shape[1:]) for a in arrays]
+        for dest, a in zip(self.store, arrays):
+            dest[k] = a
+        self.seen[k] = True
+        return self.period.compose(parts)
+
+    def parts(self):
+        """:class:`JacobianParts` (K, ...) when every point was evaluated, else None."""
+        if self.store is None or not self.seen.all():
+            return None
+        return JacobianParts(*self.store)

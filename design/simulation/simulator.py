@@ -38,7 +38,7 @@ from .controller import ControllerModel, sampled_layout, sampled_rest_state
 from .motion import BaseMotion, motion_function
 from .options import SimulationOptions, SimulationResult
 from .parameters import parameter_layout, parameter_vector
-from .period_map import PeriodMap
+from .period_map import LastJacobians, PeriodMap
 from .plant import Plant, plant_parameters, work_integrals
 
 __all__ = ["Simulator", "simulator", "simulate", "jit_available"]
@@ -175,6 +175,7 @@ class Simulator:
                 self.jit = False
         self._maps: dict[int, ca.Function] = {}
         self._batched: dict[tuple[str, int], ca.Function] = {}
+        self._step_compiled: ca.Function | None = None
         self._jac: tuple[ca.Function, ca.Function] | None = None
         self._A: dict[bytes, np.ndarray] = {}
 
@@ -319,25 +320,35 @@ class Simulator:
         X2[self.state.slices["x"]][self.plant.state.slices["q"]] = q
         init = self._batch_of("init", K)
         X0 = init(X2, 0.0, P2).full()
-        X, res, ok, it = newton_fixed_point(lambda Xk, k: self._step_at_rest(Xk, P2[:, k]),
-                                            lambda Xk, k: self.period_jacobian(Xk, P2[:, k], 0.0, compiled)[0],
+        last = LastJacobians(self.period, self.state, P2, compiled)
+        X, res, ok, it = newton_fixed_point(lambda Xk, k: self._step_at_rest(Xk, P2[:, k], compiled), last,
                                             X0, self.period.dynamic.size, tol, max_iter)
         E0 = self.state.split(init(X, 0.0, P2).full())["E0"]
         X[self.state.slices["W"]], X[self.state.slices["absP"]], X[self.state.slices["E0"]] = 0.0, 0.0, E0
-        return Equilibrium(X=X, residual=res, converged=ok, iterations=it)
+        return Equilibrium(X=X, residual=res, converged=ok, iterations=it, jacobian=last.parts())
 
-    def _step_at_rest(self, X: np.ndarray, P: np.ndarray) -> np.ndarray:
-        """One period from the states ``X`` (nX, K) at ``t = 0``, zero noise and tip force."""
+    def _step_at_rest(self, X: np.ndarray, P: np.ndarray, compiled: bool = False) -> np.ndarray:
+        """One period from the states ``X`` (nX, K) at ``t = 0``, zero noise and tip force;
+        ``compiled``: through C even where the simulator runs in the virtual machine (a
+        certificate's Newton solve on a thousand points)."""
         K = X.shape[1]
         zeros = np.zeros((3, K))
-        return self._batch_of("step", K)(X, 0.0, zeros, zeros, P)[0].full()
+        return self._batch_of("step_c" if compiled else "step", K)(X, 0.0, zeros, zeros, P)[0].full()
 
     def _batch_of(self, which: str, K: int) -> ca.Function:
-        """``init_fn`` or ``step_fn_c`` mapped over ``K`` points (built once per ``K``: a certificate
-        scan calls them many times)."""
+        """``init_fn``, ``step_fn_c`` or (``"step_c"``) ``step_fn`` compiled, mapped over ``K`` points
+        (built once per ``K``: a certificate scan calls them many times)."""
         key = (which, K)
         if key not in self._batched:
-            self._batched[key] = (self.init_fn if which == "init" else self.step_fn_c).map(K)
+            if which == "init":
+                fn = self.init_fn
+            elif which == "step_c" and not self.jit:
+                if self._step_compiled is None:
+                    self._step_compiled = compile_function(self.step_fn, ("-O1",))
+                fn = self._step_compiled
+            else:
+                fn = self.step_fn_c
+            self._batched[key] = fn.map(K)
         return self._batched[key]
 
     def _batch_args(self, X: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

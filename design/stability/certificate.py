@@ -278,7 +278,8 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, A: np.ndarray,
     if vidx.size == 0:  # a grid too coarse to hold the box's corners (one point per axis): its points
         vidx, used = np.arange(grid.size), "grid points (the grid holds no box vertex)"
     centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
-    lmi: LMIResult = robust_lmi(A[vidx], Ts, centre=centre)
+    # the verdict, not the best rate: a bracket refined past a verified sign costs seconds
+    lmi: LMIResult = robust_lmi(A[vidx], Ts, centre=centre, refine=False)
     extras["lmi"] = lmi
     nums = {**lmi.summary(), "lmi_margin_1_per_s": lmi.margin, "states": int(A.shape[1]),
             "margin_unit": "1/s (checked common decay rate)"}

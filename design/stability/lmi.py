@@ -305,11 +305,12 @@ class _Bracket:
             return False
         return None
 
-    def start(self, alpha_max: float) -> None:
+    def start(self, alpha_max: float, refine: bool = True) -> None:
         """First bracket: half the slowest pole's rate; failing that, one margin-maximising solve
-        (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound;
+        (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound
+        (skipped when not ``refine`` and a dual certificate already showed that none certifies);
         failing that, the trivial bound of P = I (z coordinates)."""
-        if not self.probe(0.5 * alpha_max):
+        if not self.probe(0.5 * alpha_max) and (refine or self.hi > 0):
             status, solver, Pz = _margin_lmi(self.Tn, self.cap)
             a_P = _verified_rate(Pz, self.Tn, self.r)
             self.log.append(("margin", float("nan"), status, a_P))
@@ -319,9 +320,13 @@ class _Bracket:
             lam = float(np.linalg.eigvalsh(_sym(self.Tn)).max())
             self.lo, self.best = -lam * self.r, (-lam * self.r, np.eye(self.Tn.shape[-1]), "P = I", "")
 
-    def bisect(self, steps: int) -> None:
+    def bisect(self, steps: int, refine: bool = True) -> None:
+        """Up to ``steps`` probes at the bracket's midpoint; ``refine=False`` stops as soon as the
+        sign of the best rate is verified (``lo > 0``: a certificate; ``hi <= 0``: none exists)."""
         for _ in range(steps):
             if self.hi - self.lo <= 1e-3 * max(abs(self.lo), abs(self.hi), 1e-12):
+                break
+            if not refine and (self.lo > 0 or self.hi <= 0):
                 break
             if self.probe(0.5 * (self.lo + self.hi)) is None:
                 break
@@ -344,7 +349,7 @@ def _failure_reason(br: _Bracket, N: int) -> str:
 
 
 def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
-               steps: int = 4, coordinates: str = "modal") -> LMIResult:
+               steps: int = 4, coordinates: str = "modal", refine: bool = True) -> LMIResult:
     """A common quadratic Lyapunov function for the discrete closed loops ``A`` (N, n, n),
     with the best common decay rate it certifies (module docstring: Tustin form, modal
     coordinates, decay-rate bisection, verified bounds).
@@ -359,6 +364,9 @@ def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
     steps : bisection steps on the decay rate after the first bracket.
     coordinates : ``"modal"`` (default), ``"lyap"`` (``P0^-1/2`` of the centre) or
         ``"none"`` (original coordinates; for comparison).
+    refine : bisect the bracket for the best rate; ``False``: stop once the verdict is verified
+        (a certificate found, or a dual certificate that none exists), so ``decay_rate`` is a
+        verified lower bound that may be below the best.
     """
     t0 = time.perf_counter()
     A = np.asarray(A, float)
@@ -376,8 +384,8 @@ def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
     r = max(1.0, float(np.linalg.norm(Tz, 2, axis=(1, 2)).max()))    # rates in units of r 1/s
     alpha_max = float(-np.linalg.eigvals(T).real.max(axis=1).max())
     br = _Bracket(Tz / r, r, cap, alpha_max)
-    br.start(alpha_max)
-    br.bisect(steps)
+    br.start(alpha_max, refine)
+    br.bisect(steps, refine)
 
     a_best, Pz, status, solver = br.best
     Px = Wi.T @ Pz @ Wi                                       # V = z^T Pz z = x^T Wi^T Pz Wi x

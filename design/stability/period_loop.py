@@ -163,7 +163,10 @@ def _parameters(sim: Simulator, robot: linmodel.Robot, data: GridData, opts: Loo
 def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribed",
                 opts: LoopOptions = LoopOptions(), compiled: bool | None = None) -> PeriodLoop:
     """The simulator's sampled loop of ``robot`` on a ``vehicle`` ("prescribed" or "free"),
-    linearised exactly about its equilibrium at every point of ``data.grid`` (module docstring).
+    linearised exactly about its equilibrium at every point of ``data.grid`` (module docstring):
+    the Jacobian of Newton's last step at each point, evaluated at most
+    :data:`EQUILIBRIUM_STEP_TOL` from the equilibrium it returns (as close as that equilibrium is
+    known).
     ``compiled``: evaluate the Jacobians through C (None: for grids of :data:`COMPILE_MIN_POINTS`
     points or more)."""
     sim = loop_simulator(robot, vehicle)
@@ -177,7 +180,9 @@ def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribe
     eq = sim.equilibrium(q, P, tol=EQUILIBRIUM_STEP_TOL, compiled=compiled)
     st = sim.state.split(eq.X)
     period = sim._period_map()
-    parts = period.jacobian_parts(st["x"], st["c"], P, 0.0, compiled)
+    parts = eq.jacobian
+    if parts is None:
+        parts = period.jacobian_parts(st["x"], st["c"], P, 0.0, compiled)
     A = period.compose(parts)
     return PeriodLoop(A=A, measure=parts.measure, controller=parts.controller, plant=parts.plant,
                       layout=period.dynamic, X=eq.X, residual=eq.residual, converged=eq.converged,
