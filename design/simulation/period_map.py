@@ -122,16 +122,21 @@ class PeriodMap:
                            ["x", "tau", "t", "F", "P"], ["x_next", "power"])
 
     # -- the Jacobian -----------------------------------------------------------------------------
-    def _jacobian_parts(self) -> ca.Function:
+    def _jacobian_parts(self, store: bool = False) -> ca.Function:
         """``(x, c, t, P) ->`` the three Jacobians of :class:`JacobianParts` at zero noise and
-        tip force, each of one Function at its own operating point along the period. Derived
-        once per machine and stored (:func:`linmodel.compile.stored_function`, keyed by the three
-        Functions it differentiates): deriving takes seconds, loading a fraction."""
-        if self._parts is None:
-            self._parts, self._parts_key = stored_function(
-                "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
-                                          f"substeps={self.substeps} T={self.T!r}"],
-                self._derive_jacobian_parts)
+        tip force, each of one Function at its own operating point along the period. ``store``
+        (where it is also compiled: a large grid): derived once per machine and stored
+        (:func:`linmodel.compile.stored_function`, keyed by the three Functions it
+        differentiates; deriving takes seconds, loading a fraction, the file tens of MB, so not
+        for every variant of a sweep)."""
+        if self._parts is None or (store and self._parts_key is None):
+            if store:
+                self._parts, self._parts_key = stored_function(
+                    "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
+                                              f"substeps={self.substeps} T={self.T!r}"],
+                    self._derive_jacobian_parts)
+            else:
+                self._parts = self._derive_jacobian_parts()
         return self._parts
 
     def _derive_jacobian_parts(self) -> ca.Function:
@@ -168,7 +173,7 @@ class PeriodMap:
         cached by :func:`linmodel.compile_function`; the virtual machine where no compiler works),
         about five times faster to evaluate, worth it for a certificate's thousand points."""
         if (K, compiled) not in self._maps:
-            fn = self._jacobian_parts()
+            fn = self._jacobian_parts(store=compiled)
             if compiled:
                 if self._compiled_parts is None:
                     self._compiled_parts = compile_function(fn, ("-O1",), key=self._parts_key)
