@@ -104,8 +104,9 @@ def _fields(layout: linmodel.Layout, docs: dict[str, str], values: np.ndarray | 
     return out
 
 
-def export_metadata(export: ControllerExport) -> dict[str, Any]:
-    """``export.json``: what the export was made for and how its vectors are laid out."""
+def export_metadata(export: ControllerExport, zmp: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``export.json``: what the export was made for and how its vectors are laid out (``zmp``: the
+    ZMP filter's entry, :func:`design.export.zmp_export.zmp_metadata`, when it is exported)."""
     def layout(lay, values=None):
         return [{"name": n, "offset": lay.slices[n].start, "size": s,
                  **({"value": values[lay.slices[n]].tolist()} if values is not None else {})} for n, s in lay.parts]
@@ -113,10 +114,11 @@ def export_metadata(export: ControllerExport) -> dict[str, Any]:
             "robot_fingerprint": export.fingerprint, "vehicle": export.vehicle, "n": export.n,
             "sample_rate_hz": export.sample_rate_hz, "baked": export.baked,
             "measurement": layout(export.measurement), "parameters": layout(export.parameters, export.defaults),
-            "state": layout(export.state, export.rest_state), "zmp_filter": False}
+            "state": layout(export.state, export.rest_state), "zmp_filter": zmp is not None,
+            **({"zmp": zmp} if zmp is not None else {})}
 
 
-def _context(export: ControllerExport) -> dict[str, Any]:
+def _context(export: ControllerExport, zmp_filter: bool = False) -> dict[str, Any]:
     step, robot = export.step, export.robot
     vehicle_text = ("a free vehicle on its suspension (reaction-aware DDC)" if export.vehicle == "free"
                     else "a vehicle whose motion is prescribed (Eq. 16 as printed, the Table 2 experiment)")
@@ -132,7 +134,7 @@ def _context(export: ControllerExport) -> dict[str, Any]:
             "parameters": _fields(export.parameters, PARAMETER_DOCS, export.defaults),
             "state": _fields(export.state, {}), "delay": export.state.sizes()["buf"] // 5,
             "sensors_text": "ideal sensors" if export.baked.get("ideal") else "real sensors",
-            "zmp_filter": False}
+            "zmp_filter": zmp_filter}
 
 
 def _environment() -> jinja2.Environment:
@@ -144,12 +146,20 @@ def _environment() -> jinja2.Environment:
     return env
 
 
-def export_sources(export: ControllerExport) -> dict[str, str]:
-    """The C99 source tree of ``export``: ``{file name: text}``."""
-    env, context = _environment(), _context(export)
+def export_sources(export: ControllerExport, zmp_filter=None) -> dict[str, str]:
+    """The C99 source tree of ``export``: ``{file name: text}``; with ``zmp_filter`` (a
+    :class:`design.zmp.ZmpFilter` of the same robot, :func:`design.export.zmp_export.export_filter`)
+    also the tip-over filter's embedded C (:mod:`design.export.zmp_export`)."""
+    from .zmp_export import zmp_filter_sources, zmp_metadata
+
+    env, context = _environment(), _context(export, zmp_filter is not None)
     files = {"ddc_casadi.c": generated_step_c(export.step, export.rest)}
     for name in ("ddc.h", "ddc.c", "main.c", "CMakeLists.txt", "README.md"):
         files[name] = env.get_template(name + ".j2").render(**context)
-    files["export.json"] = json.dumps(export_metadata(export), indent=1) + "\n"
+    zmp = None
+    if zmp_filter is not None:
+        files.update(zmp_filter_sources(zmp_filter, env))
+        zmp = zmp_metadata(zmp_filter)
+    files["export.json"] = json.dumps(export_metadata(export, zmp), indent=1) + "\n"
     files["robot.toml"] = linmodel.robot_to_toml(export.robot)
     return files
