@@ -60,11 +60,12 @@ PARAMETER_DOCS = {
 }
 
 
-def generated_step_c(*functions: ca.Function) -> str:
+def generated_step_c(*functions: ca.Function, name: str = "ddc_casadi") -> str:
     """CasADi's C of ``functions`` (the step, the rest state). Their entry points take work arrays
     (``iw``, ``w``, ``mem``) that SX functions of this kind leave unused: a pragma keeps ``-Wextra
-    -Werror`` quiet about them."""
-    cg = ca.CodeGenerator("ddc_casadi", {"casadi_real": "double", "casadi_int": "long long int",
+    -Werror`` quiet about them. ``name`` prefixes CasADi's own global symbols (one per file linked
+    together)."""
+    cg = ca.CodeGenerator(name, {"casadi_real": "double", "casadi_int": "long long int",
                                          "with_header": False, "with_export": False})
     for fn in functions:
         cg.add(fn)

@@ -40,7 +40,7 @@ from design.zmp.constraints import INF, data_layout
 from design.zmp.filter import DATA_LIMIT, ZmpFilter, ZmpFilterSettings
 from design.zmp.qp import silenced
 
-__all__ = ["zmp_filter_sources", "zmp_metadata", "ZMP_STATUS", "OSQP_FLAGS"]
+__all__ = ["zmp_filter_sources", "export_filter", "ZMP_STATUS", "OSQP_FLAGS"]
 
 #: The C status codes of ``ddc_zmp_filter_step`` and the Python filter's ``status`` they stand for.
 ZMP_STATUS = {0: "pass", 1: "solved", 2: "infeasible", -1: "error: input", -2: "error: data", -3: "error: solver"}
@@ -132,7 +132,7 @@ def zmp_filter_sources(filt: ZmpFilter, env) -> dict[str, str]:
     from .c_export import generated_step_c
 
     context = _context(filt)
-    files = {"ddc_zmp_casadi.c": generated_step_c(filt._fn)}
+    files = {"ddc_zmp_casadi.c": generated_step_c(filt._fn, name="ddc_zmp_casadi")}
     for name in ("ddc_zmp.h", "ddc_zmp.c"):
         files[name] = env.get_template(name + ".j2").render(**context)
     files.update(_codegen(filt))

@@ -256,10 +256,13 @@ def _endpoints(robot: linmodel.Robot, scenario: ZmpScenario) -> tuple[np.ndarray
     return start, goal
 
 
-def run_zmp_scenario(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None = None) -> ZmpScenarioResult:
-    """The scenario without and with the filter (same motion, tracker and plant)."""
+def run_zmp_scenario(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None = None,
+                     filt=None) -> ZmpScenarioResult:
+    """The scenario without and with the filter (same motion, tracker and plant). ``filt``: the
+    filter in the loop (anything with :class:`ZmpFilter`'s ``step``, ``evaluate`` and ``weights``,
+    e.g. the compiled export :class:`design.export.CompiledZmpFilter`); None: the scenario's own."""
     scenario = scenario or ZmpScenario()
-    filt = zmp_filter(dynamics, scenario.filter)
+    filt = zmp_filter(dynamics, scenario.filter) if filt is None else filt
     wo = simulate_zmp(dynamics, scenario, None)
     wi = simulate_zmp(dynamics, scenario, filt)
     return ZmpScenarioResult(footprint_world(dynamics.robot), scenario.filter.margin, wo, wi, scenario)

@@ -10,7 +10,8 @@ from ..output import EXPORT_WRITTEN_BY, MARKER, check_report_dir, report_dir
 
 NAME = "export"
 HELP = ("write the sampled joint controller (sensor filters, estimators, PID, gravity compensation, DDC, "
-        "torque limits) as C99: ddc.h API, CasADi-generated step, example main.c, CMakeLists.txt, README.md")
+        "torque limits) as C99: ddc.h API, CasADi-generated step, example main.c, CMakeLists.txt, README.md; "
+        "with --zmp-filter also the tip-over QP filter (OSQP's embedded C)")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,6 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="free (default): the robot on its compliant vehicle, reaction-aware DDC; prescribed: a "
                         "vehicle whose motion is imposed, Eq. 16 as printed (what `ddc table2 --controller c DIR` "
                         "runs)")
+    p.add_argument("--zmp-filter", action="store_true",
+                   help="also the ZMP (tip-over) QP filter of `ddc zmp` (default settings) as embedded C: ddc_zmp.h "
+                        "(ddc_zmp_filter_step, ddc_zmp_filter_step_torque after ddc_step), CasADi's QP data, OSQP's "
+                        "generated solvers in osqp/ (not re-entrant: OSQP's workspaces are global); what `ddc zmp "
+                        "--controller c DIR` runs")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,10 +45,18 @@ def run(args: argparse.Namespace) -> int:
         if not args.payload_kg >= 0:
             raise InputError(f"--payload-kg must be >= 0 (got {args.payload_kg:g})")
         robot = robot.with_payload(args.payload_kg)
-    files = export_sources(controller_export(robot, args.vehicle))
+    filt = None
+    if args.zmp_filter:
+        import linmodel
+        from design.export.zmp_export import export_filter
+
+        filt = export_filter(linmodel.derive(robot))
+    files = export_sources(controller_export(robot, args.vehicle), filt)
     with report_dir(args.out, args.force, EXPORT_WRITTEN_BY) as tmp:
         for name, text in files.items():
+            (tmp / name).parent.mkdir(parents=True, exist_ok=True)      # osqp/ of the ZMP filter
             (tmp / name).write_text(text, encoding="utf-8")
-    print(f"wrote {args.out}/ ({args.vehicle} vehicle, {robot.n} joints, {robot.controller.sample_rate_hz:g} Hz): "
+    extra = ", ZMP filter" if args.zmp_filter else ""
+    print(f"wrote {args.out}/ ({args.vehicle} vehicle, {robot.n} joints, {robot.controller.sample_rate_hz:g} Hz{extra}): "
           f"cmake -S {args.out} -B {args.out}/build && cmake --build {args.out}/build && {args.out}/build/example")
     return 0

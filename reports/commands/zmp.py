@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from .. import strict_json
-from ..cli import add_quiet_argument, add_robot_argument, load_robot_arg
+from ..cli import InputError, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..progress import Progress
 
 NAME = "zmp"
@@ -18,9 +18,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--json", action="store_true",
                    help='print {"footprint", "margin", "without_filter", "with_filter"} (metres, world frame)')
-    p.add_argument("--controller", choices=("filter", "mpc"), default="filter",
+    p.add_argument("--controller", nargs="+", metavar=("{filter,mpc,c}", "DIR"), default=["filter"],
                    help="filter: the tracker + one-step ZMP filter; mpc: also the MPC with the ZMP rows along "
-                        "its horizon (design.mpc.zmp), side by side")
+                        "its horizon (design.mpc.zmp), side by side; c DIR: the filter's C of `ddc export "
+                        "--zmp-filter --out DIR` in the loop (compiled with the system C compiler, called through "
+                        "ctypes; the swing's tracker stays the scenario's)")
     add_quiet_argument(p)
 
 
@@ -33,11 +35,12 @@ def run(args: argparse.Namespace) -> int:
     from design.zmp.scenario import run_zmp_scenario
 
     robot = load_robot_arg(args.robot)
+    kind, compiled = _controller(args.controller, robot)
     label = "simulating the swing without and with the filter"
     with Progress("zmp", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
-        res = run_zmp_scenario(linmodel.derive(robot))
+        res = run_zmp_scenario(linmodel.derive(robot), filt=compiled)
     summary = res.summary()
-    mpc = _mpc(robot, res, not args.quiet) if args.controller == "mpc" else None
+    mpc = _mpc(robot, res, not args.quiet) if kind == "mpc" else None
     if mpc is not None:
         summary["mpc"] = mpc
     if args.json:
@@ -63,6 +66,24 @@ def run(args: argparse.Namespace) -> int:
                   f"{mpc['joint_cost']:.3g} rad^2 s; filter's cost sum |a - a_cmd|_W^2 dt: filter "
                   f"{wi.tracking_cost:.4g}, MPC {mpc['tracking_cost']:.4g}")
     return 0 if res.inside_with_filter else 1
+
+
+def _controller(values: list[str], robot):
+    """``(kind, compiled filter or None)`` of ``--controller``; :class:`InputError` for anything else
+    than ``filter``, ``mpc`` or ``c DIR`` (a folder that is not an export with the filter, or one
+    made for another robot, included)."""
+    kind, rest = values[0], values[1:]
+    if kind in ("filter", "mpc") and not rest:
+        return kind, None
+    if kind != "c" or len(rest) != 1:
+        raise InputError(f"--controller must be 'filter', 'mpc' or 'c DIR' (got {' '.join(values)!r})")
+    import linmodel
+    from design.export import CompiledZmpFilter, ExportError, ExportMismatch
+
+    try:
+        return kind, CompiledZmpFilter(rest[0], linmodel.derive(robot))
+    except (ExportError, ExportMismatch) as e:
+        raise InputError(f"--controller: {e}") from None
 
 
 def _joint_cost(run) -> float:
