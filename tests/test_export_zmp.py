@@ -18,6 +18,7 @@ from design.export import (OSQP_FLAGS, STRICT_FLAGS, CompiledZmpFilter, ExportEr
 from design.zmp import ZmpFilter, ZmpFilterSettings, ZmpScenario, footprint_world, simulate_zmp
 from design.zmp.scenario import static_equilibrium
 from reports.cli import main
+from test_export import _robot
 
 CC = linmodel.compile.find_compiler(None)
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler on this machine (gcc, cc or $CC)")
@@ -119,10 +120,11 @@ def test_bad_and_infeasible_steps_return_a_status_and_the_fallback(paper, compil
     q, z = paper.rest_state(), np.zeros(paper.nq)
     tilted = q.copy()
     tilted[2] = 0.01        # the vehicle pitched: the suspension's moment puts the ZMP far outside
-    res = compiled.step(tilted, z, np.zeros(paper.n))
+    res, ref = compiled.step(tilted, z, np.zeros(paper.n)), py.step(tilted, z, np.zeros(3))
     _honest(res)
-    assert res.status == "infeasible" and not res.feasible and res.status == py.step(tilted, z, np.zeros(3)).status
+    assert res.status == ref.status == "infeasible" and not res.feasible
     assert np.all(np.abs(res.tau) <= py.torque_limit * (1 + 1e-6))
+    assert np.max(np.abs(res.a - ref.a)) <= TAU_RTOL * np.abs(ref.a).max()     # the same least-violating command
     nan_q = np.full(paper.nq, np.nan)
     res = compiled.step(nan_q, z, [1.0, 500.0, -2.0])
     _honest(res)
@@ -171,3 +173,24 @@ def test_ddc_zmp_with_the_compiled_filter(folder, tmp_path, capsys):
     assert code == 2 and "no ZMP filter" in err.err and len(err.err.strip().splitlines()) == 1
     with pytest.raises(ExportError):
         CompiledZmpFilter(plain)
+
+
+def test_a_five_link_robot_exports_its_filter_and_matches(tmp_path):
+    dyn = linmodel.derive(_robot(5))
+    out = tmp_path / "ctrl5"
+    for name, text in export_sources(controller_export(dyn.robot, "free"), export_filter(dyn)).items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(text)
+    compiled, py = CompiledZmpFilter(out, dyn), _python(dyn)
+    compiled.reset()
+    rng = np.random.default_rng(0)
+    statuses = []
+    for _ in range(60):
+        q = static_equilibrium(dyn, rng.uniform(-1, 1, 5))
+        qd = np.concatenate([rng.uniform(-1, 1, 3) * 2e-2, rng.uniform(-2, 2, 5)])
+        a = rng.uniform(-200, 200, 5)
+        c, p = compiled.step(q, qd, a), py.step(q, qd, a)
+        assert c.status == p.status
+        statuses.append(c.status)
+        assert np.max(np.abs(c.tau - p.tau) / np.maximum(1.0, np.abs(p.tau))) <= TAU_RTOL
+    assert statuses.count("solved") >= 20
