@@ -4,8 +4,6 @@ the Python filter's torques; bad steps return a status and the fallback, never N
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import subprocess
 
