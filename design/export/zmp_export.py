@@ -45,9 +45,13 @@ __all__ = ["zmp_filter_sources", "export_filter", "ZMP_STATUS", "OSQP_FLAGS"]
 #: The C status codes of ``ddc_zmp_filter_step`` and the Python filter's ``status`` they stand for.
 ZMP_STATUS = {0: "pass", 1: "solved", 2: "infeasible", -1: "error: input", -2: "error: data", -3: "error: solver"}
 
-#: Flags OSQP's generated sources are built with: they do not compile under ``-Wall -Wextra
-#: -Werror -pedantic`` (unused static functions, a missing initializer, parentheses warnings).
-OSQP_FLAGS = ("-std=c99", "-O2")
+#: Flags OSQP's generated sources are built with: the strict set, with the five warnings that
+#: OSQP 1.x's own code raises turned off by name (unused static functions and parameters, a
+#: missing field initializer, parentheses, an empty ``if`` body where printing is compiled out);
+#: everything else is an error as in our files.
+OSQP_WARNINGS_OFF = ("-Wno-unused-function", "-Wno-unused-parameter", "-Wno-missing-field-initializers",
+                     "-Wno-parentheses", "-Wno-empty-body")
+OSQP_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", *OSQP_WARNINGS_OFF)
 
 _PREFIXES = ("ddc_zq_", "ddc_zs_", "ddc_zr_")
 

@@ -65,7 +65,8 @@ def compile_zmp_filter(folder: str | Path, flags: tuple[str, ...] = ZMP_FLAGS, c
         objects = []
         for k, src in enumerate(sources):
             obj = Path(tmp) / f"{k}.o"
-            use = flags if k < len(_OWN) else OSQP_FLAGS
+            # -Werror only where the caller asks: another compiler's new warning must not stop a run
+            use = flags if k < len(_OWN) else tuple(f for f in OSQP_FLAGS if f != "-Werror" or "-Werror" in flags)
             run = subprocess.run([cc, *use, "-fPIC", *_includes(folder), "-c", str(src), "-o", str(obj)],
                                  capture_output=True, text=True)
             if run.returncode != 0:
