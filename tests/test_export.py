@@ -99,7 +99,7 @@ def test_table2_half_hertz_with_noise_c_equals_casadi_step_by_step(tmp_path):
     ctl = CompiledController(_write(tmp_path, TABLE2_ROBOT, "prescribed"))
     motion = SCENARIO.motion(0.5)
     opts = dataclasses.replace(SimulationOptions(), ddc=True, gravity_attitude=SCENARIO.gravity_attitude)
-    assert sim._noise(opts, np.random.default_rng(1), 10).std() > 0        # the noise is on
+    assert sim.draw_noise(opts, np.random.default_rng(1), 10).std() > 0        # the noise is on
     X0 = sim.periodic_start(motion, opts)
     tau_c, tau_ca, c_c, c_ca = _lockstep(sim, ctl, 10.0, motion, opts, X0)
     assert tau_c.shape == (9999, 3)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation.accuracy import sinusoid_fit, steady_amplitude
+from design.simulation.accuracy import sinusoid_fit, sinusoid_fits, steady_amplitude
 from design.simulation.forced_response import fit_periods, forced_responses
 from design.simulation.table2 import Table2Scenario, scenario_robot
 
@@ -37,6 +37,27 @@ def test_fit_recovers_a_sinusoid_in_noise_with_harmonics_and_drift(f, amp, noise
     assert fit.trend_per_s == pytest.approx(2e-5, abs=10 * noise / (n * dt) ** 1.5 + 1e-12)
     p2p = steady_amplitude(t, y, 1 / f, 1.0, periods)[0]
     assert abs(p2p - amp) > 10 * tol                       # noise and the harmonic inflate it
+
+
+def test_fits_of_many_series_equal_numpy_lstsq_one_by_one():
+    """One QR factorisation for every column: each fit's coefficients are NumPy's SVD least
+    squares of that column alone (an independent solver), to rounding."""
+    rng = np.random.default_rng(5)
+    f, dt, periods, start = 0.1, 1e-3, 3, 0.5
+    t = np.arange(int((start + periods / f) / dt) + 5) * dt
+    Y = np.cos(2 * np.pi * f * t)[:, None] * rng.uniform(1e-4, 1e-2, 6) + 1e-3 * rng.standard_normal((t.size, 6))
+    fits = sinusoid_fits(t, Y, f, start, periods, harmonics=3)
+    k0, m = int(round(start / dt)), int(round(periods / f / dt))
+    tt = t[k0:k0 + m]
+    A = np.column_stack([np.ones(m), tt - tt.mean()] + [g(k * 2 * np.pi * f * tt) for k in (1, 2, 3)
+                                                           for g in (np.cos, np.sin)])
+    for j, fit in enumerate(fits):
+        c = np.linalg.lstsq(A, Y[k0:k0 + m, j], rcond=None)[0]
+        assert fit.offset == pytest.approx(c[0], rel=1e-10, abs=1e-15)
+        np.testing.assert_allclose(fit.amplitudes, [np.hypot(c[2 + 2 * i], c[3 + 2 * i]) for i in range(3)],
+                                   rtol=1e-9, atol=1e-14)
+        alone = sinusoid_fit(t, Y[:, j], f, start, periods, harmonics=3)
+        assert fit.amplitudes == pytest.approx(alone.amplitudes, rel=1e-12)
 
 
 def test_fit_window_outside_the_run_is_refused():

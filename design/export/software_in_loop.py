@@ -270,7 +270,7 @@ def run_in_loop(sim: Simulator, controller: CompiledController, duration_s: floa
     P = sim.params(motion, options)
     controller.load_parameters(sim, P)
     X = sim.initial_state(motion, options) if X0 is None else sim._reset_energy(np.asarray(X0, dtype=float), P)
-    noise = sim._noise(options, rng, N)
+    noise = sim.draw_noise(options, rng, N)
     io, s = _loop_io(sim), sim.state.split(X)
     io.x[:], io.P[:], io.F[:] = s["x"], P, 0.0
     io.e[:] = np.concatenate([s["W"], s["absP"], s["E0"]])

@@ -86,7 +86,7 @@ def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: S
     x, c = st["x"].copy(), st["c"].copy()
     ctrl.reset(c)
     ctrl.preview.reset_error()
-    noise = sim._noise(options, rng, N)
+    noise = sim.draw_noise(options, rng, N)
     F0 = np.zeros(3)
     out = _output_function(sim)
     Y = np.zeros((sim.nY, N))

@@ -5,13 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 import linmodel
 
 from .motion import BaseMotion
 from .options import SimulationOptions
 
-__all__ = ["steady_amplitude", "step_halving_error", "SinusoidFit", "sinusoid_fit"]
+__all__ = ["steady_amplitude", "step_halving_error", "SinusoidFit", "sinusoid_fit", "sinusoid_fits"]
 
 
 def energy_residual(dE: np.ndarray, W: np.ndarray, abs_work: float) -> tuple[np.ndarray, float]:
@@ -70,16 +71,24 @@ def sinusoid_fit(t: np.ndarray, y: np.ndarray, frequency_hz: float, start_s: flo
                  harmonics: int = 3) -> SinusoidFit:
     """Fit a sinusoid at ``frequency_hz`` and its harmonics ``2..harmonics`` (those below the
     Nyquist frequency of ``t``'s step), with an offset and a linear trend, to ``y`` over
-    ``periods`` whole periods from ``start_s`` (least squares, ``numpy.linalg.lstsq``).
+    ``periods`` whole periods from ``start_s`` (:func:`sinusoid_fits` of one series).
 
     The trend absorbs a slow drift (an integral mode) that would otherwise leak into the
     fundamental of a short window; over whole periods the regressors are nearly orthogonal.
     """
+    return sinusoid_fits(t, np.asarray(y)[:, None], frequency_hz, start_s, periods, harmonics)[0]
+
+
+def sinusoid_fits(t: np.ndarray, Y: np.ndarray, frequency_hz: float, start_s: float, periods: int,
+                  harmonics: int = 3) -> list[SinusoidFit]:
+    """:func:`sinusoid_fit` of every column of ``Y`` (N, k) sampled at ``t`` (N,), with one
+    factorisation: least squares by a QR decomposition of the regressors (``numpy.linalg.qr``;
+    over whole periods, with the trend centred, they are well conditioned)."""
     dt = t[1] - t[0]
     k0 = int(round(start_s / dt))
     m = int(round(periods / frequency_hz / dt))
-    tt, yy = t[k0:k0 + m], y[k0:k0 + m]
-    if yy.size < m or m < 4:
+    tt, YY = t[k0:k0 + m], np.asarray(Y, float)[k0:k0 + m]
+    if YY.shape[0] < m or m < 4:
         raise ValueError(f"window of {periods} periods from {start_s} s is outside the run")
     w = 2 * np.pi * frequency_hz
     ks = [k for k in range(1, max(1, harmonics) + 1) if k == 1 or k * frequency_hz < 0.5 / dt]
@@ -87,13 +96,18 @@ def sinusoid_fit(t: np.ndarray, y: np.ndarray, frequency_hz: float, start_s: flo
     for k in ks:
         cols += [np.cos(k * w * tt), np.sin(k * w * tt)]
     A = np.column_stack(cols)
-    c, *_ = np.linalg.lstsq(A, yy, rcond=None)
-    per = A[:, 2:] @ c[2:]
-    r = yy - A @ c
-    amp = tuple(float(np.hypot(c[2 + 2 * i], c[3 + 2 * i])) for i in range(len(ks)))
-    ph = tuple(float(np.arctan2(-c[3 + 2 * i], c[2 + 2 * i])) for i in range(len(ks)))
-    return SinusoidFit(amp, ph, float(c[0]), float(c[1]), 0.5 * float(per.max() - per.min()),
-                       float(np.sqrt(np.mean(r * r))), int(m))
+    Q, R = np.linalg.qr(A)
+    C = solve_triangular(R, Q.T @ YY)
+    fits = []
+    for j in range(YY.shape[1]):
+        c, yy = C[:, j], YY[:, j]
+        per = A[:, 2:] @ c[2:]
+        r = yy - A @ c
+        amp = tuple(float(np.hypot(c[2 + 2 * i], c[3 + 2 * i])) for i in range(len(ks)))
+        ph = tuple(float(np.arctan2(-c[3 + 2 * i], c[2 + 2 * i])) for i in range(len(ks)))
+        fits.append(SinusoidFit(amp, ph, float(c[0]), float(c[1]), 0.5 * float(per.max() - per.min()),
+                                float(np.sqrt(np.mean(r * r))), int(m)))
+    return fits
 
 
 def step_halving_error(robot: linmodel.Robot, duration_s: float, motion: BaseMotion,

@@ -19,8 +19,8 @@ with and without DDC and for each of ``scenario.seeds`` noise seeds:
    trend: the broadband (noise) part of the error.
 
 Each quantity is given as the mean over the seeds, its spread ``(max - min) / mean`` and the
-values. All runs of one DDC setting share one duration (the longest window), so one noise-only
-run per seed serves every frequency.
+values. The noise-only run of a seed lasts as long as the longest window needs and serves every
+frequency: each excited run reads the first samples of the same noise draw.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 
 import linmodel
 
-from .accuracy import SinusoidFit, sinusoid_fit
+from .accuracy import SinusoidFit, sinusoid_fits
 from .options import SimulationOptions
 from .simulator import simulator
 
@@ -116,18 +116,25 @@ def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: boo
     still = dataclasses.replace(scenario.motion(freqs[0]), pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0)
     X_still = sim.periodic_start(still, opts)
     seeds = [[scenario.seed, k, int(ddc), 15] for k in range(scenario.seeds)]
-    noise_only = [error(sim.run(duration, still, opts, rng=np.random.default_rng(s), X0=X_still)) for s in seeds]
+    # one draw per seed for the longest run; a shorter run reads its first samples, which is
+    # exactly the longer run cut short (the loop is causal), so each frequency runs only as long
+    # as its own window needs
+    noises = [sim.draw_noise(opts, np.random.default_rng(s), int(round(duration / sim.dt))) for s in seeds]
+    noise_only = [error(sim.run(duration, still, opts, X0=X_still, noise=n)) for n in noises]
     out = []
     for f in freqs:
         motion = scenario.motion(f)
         X0 = sim.periodic_start(motion, opts)
-        paired, single = [], []
-        for s, e0 in zip(seeds, noise_only):
-            res = sim.run(duration, motion, opts, rng=np.random.default_rng(s), X0=X0)
+        run_f = scenario.settle_s + periods[f] / f + 2 * sim.dt
+        columns = []                     # per seed: the paired x, y, then the single-run x, y
+        for n, e0 in zip(noises, noise_only):
+            res = sim.run(run_f, motion, opts, X0=X0, noise=n)
             e = error(res)
-            fit = lambda y: sinusoid_fit(res.t, y, f, scenario.settle_s, periods[f], scenario.harmonics)  # noqa: E731
-            paired.append([fit(e[:, i] - e0[:, i]) for i in (0, 1)])
-            single.append([fit(e[:, i]) for i in (0, 1)])
+            k = e.shape[0]
+            columns += [e[:, 0] - e0[:k, 0], e[:, 1] - e0[:k, 1], e[:, 0], e[:, 1]]
+        fits = sinusoid_fits(res.t, np.column_stack(columns), f, scenario.settle_s, periods[f], scenario.harmonics)
+        paired = [fits[4 * k:4 * k + 2] for k in range(len(seeds))]
+        single = [fits[4 * k + 2:4 * k + 4] for k in range(len(seeds))]
         harm = tuple(tuple(1e3 * float(np.mean([p[i].amplitudes[k] for p in paired]))
                            for k in range(len(paired[0][i].amplitudes))) for i in (0, 1))
         out.append(ForcedResponse(f, ddc, periods[f], periods[f] / f, _stats(paired, "amplitude"),

@@ -368,13 +368,15 @@ class Simulator:
     def run(self, duration_s: float, motion: BaseMotion | None = None,
             options: SimulationOptions | None = None, rng: np.random.Generator | None = None,
             X0: np.ndarray | None = None,
-            tip_force: Callable[[np.ndarray], np.ndarray] | np.ndarray | Sequence[float] | None = None
-            ) -> SimulationResult:
+            tip_force: Callable[[np.ndarray], np.ndarray] | np.ndarray | Sequence[float] | None = None,
+            noise: np.ndarray | None = None) -> SimulationResult:
         """Simulate ``duration_s`` seconds from ``X0`` (default: at rest, filters settled).
 
         ``tip_force``: force acting on the robot at the tip, world frame (the package's sign of ``F`` in Eq. 2), ``[F_x, F_y(, M_z)]``
         constant, an (N, 2|3) array per control step, or a callable ``t -> (N, 2|3)``; held over
-        each control period. ``rng`` draws the sensor noise (default ``default_rng(0)``).
+        each control period. ``rng`` draws the sensor noise (default ``default_rng(0)``);
+        ``noise``: the noise itself instead, (3, >= N) as :meth:`draw_noise` gives (its first N
+        samples), so that runs of different lengths share one draw.
         """
         motion = motion or BaseMotion()
         options = options or SimulationOptions()
@@ -383,7 +385,9 @@ class Simulator:
         t = np.arange(N) * self.dt
         P = self.params(motion, options)
         X = self.initial_state(motion, options) if X0 is None else self._reset_energy(np.asarray(X0), P)
-        noise = self._noise(options, rng, N)
+        noise = self.draw_noise(options, rng, N) if noise is None else np.asarray(noise, float)[:, :N]
+        if noise.shape != (3, N):
+            raise ValueError(f"noise must be (3, >= {N}) for {duration_s} s (got {noise.shape})")
         F = _tip_force_samples(tip_force, t, N)
         Ys = []
         C = self.chunk
@@ -398,7 +402,7 @@ class Simulator:
         Y = np.hstack(Ys) if Ys else np.zeros((self.nY, 0))
         return self._result(Y, X, options, motion)
 
-    def _noise(self, options: SimulationOptions, rng: np.random.Generator, N: int) -> np.ndarray:
+    def draw_noise(self, options: SimulationOptions, rng: np.random.Generator, N: int) -> np.ndarray:
         """White sensor noise (3, N) [accel x, accel y, rate]: per-sample standard deviation
         ``density sqrt(fs / 2)`` of the one-sided densities; zero with ideal sensors or unsampled."""
         ideal = self.robot.sensors.ideal if options.ideal is None else options.ideal
