@@ -10,7 +10,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["MAX_SUBSTEPS", "tustin_lowpass", "tustin_derivative", "bilinear_to_continuous", "rk4_step", "rk4_weighted"]
+__all__ = ["MAX_SUBSTEPS", "tustin_lowpass", "tustin_derivative", "backward_euler_integral", "bilinear_to_continuous",
+           "rk4_step", "rk4_weighted"]
 
 
 #: RK4 sub-steps per control period at most: every sub-step is unrolled into the compiled step,
@@ -30,6 +31,12 @@ def tustin_derivative(tau: float, T: float) -> tuple[float, float]:
     sampled at period ``T`` [s]: ``w_k = a w_{k-1} + b (u_k - u_{k-1})``,
     ``a = (2 tau - T) / (2 tau + T)``, ``b = 2 / (2 tau + T)`` [1/s]. Works on CasADi symbols too."""
     return tustin_lowpass(tau, T)[0], 2.0 / (2 * tau + T)
+
+
+def backward_euler_integral(z, e, T: float):
+    """The sampled integral of ``e`` over period ``T`` [s], backward Euler: ``z_k = z_{k-1} + T e_k``
+    (``1 / s`` as ``T z / (z - 1)``: the sample just taken counts). Works on CasADi symbols too."""
+    return z + T * e
 
 
 def bilinear_to_continuous(A: np.ndarray, Ts: float) -> np.ndarray:

@@ -51,7 +51,7 @@ import casadi as ca
 
 import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
-from linmodel.discrete import rk4_step, tustin_lowpass
+from linmodel.discrete import backward_euler_integral, rk4_step, tustin_lowpass
 from linmodel.frames import cross2, rotation, unit
 from linmodel.latency import lowpass_lag_s
 
@@ -292,7 +292,7 @@ class _Controller:
         else:
             Fd = _to_own(pc["FdB"], True)
             ef = Jt @ (Fd - wm)
-            nxt["zf"] = cs["zf"] + T * ef
+            nxt["zf"] = backward_euler_integral(cs["zf"], ef, T)
             ref = meas.theta   # no position loop: zero error, the integral stays at zero
             tau_ff = -Jt @ Fd - self.kfp * ef - self.kfi * nxt["zf"] + p["kd"] * pc["thd_rateB"]
         return ref, tau_ff, nxt, wm

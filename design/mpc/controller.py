@@ -39,7 +39,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from linmodel import N_VEHICLE
-from linmodel.discrete import tustin_derivative, tustin_lowpass
+from linmodel.discrete import backward_euler_integral, tustin_derivative, tustin_lowpass
 
 from ..simulation.controller import (CHANNELS, channel_time_constants, encoder, estimate, gravity_torque,
                                      sampled_sensors, select)
@@ -247,7 +247,7 @@ class MpcController:
         tau = np.clip(Gc + u, -self.tlim, self.tlim)
         # conditional integration (anti-windup): the integral stops while a torque is at its limit
         if not bad and np.all(np.abs(tau) < self.tlim * (1 - 1e-9)):
-            self.z = self.z + self.T * e
+            self.z = backward_euler_integral(self.z, e, self.T)
         return self._finish(tau, status, solve_s, fallback, bad, None if fallback else U * sm.su)
 
     def _feedforward(self, Fv: np.ndarray, d: np.ndarray, Gc: np.ndarray) -> np.ndarray:

@@ -60,7 +60,7 @@ import casadi as ca
 
 import linmodel
 from linmodel import N_VEHICLE, Layout
-from linmodel.discrete import tustin_derivative, tustin_lowpass
+from linmodel.discrete import backward_euler_integral, tustin_derivative, tustin_lowpass
 from linmodel.latency import lowpass_lag_s
 from linmodel.reaction import reaction_matrix
 
@@ -346,7 +346,7 @@ def sampled_step(cm: ControllerModel, p: dict, c: dict, m: dict, ref, tau_ff=Non
     T = cm.T
     meas, sensors_next, (a_lp, b_lp) = sampled_measurements(cm, p, c, m)
     e = ref - meas.theta
-    z = c["z"] + T * e
+    z = backward_euler_integral(c["z"], e, T)
     a_f, b_f = tustin_derivative(p["tauf"], T)
     w = a_f * c["w"] + b_f * (meas.theta - c["thp"])
     pred = None
