@@ -343,6 +343,25 @@ def _failure_reason(br: _Bracket, N: int) -> str:
                      "by the solver")
 
 
+def _single_loop(br: _Bracket, alpha_max: float) -> None:
+    """One loop: a quadratic Lyapunov function at half its slowest pole's rate exists and is the
+    solution of ``(T + a I)^T P + P (T + a I) = -I`` (a = alpha_max / 2, rates in units of r),
+    so no SDP is needed; the slowest pole stays the upper bound (no P certifies a faster rate).
+    Interior-point solvers took tens of seconds per solve on this degenerate one-loop problem."""
+    from scipy.linalg import solve_continuous_lyapunov
+    T = br.Tn[0] + 0.5 * alpha_max / br.r * np.eye(br.Tn.shape[-1])
+    try:
+        P = _sym(solve_continuous_lyapunov(T.T, -np.eye(T.shape[0])))
+        lam = float(np.linalg.eigvalsh(P)[0])
+        P = P / lam if lam > 0 and np.all(np.isfinite(P)) else None   # I <= P, as the LMI's P
+    except (np.linalg.LinAlgError, ValueError):
+        P = None
+    br.offer("lyapunov", 0.5 * alpha_max, "optimal" if P is not None else "not solved", "scipy", P)
+    if br.best is None:                                           # P = I, as br.start's last resort
+        lam = float(np.linalg.eigvalsh(_sym(br.Tn)).max())
+        br.lo, br.best = -lam * br.r, (-lam * br.r, np.eye(br.Tn.shape[-1]), "P = I", "")
+
+
 def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
                steps: int = 4, coordinates: str = "modal") -> LMIResult:
     """A common quadratic Lyapunov function for the discrete closed loops ``A`` (N, n, n),
@@ -376,8 +395,11 @@ def robust_lmi(A: np.ndarray, Ts: float, centre: int = 0, cap: float = 1e4, *,
     r = max(1.0, float(np.linalg.norm(Tz, 2, axis=(1, 2)).max()))    # rates in units of r 1/s
     alpha_max = float(-np.linalg.eigvals(T).real.max(axis=1).max())
     br = _Bracket(Tz / r, r, cap, alpha_max)
-    br.start(alpha_max)
-    br.bisect(steps)
+    if N == 1:
+        _single_loop(br, alpha_max)
+    else:
+        br.start(alpha_max)
+        br.bisect(steps)
 
     a_best, Pz, status, solver = br.best
     Px = Wi.T @ Pz @ Wi                                       # V = z^T Pz z = x^T Wi^T Pz Wi x

@@ -51,8 +51,10 @@ def run(args: argparse.Namespace) -> int:
     sc = CooperativeScenario() if args.scenario is None else load_cooperative_scenario(args.scenario)
     # two copies of --robot, the scenario's payload each (the segment is the load)
     robot = None if args.robot is None else load_robot_arg(args.robot).with_payload(sc.scene.robot_payload)
-    if robot is not None:
-        kind, reason = insertion_not_applicable(sc, robot)
+    # the scene's own stage may be out of reach too (a scenario file), not only another robot's
+    kind, reason = insertion_not_applicable(sc, robot if robot is not None else
+                                            load_robot_arg(None).with_payload(sc.scene.robot_payload))
+    if kind:
         if kind == "structure":
             raise InputError(f"--robot {args.robot}: {reason}")
         if kind == "reach":           # the analysis's answer: it cannot be done (exit 1)
