@@ -14,7 +14,8 @@ The rules (the README's Commands section states them for users):
   report is replaced only with ``force``. Any other folder, or a file, is refused, ``force`` or not.
 
 A refusal raises :class:`OutputError` (the ``ddc`` command: one line, exit status 2) before
-anything is computed or written.
+anything is computed or written. A write that fails at the end (a full disk, a folder that takes
+no files) raises it too; the commands print their result first, then report that output's failure.
 """
 
 from __future__ import annotations
@@ -127,17 +128,22 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False,
     (after :func:`check_file`: refused paths raise :class:`OutputError`, nothing written)."""
     path = Path(path)
     check_file(path, force, ours)
-    made = _make_parents(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    made: list[Path] = []
+    tmp = None
     try:
+        made = _make_parents(path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.chmod(tmp, 0o666 & ~_umask())      # mkstemp makes 0600; an output should read like any file
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+    except BaseException as e:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
         _remove_made(made)
+        if isinstance(e, OSError):             # a full disk, a read-only or special folder: one line
+            raise OutputError(f"{path}: cannot write ({e.strerror or e})") from e
         raise
     return path
 

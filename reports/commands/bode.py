@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .. import strict_json
 from ..cli import InputError, add_force_argument, add_robot_argument, load_robot_arg
-from ..output import check_file, png_is_ours, svg_is_ours, write_bytes
+from ..output import OutputError, check_file, png_is_ours, svg_is_ours, write_bytes
 
 NAME = "bode"
 HELP = "Bode responses from vehicle motion to end-effector error with and without DDC (Table 2)"
@@ -46,15 +46,22 @@ def run(args: argparse.Namespace) -> int:
         check_file(args.out, args.force, _OURS[fmt])       # refused before anything is computed
     robot = load_robot_arg(args.robot)
     data = bode_data(robot, freqs)
+    failed = None
     if args.out is not None:
         from ..figures import figure_bytes
         from ..figures.bode import bode_figure
-        write_bytes(args.out, figure_bytes(bode_figure(data), fmt, dpi=120), force=args.force, ours=_OURS[fmt])
+        try:
+            write_bytes(args.out, figure_bytes(bode_figure(data), fmt, dpi=120), force=args.force, ours=_OURS[fmt])
+        except OutputError as e:            # the result is still printed; then one line about the figure
+            failed = e
     if args.json:
         strict_json.dump(bode_json(data), sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         _print_table(data)
+    if failed is not None:
+        sys.stdout.flush()
+        raise failed
     return 0
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import strict_json
 from ..cli import seed, InputError, add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
-from ..output import check_file, write_text
+from ..output import OutputError, check_file, write_text
 from ..progress import Progress
 
 NAME = "certify"
@@ -87,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
     n = args.grid or default_points_per_axis(robot.n)
     points = grid_points(robot.n, n)            # every joint axis and the payload axis
     if points > MAX_GRID_POINTS:
-        largest = max(g for g in range(1, n) if grid_points(robot.n, g) <= MAX_GRID_POINTS)
+        largest = 1                        # counted up: --grid may be a huge number
+        while grid_points(robot.n, largest + 1) <= MAX_GRID_POINTS:
+            largest += 1
         raise InputError(f"--grid {n} on {robot.n} joints gives {points:,} grid points, more than {MAX_GRID_POINTS:,} "
                          f"(memory grows with points x states^2); use --grid {largest} or less")
     label = f"certifying {points:,} grid points"
@@ -99,8 +101,12 @@ def run(args: argparse.Namespace) -> int:
                        require_robust=args.require_robust)
     doc = cert.to_dict()
     text = strict_json.dumps(doc, indent=2)
+    failed = None
     if args.out:
-        write_text(args.out, text + "\n", force=args.force, ours=certificate_is_ours)
+        try:
+            write_text(args.out, text + "\n", force=args.force, ours=certificate_is_ours)
+        except OutputError as e:            # the result is still printed; then one line about the file
+            failed = e
     if args.json:
         sys.stdout.write(text + "\n")
     else:
@@ -108,4 +114,7 @@ def run(args: argparse.Namespace) -> int:
         for c in cert.checks:
             req = "" if c.required else " (informational)"
             print(f"  {c.verdict.upper():4s} {c.part}.{c.name}: margin {c.margin:.4g}{req}  [{c.where}]")
+    if failed is not None:
+        sys.stdout.flush()
+        raise failed
     return 0 if cert.passed else 1

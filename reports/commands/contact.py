@@ -27,6 +27,10 @@ SECONDS_PER_TRIAL = 1.2e-3
 SECONDS_PER_RUN = {"least_resistance": 0.25, "blind": 0.07}
 
 
+#: Bounds on the work asked for (run time grows linearly with each; the estimate is in the message).
+MAX_TRIALS, MAX_RUNS, MAX_NOISE_LEVELS = 100_000, 1_000, 50
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
@@ -50,10 +54,14 @@ def _stages(args: argparse.Namespace) -> list[tuple[str, float]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.trials < 1:
-        raise InputError(f"--trials must be >= 1 (got {args.trials})")
-    if args.runs < 0:
-        raise InputError(f"--runs must be >= 0 (got {args.runs})")
+    if not 1 <= args.trials <= MAX_TRIALS:
+        raise InputError(f"--trials must be in [1, {MAX_TRIALS:,}] (got {args.trials}; a bound on run time: "
+                         f"about {SECONDS_PER_TRIAL * MAX_TRIALS:.0f} s per noise level at the bound)")
+    if not 0 <= args.runs <= MAX_RUNS:
+        raise InputError(f"--runs must be in [0, {MAX_RUNS:,}] (got {args.runs}; a bound on run time: "
+                         f"about {sum(SECONDS_PER_RUN.values()) * MAX_RUNS:.0f} s at the bound)")
+    if len(args.noise) > MAX_NOISE_LEVELS:
+        raise InputError(f"--noise takes at most {MAX_NOISE_LEVELS} levels (got {len(args.noise)})")
     if any(not math.isfinite(s) or s < 0 for s in args.noise):
         raise InputError(f"--noise values must be finite and >= 0 (got {args.noise})")
     geom = paper_geometry()

@@ -8,13 +8,13 @@ are still written), 2 on bad input.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from .. import strict_json
 from ..cli import add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
-from ..output import SIGNATURE, check_file, write_text
+from ..output import SIGNATURE, OutputError, check_file, write_text
 from ..progress import Progress
 
 NAME = "tune"
@@ -115,13 +115,20 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if current:
                 current.pop()[1].__exit__(None, None, None)
-    write_text(args.out, tuned_robot_toml(result, str(args.robot or "the paper's robot")), force=args.force,
-               ours=robot_file_is_ours)
+    failed = None
+    try:
+        write_text(args.out, tuned_robot_toml(result, str(args.robot or "the paper's robot")), force=args.force,
+                   ours=robot_file_is_ours)
+    except OutputError as e:                # the figures are still printed; then one line about the file
+        failed = e
     if args.json:
-        json.dump(tune_json(result, spec), sys.stdout, indent=1)
+        strict_json.dump(tune_json(result, spec), sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         _print(result, spec, args.out)
+    if failed is not None:
+        sys.stdout.flush()
+        raise failed
     return 0 if result.feasible else 1
 
 
