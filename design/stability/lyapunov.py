@@ -219,8 +219,10 @@ def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence
     HM0 = dyn.H(np.concatenate([np.zeros(nv), theta_d]))[nv:, nv:]
     sigma = _decay_rate(HM0, kp, kd)
     if duration is None:
-        # an unstable linearisation diverges quickly: 10 s show it without a long stiff run
-        duration = min(max_duration, 10.0) if sigma <= 0 else min(max_duration, np.log(1 / target_ratio) / sigma)
+        # an unstable linearisation diverges quickly: long enough for V to grow 1e4-fold at its rate
+        # (at most 10 s), not longer: a tight-tolerance run of an exploding state takes minutes
+        growth = min(10.0, np.log(1e4) / (-2.0 * sigma)) if sigma < 0 else 10.0
+        duration = min(max_duration, growth) if sigma <= 0 else min(max_duration, np.log(1 / target_ratio) / sigma)
     tgrid = np.linspace(0.0, duration, samples)
     F = _integrator(dyn, tgrid, motion)
     x0 = np.concatenate([theta_d + e0, ed0, [0.0]])
