@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 import linmodel
@@ -57,3 +59,21 @@ def test_certify_grid_is_bounded_and_coarser_for_many_links(capsys):
     for n in (1, 5, 8):
         g = default_points_per_axis(n)
         assert grid_points(n, g) <= max(DEFAULT_MAX_POINTS, grid_points(n, 2)) and g >= 2
+
+
+@pytest.mark.parametrize("stage", ["target_height = 5.0", "mouth_x = 8.0"])
+def test_a_scenario_stage_out_of_reach_is_the_analysis_answer(stage, tmp_path, capsys):
+    s = _file(tmp_path, f"[stage]\n{stage}\n")
+    assert main(["insert", "--scenario", s, "--json", "--quiet"]) == 1
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["applicable"] is False and "out of this arm's reach" in out["reason"]
+    assert "Traceback" not in captured.err and "internal error" not in captured.err
+
+
+def test_certify_grid_far_beyond_the_bound_is_refused_at_once(capsys):
+    import time
+    t0 = time.perf_counter()
+    assert main(["certify", "--grid", "99999999999999999999", "--quiet"]) == 2
+    assert time.perf_counter() - t0 < 5.0
+    assert "use --grid 11 or less" in capsys.readouterr().err

@@ -276,3 +276,36 @@ def test_progress_names_the_stage_and_the_time_left():
     with Progress("x", [("first", 1.0)], enabled=False, file=quiet) as bar, bar.stage("first"):
         pass
     assert quiet.getvalue() == ""
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027, 0o077])
+def test_outputs_are_created_with_the_users_umask(umask, tmp_path):
+    from reports.output import atomic_dir
+    old = os.umask(umask)
+    try:
+        f = write_bytes(tmp_path / "new" / "f.bin", b"x")
+        with atomic_dir(tmp_path / "d") as tmp:
+            (tmp / "a").write_text("a")
+    finally:
+        os.umask(old)
+    assert f.stat().st_mode & 0o777 == 0o666 & ~umask
+    assert (tmp_path / "d").stat().st_mode & 0o777 == 0o777 & ~umask
+
+
+def test_a_failed_secondary_output_still_prints_the_result(tmp_path, monkeypatch, capsys):
+    """The figure cannot be written at the end (a full disk): the --json result is printed, then
+    one line about the figure, exit 2, nothing left behind."""
+    import errno
+    import tempfile
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(tempfile, "mkstemp", full)
+    out = tmp_path / "figs" / "b.png"
+    assert main(["bode", "--json", "--freq", "0.5", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    assert [r["frequency_hz"] for r in doc["rows"]][:1] == [0.5]
+    assert captured.err.count("\n") == 1 and "cannot write" in captured.err and str(out) in captured.err
+    assert not (tmp_path / "figs").exists()
