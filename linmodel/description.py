@@ -71,6 +71,16 @@ class Vehicle:
         if not self.footprint[0] < self.footprint[1]:
             raise RobotConfigError(f"{p}footprint must be [x_rear, x_front] with x_rear < x_front "
                                    f"(got {list(self.footprint)})")
+        if self.wheels:
+            # Eq. 1's K at the CG must hold x, y and theta: a singular K (one wheel, or all of them on
+            # one vertical line through the CG) leaves the vehicle without a static equilibrium.
+            lam = np.linalg.eigvalsh(self.planar_matrices()[0])
+            if not lam[0] > 1e-9 * lam[-1]:
+                raise RobotConfigError(
+                    f"{p}wheels must give a positive definite planar stiffness at the CG (x, y, theta); "
+                    f"these give eigenvalues {', '.join(f'{v:.3g}' for v in lam)} (a direction without "
+                    f"stiffness, e.g. theta with one wheel): place wheels apart along x (got {len(self.wheels)} "
+                    f"wheel{'s' if len(self.wheels) != 1 else ''})")
 
     def planar_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """Suspension stiffness and damping as 3x3 matrices on (x_v, y_v, theta_v)."""

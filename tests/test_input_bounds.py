@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 import linmodel
@@ -77,3 +78,25 @@ def test_certify_grid_far_beyond_the_bound_is_refused_at_once(capsys):
     assert main(["certify", "--grid", "99999999999999999999", "--quiet"]) == 2
     assert time.perf_counter() - t0 < 5.0
     assert "use --grid 11 or less" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("xs", [(0.0,), (0.3,), (0.0, 0.0)])
+def test_wheels_without_rotational_stiffness_are_refused(xs, tmp_path, capsys):
+    """One wheel (or wheels on one vertical line through the CG) leaves theta without stiffness:
+    no static equilibrium (np.linalg.solve of a singular K in ddc zmp before the rule)."""
+    wheels = "".join(f"[[vehicle.wheels]]\nposition = [{x}, {-0.2 if x else 0.0}, 0.0]\n"
+                     "tyre_stiffness = [2e5, 2e5, 2e5]\nsuspension_stiffness = [2e5, 2e5, 2e5]\n\n" for x in xs)
+    text = EXAMPLE.replace("stiffness = [2.0e5, 2.0e5, 2.0e5]", "").replace("damping = [1.0e3, 1.0e3, 1.0e3]", "")
+    text = text.replace("[[links]]", wheels + "[[links]]", 1)
+    r = _file(tmp_path, text)
+    assert main(["zmp", "--robot", r]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "vehicle.wheels must give a positive definite planar stiffness" in err
+
+
+def test_wheels_apart_along_x_are_accepted(tmp_path):
+    wheels = "".join(f"[[vehicle.wheels]]\nposition = [{x}, -0.2, 0.0]\n"
+                     "tyre_stiffness = [2e5, 2e5, 2e5]\nsuspension_stiffness = [2e5, 2e5, 2e5]\n\n" for x in (-0.4, 0.4))
+    text = EXAMPLE.replace("stiffness = [2.0e5, 2.0e5, 2.0e5]", "").replace("damping = [1.0e3, 1.0e3, 1.0e3]", "")
+    robot = linmodel.load_robot(_file(tmp_path, text.replace("[[links]]", wheels + "[[links]]", 1)))
+    assert np.linalg.eigvalsh(robot.vehicle.planar_matrices()[0])[0] > 0
