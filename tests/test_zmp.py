@@ -535,3 +535,20 @@ def test_swing_holds_the_margin_on_the_true_zmp():
     assert np.all(np.isfinite(z)) and lo - 1e-3 <= z.min() and z.max() <= hi + 1e-3
     assert z.min() < lo + 0.01 and z.max() > hi - 0.01      # the margin is reached: the row was active
     assert not res.with_filter.infeasible.any()
+
+
+def test_a_filter_whose_data_at_rest_are_out_of_range_is_built_and_never_raises():
+    """A 1e7 N s/m suspension puts the QP data at rest near 1e31 (beyond OSQP's infinity, l > u):
+    OSQP's setup refused it (ddc zmp: an internal error). The filter is set up on a neutral
+    problem instead; its steps check their own data and answer with a status, never a "pass" of
+    non-finite numbers."""
+    import dataclasses
+    robot = linmodel.paper_robot()
+    robot = dataclasses.replace(robot, vehicle=dataclasses.replace(robot.vehicle, damping=(1e7, 1e7, 1e7)))
+    dyn = linmodel.derive(robot)
+    filt = ZmpFilter(dyn)
+    q0 = dyn.rest_state()
+    res = filt.step(q0, np.zeros(dyn.nq), np.zeros(robot.n))
+    assert isinstance(res.status, str) and res.status
+    if res.status in ("pass", "solved"):
+        assert np.all(np.isfinite(res.a)) and res.feasible

@@ -272,8 +272,12 @@ class ZmpFilter:
         itself before it next solves after an ``"error"`` step; a step after ``reset`` is
         answered as by a new filter."""
         out = self._rest
-        self._qp = NearestCommandQp(self.weights, self.accel_limit, out[self._sl["A"]], out[self._sl["l"]],
-                                   out[self._sl["u"]])
+        A, l, u = out[self._sl["A"]], out[self._sl["l"]], out[self._sl["u"]]
+        if not (np.all(np.abs(out[:self._n_qp]) <= self._out_limit[:self._n_qp]) and np.all(l <= u)):
+            # the data at rest are out of range (an extreme robot: a 1e7 N s/m suspension gave 1e31):
+            # set up on a neutral problem of the same pattern; every step loads and checks its own data
+            A, l, u = np.ones_like(A), np.full_like(l, -INF), np.full_like(u, INF)
+        self._qp = NearestCommandQp(self.weights, self.accel_limit, A, l, u)
         self._relaxed = LeastViolatingQp(self.n, self.m, self.weights, self.accel_limit)
         self._stale = False
 
