@@ -301,16 +301,21 @@ def test_full_corpus_no_traceback_no_hang_bounded_memory(tmp_path):
         runs.append(_expand(argv, tmp_path / "args"))
     (tmp_path / "args").mkdir()
     results = _run_corpus(runs, tmp_path)
+    summary = {"runs": len(results), "max_seconds": max(r["seconds"] for r in results),
+               "max_rss_mib": max(r["rss_kib"] for r in results) / 1024,
+               "exit": {c: sum(r["rc"] == c for r in results) for c in sorted({r["rc"] for r in results})}}
+    print(json.dumps(summary))
+    failures = []                                  # every failing run listed, not only the first
     for r in results:
-        _check(r["argv"], r["rc"], r["err"])
-        assert r["seconds"] < SLOW_LIMIT_S
+        try:
+            _check(r["argv"], r["rc"], r["err"])
+            assert r["seconds"] < SLOW_LIMIT_S, f"ddc {' '.join(r['argv'])}: {r['seconds']:.0f} s"
+        except AssertionError as e:
+            failures.append(str(e).splitlines()[0][:400])
+    assert not failures, "\n".join(failures)
     assert max(r["rss_kib"] for r in results) < MEMORY_LIMIT // 1024
     for k in range(120, len(robots)):              # a failed bode run left no figure (nor folder)
         out = tmp_path / f"out{k}"
         failed = [r for r in results if r["argv"][0] == "bode" and str(out) in r["argv"][-1] and r["rc"] != 0]
         assert not failed or not out.exists()
     assert sorted(p.name for p in (tmp_path / "args").iterdir()) == []
-    summary = {"runs": len(results), "max_seconds": max(r["seconds"] for r in results),
-               "max_rss_mib": max(r["rss_kib"] for r in results) / 1024,
-               "exit": {c: sum(r["rc"] == c for r in results) for c in sorted({r["rc"] for r in results})}}
-    print(json.dumps(summary))
