@@ -100,3 +100,15 @@ def test_wheels_apart_along_x_are_accepted(tmp_path):
     text = EXAMPLE.replace("stiffness = [2.0e5, 2.0e5, 2.0e5]", "").replace("damping = [1.0e3, 1.0e3, 1.0e3]", "")
     robot = linmodel.load_robot(_file(tmp_path, text.replace("[[links]]", wheels + "[[links]]", 1)))
     assert np.linalg.eigvalsh(robot.vehicle.planar_matrices()[0])[0] > 0
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("sample_rate_hz = 1000.0", "sample_rate_hz = 1.0e5", "at most 16,667 Hz"),
+    ("footprint = [-0.85, 0.85]", "footprint = [-1.0e-3, 1.0e-3]", "longer than twice the ZMP filter's margin"),
+])
+def test_zmp_refuses_robots_it_cannot_run_in_bounded_time(old, new, message, tmp_path, capsys):
+    assert old in EXAMPLE
+    r = _file(tmp_path, EXAMPLE.replace(old, new))
+    assert main(["zmp", "--robot", r, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from .. import strict_json
-from ..cli import add_quiet_argument, add_robot_argument, load_robot_arg
+from ..cli import InputError, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..progress import Progress
 
 NAME = "zmp"
@@ -28,11 +28,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 SECONDS = 0.8
 
 
+#: Control periods of the swing, at most (run time grows with them: 1,200 at the paper's 1 kHz).
+MAX_STEPS = 20_000
+
+
+def _check_bounds(robot) -> None:
+    """InputError (one line, exit 2) for a robot the swing cannot be run on in bounded time, or
+    whose footprint leaves the filter no admissible ZMP."""
+    from design.zmp.scenario import ZmpScenario
+
+    sc = ZmpScenario()
+    rear, front = robot.vehicle.footprint
+    if not front - rear > 2 * sc.filter.margin:
+        raise InputError(f"vehicle.footprint must be longer than twice the ZMP filter's margin "
+                         f"({2 * sc.filter.margin:g} m) for ddc zmp (got {front - rear:g} m)")
+    rate = robot.controller.sample_rate_hz
+    steps = (sc.move_s + sc.hold_s) * rate
+    if steps > MAX_STEPS:
+        raise InputError(f"controller.sample_rate_hz = {rate:g} gives {steps:,.0f} control periods for ddc zmp's "
+                         f"{sc.move_s + sc.hold_s:g} s swing, more than {MAX_STEPS:,} (a bound on run time): "
+                         f"at most {MAX_STEPS / (sc.move_s + sc.hold_s):,.0f} Hz")
+
+
 def run(args: argparse.Namespace) -> int:
     import linmodel
     from design.zmp.scenario import run_zmp_scenario
 
     robot = load_robot_arg(args.robot)
+    _check_bounds(robot)
     label = "simulating the swing without and with the filter"
     with Progress("zmp", [(label, SECONDS)], enabled=not args.quiet) as bar, bar.stage(label):
         res = run_zmp_scenario(linmodel.derive(robot))
