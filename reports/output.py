@@ -29,7 +29,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
 
-__all__ = ["OutputError", "SIGNATURE", "MARKER", "check_file", "write_bytes", "write_text",
+__all__ = ["OutputError", "OutputWriteError", "SIGNATURE", "MARKER", "check_file", "write_bytes", "write_text",
            "check_report_dir", "report_dir", "EXPORT_WRITTEN_BY", "atomic_dir", "png_is_ours", "svg_is_ours"]
 
 #: What the package's figures carry as their creator (PNG ``Software``, SVG ``dc:creator``).
@@ -47,6 +47,10 @@ _HEAD_BYTES = 1 << 20
 
 class OutputError(ValueError):
     """An output path a command will not write; the message names the path and the rule."""
+
+
+class OutputWriteError(OutputError, OSError):
+    """A write that failed at the end (an :class:`OSError` too: callers catching that still do)."""
 
 
 def _missing_parents(path: Path) -> list[Path]:
@@ -143,7 +147,7 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False,
                 os.unlink(tmp)
         _remove_made(made)
         if isinstance(e, OSError):             # a full disk, a read-only or special folder: one line
-            raise OutputError(f"{path}: cannot write ({e.strerror or e})") from e
+            raise OutputWriteError(f"{path}: cannot write ({e.strerror or e})") from e
         raise
     return path
 
