@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+
+import numpy as np
 import pytest
 
 import linmodel
@@ -57,3 +60,55 @@ def test_certify_grid_is_bounded_and_coarser_for_many_links(capsys):
     for n in (1, 5, 8):
         g = default_points_per_axis(n)
         assert grid_points(n, g) <= max(DEFAULT_MAX_POINTS, grid_points(n, 2)) and g >= 2
+
+
+@pytest.mark.parametrize("stage", ["target_height = 5.0", "mouth_x = 8.0"])
+def test_a_scenario_stage_out_of_reach_is_the_analysis_answer(stage, tmp_path, capsys):
+    s = _file(tmp_path, f"[stage]\n{stage}\n")
+    assert main(["insert", "--scenario", s, "--json", "--quiet"]) == 1
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["applicable"] is False and "out of this arm's reach" in out["reason"]
+    assert "Traceback" not in captured.err and "internal error" not in captured.err
+
+
+def test_certify_grid_far_beyond_the_bound_is_refused_at_once(capsys):
+    import time
+    t0 = time.perf_counter()
+    assert main(["certify", "--grid", "99999999999999999999", "--quiet"]) == 2
+    assert time.perf_counter() - t0 < 5.0
+    assert "use --grid 11 or less" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("xs", [(0.0,), (0.3,), (0.0, 0.0)])
+def test_wheels_without_rotational_stiffness_are_refused(xs, tmp_path, capsys):
+    """One wheel (or wheels on one vertical line through the CG) leaves theta without stiffness:
+    no static equilibrium (np.linalg.solve of a singular K in ddc zmp before the rule)."""
+    wheels = "".join(f"[[vehicle.wheels]]\nposition = [{x}, {-0.2 if x else 0.0}, 0.0]\n"
+                     "tyre_stiffness = [2e5, 2e5, 2e5]\nsuspension_stiffness = [2e5, 2e5, 2e5]\n\n" for x in xs)
+    text = EXAMPLE.replace("stiffness = [2.0e5, 2.0e5, 2.0e5]", "").replace("damping = [1.0e3, 1.0e3, 1.0e3]", "")
+    text = text.replace("[[links]]", wheels + "[[links]]", 1)
+    r = _file(tmp_path, text)
+    assert main(["zmp", "--robot", r]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "vehicle.wheels must give a positive definite planar stiffness" in err
+
+
+def test_wheels_apart_along_x_are_accepted(tmp_path):
+    wheels = "".join(f"[[vehicle.wheels]]\nposition = [{x}, -0.2, 0.0]\n"
+                     "tyre_stiffness = [2e5, 2e5, 2e5]\nsuspension_stiffness = [2e5, 2e5, 2e5]\n\n" for x in (-0.4, 0.4))
+    text = EXAMPLE.replace("stiffness = [2.0e5, 2.0e5, 2.0e5]", "").replace("damping = [1.0e3, 1.0e3, 1.0e3]", "")
+    robot = linmodel.load_robot(_file(tmp_path, text.replace("[[links]]", wheels + "[[links]]", 1)))
+    assert np.linalg.eigvalsh(robot.vehicle.planar_matrices()[0])[0] > 0
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("sample_rate_hz = 1000.0", "sample_rate_hz = 1.0e5", "at most 16,667 Hz"),
+    ("footprint = [-0.85, 0.85]", "footprint = [-1.0e-3, 1.0e-3]", "longer than twice the ZMP filter's margin"),
+])
+def test_zmp_refuses_robots_it_cannot_run_in_bounded_time(old, new, message, tmp_path, capsys):
+    assert old in EXAMPLE
+    r = _file(tmp_path, EXAMPLE.replace(old, new))
+    assert main(["zmp", "--robot", r, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
