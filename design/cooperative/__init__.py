@@ -9,8 +9,9 @@ from .wrist_sensing import (wrist_contact_wrench, segment_inertia_wrench)
 from .planner import (PHASES, IntervalReading, InsertionPlanner)
 from .kinematics import (link_points_function, link_points)
 from .chain_loop import (ChainLoop,)
+from .mpc_master import (COOPERATIVE_MPC, MpcMaster, MpcMasterStats, SampledJoint)
 from .run import (CooperativeRun, InsertionComparison, run_insertion, compare_insertion, chain_model, software_loop,
-                  insertion_not_applicable)
+                  insertion_not_applicable, mpc_loop)
 
 __all__ = ['ChainModel', 'build_chain', 'PARAM_LAYOUT', 'Y_LAYOUT',
            'SceneConfig', 'SegmentConfig', 'GraspConfig', 'StageConfig', 'EstimateConfig', 'PlanConfig',
@@ -20,4 +21,4 @@ __all__ = ['ChainModel', 'build_chain', 'PARAM_LAYOUT', 'Y_LAYOUT',
            'wrist_contact_wrench', 'segment_inertia_wrench',
            'PHASES', 'IntervalReading', 'InsertionPlanner',
            'CooperativeRun', 'InsertionComparison', 'run_insertion', 'compare_insertion', 'chain_model', 'insertion_not_applicable', 'link_points_function', 'link_points',
-           'ChainLoop', 'software_loop']
+           'ChainLoop', 'software_loop', 'COOPERATIVE_MPC', 'MpcMaster', 'MpcMasterStats', 'SampledJoint', 'mpc_loop']

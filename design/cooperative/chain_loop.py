@@ -65,24 +65,20 @@ def _functions(model: ChainModel) -> tuple[ca.Function, ca.Function]:
 
 
 class ChainLoop:
-    """The chain stepped sample by sample with a compiled export as each robot's joint controller.
+    """The chain stepped sample by sample with a compiled export (or another joint controller:
+    :meth:`use`) as each robot's joint controller.
 
     ``controllers``: the master's and the slave's :class:`CompiledController` (two instances of the
-    same export: each holds its own state). :class:`ExportMismatch` when the export was not made
+    same export: each holds its own state), or joint controllers of :meth:`use`'s interface. :class:`ExportMismatch` when the export was not made
     for this robot on a free vehicle, for this controller state layout or for the run's baked
     values (checked by :meth:`load`).
     """
 
-    def __init__(self, model: ChainModel, controllers: tuple[CompiledController, CompiledController]):
-        self.model, self.controllers = model, controllers
+    def __init__(self, model: ChainModel, controllers: tuple):
+        self.model = model
         plant, ctrl, _ = model.parts
         self.side = _ControllerSide(ctrl.robot, "free", ctrl.parameters, ctrl.measurement)
-        state = [(f["name"], f["size"]) for f in controllers[0].meta["state"]]
-        for c in controllers:
-            c.check(self.side)
-        if state != list(model.joint.parts):
-            raise ExportMismatch(f"{controllers[0].folder}: the export's controller state {state} is not the "
-                                 f"chain's {list(model.joint.parts)}; export again for this robot")
+        self.use(controllers)
         pre, post = _functions(model)
         z = np.zeros
         nm, nc, n = ctrl.measurement.size, ctrl.layout.size, ctrl.robot.n
@@ -98,10 +94,29 @@ class ChainLoop:
         self._pre = NativeCall(lib, pre.name(), [self.X, self.t, self.noise, self.P], pre_out)
         self._post = NativeCall(lib, post.name(), [self.X, *self.tau, *self.wm, *self.m, self.t],
                                 [self.x_next, self.y])
-        self._midx = controllers[0].measurement_index(self.side)
         sl = model.state.slices
         self._ctrl = [sl["ctrlA"], sl["ctrlB"]]
         self._joint = model.cstate.slices["joint"]
+
+    def use(self, controllers: tuple) -> None:
+        """Put ``controllers`` (master, slave) in the loop: :class:`CompiledController` s (checked
+        against the chain) or other joint controllers with the same sample interface (``x``, ``m``,
+        ``ref``, ``tau_ff`` in, ``step() -> status``, ``tau`` out, ``load_parameters(side, P)``, and
+        optionally ``start_interval(pc)`` with the interval's parameters by :data:`PARAM_LAYOUT`
+        name), reading the chain's whole measurement vector."""
+        model = self.model
+        midx = []
+        for c in controllers:
+            if isinstance(c, CompiledController):
+                c.check(self.side)
+                state = [(f["name"], f["size"]) for f in c.meta["state"]]
+                if state != list(model.joint.parts):
+                    raise ExportMismatch(f"{c.folder}: the export's controller state {state} is not the "
+                                         f"chain's {list(model.joint.parts)}; export again for this robot")
+                midx.append(c.measurement_index(self.side))
+            else:
+                midx.append(slice(None))
+        self.controllers, self._midx = tuple(controllers), midx
 
     def load(self, P_robot: np.ndarray) -> None:
         """Both controllers' parameter structs from a robot's controller parameters (by name)."""
@@ -112,16 +127,20 @@ class ChainLoop:
         """``len(tk)`` samples from ``X`` (arguments as ``ChainModel.mapaccum``'s, ``noise`` (6, N)):
         ``(X at the end, Y (outputs, N))``."""
         self.X[:], self.P[:] = X, P
+        pc = PARAM_LAYOUT.split(P)
+        for c in self.controllers:
+            if hasattr(c, "start_interval"):
+                c.start_interval(pc)
         Y = np.empty((Y_LAYOUT.size, tk.size))
         for k, t in enumerate(tk):
             self.t[0], self.noise[:] = t, noise[:, k]
             self._pre()
             for i, c in enumerate(self.controllers):
                 c.x[:] = self.X[self._ctrl[i]][self._joint]
-                c.m[:], c.ref[:], c.tau_ff[:] = self.m[i][self._midx], self.ref[i], self.ff[i]
+                c.m[:], c.ref[:], c.tau_ff[:] = self.m[i][self._midx[i]], self.ref[i], self.ff[i]
                 status = c.step()
                 if status != 0:
-                    raise RuntimeError(f"ddc_step returned status {status} at t = {t:.6g} s")
+                    raise RuntimeError(f"the joint controller returned status {status} at t = {t:.6g} s")
                 self.tau[i][:] = c.tau
                 self.cs[i][self._joint] = c.x
             self._post()

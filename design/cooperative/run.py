@@ -21,6 +21,7 @@ With and without DDC (``ddc=False``: the same run without the feed-forward of th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,15 +37,17 @@ from ..simulation.motion import BaseMotion
 from ..simulation.options import SimulationOptions
 from ..simulation.parameters import parameter_vector
 from ..export.software_in_loop import CompiledController
+from ..mpc import MpcSettings
 from .chain import PARAM_LAYOUT, Y_LAYOUT, ChainModel, build_chain
 from .chain_loop import ChainLoop
+from .mpc_master import MpcMaster, SampledJoint
 from .planner import PHASES, InsertionPlanner, IntervalReading
 from .scenario import CooperativeScenario
 from .scene import Scene
 from .wrist_sensing import wrist_contact_wrench
 
 __all__ = ["CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model", "software_loop",
-           "insertion_not_applicable"]
+           "insertion_not_applicable", "mpc_loop"]
 
 _MODELS: dict[tuple, ChainModel] = {}
 
@@ -88,6 +91,27 @@ class CooperativeRun:
     wall_s: float
     estimates: list = field(default_factory=list)
     approach_rms_error_m: float = 0.0
+    mpc: dict | None = None    # the master MPC's summary (design.cooperative.mpc_master), None without
+
+    def failure(self, sc: CooperativeScenario) -> str:
+        """Why the run did not succeed, one sentence ("" when it did): the success criteria of
+        :func:`run_insertion` that failed, the planner's last event."""
+        if self.success:
+            return ""
+        lim, why = sc.limits, []
+        if not self.seated:
+            why.append(f"not seated (last planner event at {self.events[-1][0]:.2f} s: {self.events[-1][1]})"
+                       if self.events else "not seated")
+        if abs(self.final_y_m - self.target_y_m) > lim.position_tol:
+            why.append(f"final height {self.final_y_m:.4f} m, {abs(self.final_y_m - self.target_y_m) * 1e3:.1f} mm "
+                       f"from the target (tolerance {lim.position_tol * 1e3:g} mm)")
+        if abs(self.final_angle_deg - self.target_angle_deg) > lim.angle_tol_deg:
+            why.append(f"final angle {self.final_angle_deg:.2f} deg, {abs(self.final_angle_deg - self.target_angle_deg):.2f}"
+                       f" deg from the target (tolerance {lim.angle_tol_deg:g} deg)")
+        if self.peak_contact_force_n >= lim.damage_force:
+            why.append(f"peak contact force {self.peak_contact_force_n:.1f} N at or above the damage limit "
+                       f"{lim.damage_force:g} N")
+        return "; ".join(why)
 
     def summary(self) -> dict:
         """The ``ddc insert --json`` entry: success, final height [m] and angle [deg], the loads each
@@ -96,7 +120,8 @@ class CooperativeRun:
                 "final_angle_deg": float(self.final_angle_deg),
                 "load_n": {"master": float(self.load_n["master"]), "slave": float(self.load_n["slave"])},
                 "peak_contact_force_n": float(self.peak_contact_force_n),
-                "max_base_deflection_m": float(self.max_base_deflection_m)}
+                "max_base_deflection_m": float(self.max_base_deflection_m),
+                **({} if self.mpc is None else {"mpc": self.mpc})}
 
 
 @dataclass
@@ -186,7 +211,7 @@ class _ChainSimulation:
 
 def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, ideal: bool = False,
                   robot: linmodel.Robot | None = None, options: SimulationOptions | None = None,
-                  controller: CompiledController | None = None) -> CooperativeRun:
+                  controller: CompiledController | None = None, mpc: MpcSettings | None = None) -> CooperativeRun:
     """Simulate the whole cooperative insertion (Figs. 14-16) with or without DDC.
 
     The closed chain (both vehicles free on their suspensions, both arms, the segment, the stage
@@ -198,7 +223,9 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
     file's options otherwise), both robots alike. ``controller``: a compiled export
     (``ddc export --vehicle free`` of this robot) run as both robots' joint controller, sample by
     sample (:class:`design.cooperative.chain_loop.ChainLoop`); None: the CasADi controller inlined
-    in the compiled step.
+    in the compiled step. ``mpc``: the MPC's settings, the MPC as the master's joint controller
+    (:mod:`design.cooperative.mpc_master`; its preview off), the package's controller the slave's
+    (with or without DDC), sample by sample; its summary in :attr:`CooperativeRun.mpc`.
     """
     if options is None:
         options = SimulationOptions(ddc=ddc, ideal=ideal)
@@ -207,6 +234,12 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
     scene, model = chain_model(sc, robot)
     dyn = linmodel.derive(scene.robot)
     loop = None if controller is None else software_loop(model, controller)
+    master = None
+    if mpc is not None:
+        # no preview on the free vehicle: what the master measures there is mostly the reaction to
+        # its own torques, and feeding it forward closes a loop the prediction model has not (with
+        # the hold preview the torques reach their limits within 0.6 s)
+        loop, master = mpc_loop(model, dataclasses.replace(mpc, preview="none"), sc.run.substeps)
     sim = _ChainSimulation(sc, scene, model, dyn, options, loop)
     planner = InsertionPlanner(sc, scene, dyn, sim.Tp)
     FffA = scene.expected_master_wrench(planner.c_start, planner.FdB)
@@ -225,7 +258,12 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
         reading = sim.reading(Yd)
     y = {name: np.concatenate([b[name] for b in Ys]) for name in Ys[0]}
     y["cmd"] = np.concatenate(cmds)
-    return _summarise(sc, scene, ddc_mode(options.ddc) != "off", y, np.array(phases), planner, time.perf_counter() - t_wall)
+    run = _summarise(sc, scene, ddc_mode(options.ddc) != "off", y, np.array(phases), planner,
+                     time.perf_counter() - t_wall)
+    if master is not None:
+        run.mpc = master.stats().summary(np.asarray(scene.robot.actuators.torque_limit, dtype=float))
+        run.mpc["failure"] = run.failure(sc)
+    return run
 
 
 def _summarise(sc: CooperativeScenario, scene: Scene, ddc: bool, y: dict, phase: np.ndarray,
@@ -271,14 +309,27 @@ def software_loop(model: ChainModel, controller: CompiledController) -> ChainLoo
 _LOOPS: dict[tuple, tuple] = {}
 
 
+def mpc_loop(model: ChainModel, settings: MpcSettings, substeps: int = 2) -> tuple[ChainLoop, MpcMaster]:
+    """The chain loop of ``model`` with a fresh MPC master and sampled slave (the loop's compiled
+    sensing and plant built once per model)."""
+    master = MpcMaster(model, settings, substeps=substeps)
+    joints = (master, SampledJoint(model))
+    key = (id(model), "mpc")
+    hit = _LOOPS.get(key)
+    if hit is None or hit[0] is not model:
+        hit = _LOOPS[key] = (model, ChainLoop(model, joints))
+    hit[1].use(joints)
+    return hit[1], master
+
+
 def compare_insertion(sc: CooperativeScenario | None = None, controller: CompiledController | None = None,
-                      robot: linmodel.Robot | None = None) -> InsertionComparison:
-    """The insertion with and without DDC (same scenario, same noise seed); ``controller`` as
-    :func:`run_insertion`'s; ``robot``: each of the two robots (None: the paper's, with the
-    scenario's payload)."""
+                      robot: linmodel.Robot | None = None, mpc: MpcSettings | None = None) -> InsertionComparison:
+    """The insertion with and without DDC (same scenario, same noise seed); ``controller`` and
+    ``mpc`` as :func:`run_insertion`'s; ``robot``: each of the two robots (None: the paper's, with
+    the scenario's payload)."""
     sc = sc or CooperativeScenario()
-    return InsertionComparison(run_insertion(sc, True, controller=controller, robot=robot),
-                               run_insertion(sc, False, controller=controller, robot=robot))
+    return InsertionComparison(run_insertion(sc, True, controller=controller, robot=robot, mpc=mpc),
+                               run_insertion(sc, False, controller=controller, robot=robot, mpc=mpc))
 
 
 def insertion_not_applicable(sc: CooperativeScenario, robot: linmodel.Robot) -> tuple[str, str]:

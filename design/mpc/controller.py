@@ -143,8 +143,12 @@ class MpcController:
     ``m`` to the torque (never raises)."""
 
     def __init__(self, sim, P: np.ndarray, settings: MpcSettings | None = None,
-                 theta_op: np.ndarray | None = None):
+                 theta_op: np.ndarray | None = None, model_sim=None):
         self.sim, self.P, self.settings = sim, np.asarray(P, dtype=float), settings or MpcSettings()
+        # the prediction model's simulator (prescribed vehicle): ``sim`` itself unless the
+        # controller runs on a free vehicle (the cooperative chain), whose measured motion is then
+        # the disturbance as on a prescribed one
+        self.model_sim = sim if model_sim is None else model_sim
         s = self.settings
         n = sim.n
         self.n, self.T = n, sim.dt
@@ -164,7 +168,7 @@ class MpcController:
         s = self.settings
         P0 = self.P.copy()
         P0[self.sim.parameters.slices["motion"]] = 0.0
-        self.scaled = arm_model(self.sim, P0, theta_op, self.tlim, None if s.rate_limit is None
+        self.scaled = arm_model(self.model_sim, P0, theta_op, self.tlim, None if s.rate_limit is None
                                 else np.full(self.n, s.rate_limit))
         self.weights = mpc_weights(self.scaled, s)
         structure = QpStructure(self.scaled.model, self.weights, s.horizon, s.blocks)
@@ -182,6 +186,7 @@ class MpcController:
         self._plan: list[np.ndarray] = []
         self._last = None
         self.feedforward_scale = 1.0
+        self._ref_rate = self._tau_ff = None
 
     def _read(self, m: np.ndarray) -> tuple[dict | None, bool]:
         """The front end's outputs by name, or the last good ones (and True) for a bad reading:
@@ -209,8 +214,18 @@ class MpcController:
             return vals, False
         return self._last, True
 
-    def step(self, m: np.ndarray) -> MpcStep:
-        """The torque for the reading ``m`` (never raises; see the module docstring)."""
+    def step(self, m: np.ndarray, ref: np.ndarray | None = None, tau_ff: np.ndarray | None = None,
+             ref_rate: np.ndarray | None = None) -> MpcStep:
+        """The torque for the reading ``m`` (never raises; see the module docstring).
+
+        ``ref`` [rad] the joint set point of this sample (None: the parameters' ``thd``), moving at
+        ``ref_rate`` [rad/s] over the horizon (the state reference of the QP; None: at rest);
+        ``tau_ff`` [N m] a feed-forward torque added to the gravity compensation (the cooperative
+        master's expected wrench through ``J^T``), inside the same limits."""
+        if ref is not None:
+            self.ref = np.asarray(ref, dtype=float).ravel()
+        self._ref_rate = None if ref_rate is None else np.asarray(ref_rate, dtype=float).ravel()
+        self._tau_ff = None if tau_ff is None else np.asarray(tau_ff, dtype=float).ravel()
         t0 = time.perf_counter()
         vals, bad = self._read(np.asarray(m, dtype=float))
         if vals is None:
@@ -225,13 +240,13 @@ class MpcController:
         dd = self.preview.update(vals["dd"] if not bad else np.full(N_VEHICLE, np.nan))
         fvd = vals["fvd"] if self.settings.preview != "none" else np.zeros(self.n)
         d = np.hstack([dd, np.repeat(fvd[None, :], dd.shape[0], axis=0)])   # f_v d held
-        Gc = vals["Gc"]
+        Gc = vals["Gc"] if self._tau_ff is None else vals["Gc"] + self._tau_ff
         big = 1e6 if not self.settings.constrained else 1.0
         u_lo, u_hi = (-big * self.tlim - Gc) / sm.su, (big * self.tlim - Gc) / sm.su
         N = self.settings.horizon
         u_ref = self._feedforward(vals["Fv"].reshape(N_VEHICLE, self.n).T, d, Gc)
         ns = sm.model.sizes[3]
-        v = QpVectors(x0=x0, d=d, r=np.zeros((N, x0.size)), u_prev=self.u_prev / sm.su, u_lo=u_lo, u_hi=u_hi,
+        v = QpVectors(x0=x0, d=d, r=self._state_reference(N, x0.size), u_prev=self.u_prev / sm.su, u_lo=u_lo, u_hi=u_hi,
                       lo=-np.ones((N, ns)), hi=np.ones((N, ns)), u_ref=u_ref / sm.su)
         try:
             U, status, solve_s = self.solver.solve(v)
@@ -249,6 +264,17 @@ class MpcController:
         if not bad and np.all(np.abs(tau) < self.tlim * (1 - 1e-9)):
             self.z = self.z + self.T * e
         return self._finish(tau, status, solve_s, fallback, bad, None if fallback else U * sm.su)
+
+    def _state_reference(self, N: int, nx: int) -> np.ndarray:
+        """(N, nx) scaled: zero, or the set point moving at ``ref_rate`` (the error to the present
+        set point grows by ``ref_rate T`` a sample, the rate is ``ref_rate``)."""
+        r = np.zeros((N, nx))
+        if self._ref_rate is not None:
+            n = self.n
+            r[:, :n] = np.outer(self.T * np.arange(1, N + 1), self._ref_rate)
+            r[:, n:2 * n] = self._ref_rate
+            r /= self.scaled.sx[None, :]
+        return r
 
     def _feedforward(self, Fv: np.ndarray, d: np.ndarray, Gc: np.ndarray) -> np.ndarray:
         """The input reference (Nb, n) [N m]: the torque ``F_v dd_k + f_v d`` that cancels the
@@ -273,6 +299,8 @@ class MpcController:
     def _finish(self, tau, status, solve_s, fallback, bad, plan) -> MpcStep:
         self.c[self.sim.controller_state.slices["taup"]] = tau
         Gc = self._last["Gc"] if self._last is not None else tau
+        if self._tau_ff is not None and self._last is not None:
+            Gc = Gc + self._tau_ff
         self.u_prev = tau - Gc
         return MpcStep(tau=tau, status=int(status), solve_s=float(solve_s), fallback=bool(fallback),
                        bad_measurement=bool(bad), u_plan=plan)

@@ -83,12 +83,25 @@ def operating_point(sim, theta_op: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([q, np.zeros(nq)]), tau
 
 
-def _plant_jacobian(sim, x_op: np.ndarray, tau_op: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """``d x_next / d (x, tau)`` of the simulator's ``plant_step`` at ``t = 0``, zero tip force."""
-    x, tau = ca.SX.sym("x", x_op.size), ca.SX.sym("tau", tau_op.size)
-    xn = sim.plant_step(x, tau, 0.0, ca.DM.zeros(3), P)[0]
-    jac = ca.Function("mpc_plant_jacobian", [x, tau], [ca.jacobian(xn, ca.vertcat(x, tau))])
-    return np.asarray(jac(x_op, tau_op))
+_JACOBIANS: dict[int, tuple] = {}
+
+
+def _jacobians(sim) -> tuple[ca.Function, ca.Function]:
+    """``(x, tau, P) -> d x_next / d (x, tau)`` of the simulator's ``plant_step`` at ``t = 0``, zero
+    tip force, and ``(theta, P) -> (dG_arm/dtheta, d tip/d theta)`` (the gravity compensation's at
+    zero attitude; the tip with the vehicle at rest): built once per simulator (an operating-point
+    refresh only evaluates them)."""
+    hit = _JACOBIANS.get(id(sim))
+    if hit is None or hit[0] is not sim:
+        x, tau = ca.SX.sym("x", 2 * sim.nq), ca.SX.sym("tau", sim.n)
+        P, th = ca.SX.sym("P", sim.parameters.size), ca.SX.sym("th", sim.n)
+        xn = sim.plant_step(x, tau, 0.0, ca.DM.zeros(3), P)[0]
+        plant = ca.Function("mpc_plant_jacobian", [x, tau, P], [ca.jacobian(xn, ca.vertcat(x, tau))])
+        G = gravity_torque(sim.model, sim.parameters.split(P), th, 0.0, 0.0)
+        tip = sim.dyn.tip_fn(ca.vertcat(0, 0, 0, th))
+        arm = ca.Function("mpc_arm_jacobians", [th, P], [ca.jacobian(G, th), ca.jacobian(tip, th)])
+        hit = _JACOBIANS[id(sim)] = (sim, plant, arm)
+    return hit[1], hit[2]
 
 
 def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray,
@@ -100,12 +113,12 @@ def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray
     n, nq, T = sim.n, sim.nq, sim.dt
     theta_op = np.asarray(theta_op, dtype=float)
     x_op, tau_op = operating_point(sim, theta_op)
-    J = _plant_jacobian(sim, x_op, tau_op, P)
+    plant_jac, arm_jac = _jacobians(sim)
+    P = np.asarray(P, dtype=float).ravel()
+    J = np.asarray(plant_jac(x_op, tau_op, P))
     arm = np.r_[N_VEHICLE:nq, nq + N_VEHICLE:2 * nq]
     Ap, Bp = J[np.ix_(arm, arm)], J[arm, 2 * nq:]
-    th = ca.SX.sym("th", n)
-    p = sim.parameters.split(ca.DM(np.asarray(P, dtype=float).ravel()))
-    Kg = np.asarray(ca.Function("dG", [th], [ca.jacobian(gravity_torque(sim.model, p, th, 0.0, 0.0), th)])(theta_op))
+    Kg, tip_j = (np.asarray(v) for v in arm_jac(theta_op, P))
     Ap = Ap.copy()
     Ap[:, :n] += Bp @ Kg
     q_op = x_op[:nq]
@@ -124,7 +137,6 @@ def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray
     sg = np.ones(0) if rate_limit is None else np.asarray(rate_limit, dtype=float) * np.ones(n)
     names = [f"e{i + 1}" for i in range(n)] + [f"theta{i + 1}_dot" for i in range(n)] + [f"z{i + 1}" for i in range(n)]
     model = scale(A, B, E, np.zeros(3 * n), Gx, np.zeros((ns, n)), sx, su, sg, names)
-    tip = ca.Function("tip_j", [th], [ca.jacobian(sim.dyn.tip_fn(ca.vertcat(0, 0, 0, th)), th)])
     C_tip = np.zeros((2, 3 * n))
-    C_tip[:, :n] = np.asarray(tip(theta_op))
+    C_tip[:, :n] = tip_j[:2]
     return ScaledModel(model=model, sx=sx, su=su, sg=sg, C_tip=C_tip, theta_op=theta_op, tau_op=tau_op, T=T)

@@ -20,7 +20,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_controller_argument(p, "as both robots' joint controller, sample by sample (export it for the scene's robot: "
-                               "`ddc export --vehicle free --payload-kg 0`)")
+                               "`ddc export --vehicle free --payload-kg 0`)",
+                            mpc="the constrained MPC (design.mpc, design.cooperative.COOPERATIVE_MPC) as the "
+                                "master's joint controller, the package's controller the slave's; its peak torques, "
+                                "solve times and fallbacks in each run's \"mpc\" entry")
     add_quiet_argument(p)
 
 
@@ -28,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 #: loop, sample by sample).
 SECONDS = 2.5
 C_SECONDS = 8.0
+#: With the MPC as the master (Python, sample by sample; a failed run goes on to the planner's limit).
+MPC_SECONDS = 50.0
 
 
 def _check_export(controller, sc, robot=None) -> None:
@@ -60,13 +65,17 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(strict_json.dumps(out, indent=2) + "\n" if args.json
                              else f"not applicable to this robot: {reason}\n")
             return 1
-    controller = load_controller_arg(args.controller)
+    controller = load_controller_arg(args.controller, mpc=True)
+    mpc = None
+    if controller == "mpc":
+        from design.cooperative import COOPERATIVE_MPC
+        controller, mpc = None, COOPERATIVE_MPC
     if controller is not None:
         _check_export(controller, sc, robot)
     label = "simulating the insertion with and without DDC"
-    seconds = SECONDS if controller is None else C_SECONDS
+    seconds = MPC_SECONDS if mpc is not None else (SECONDS if controller is None else C_SECONDS)
     with Progress("insert", [(label, seconds)], enabled=not args.quiet) as bar, bar.stage(label):
-        res = compare_insertion(sc, controller, robot)
+        res = compare_insertion(sc, controller, robot, mpc=mpc)
     out = res.summary()
     if args.json:
         sys.stdout.write(strict_json.dumps(out, indent=2) + "\n")
@@ -79,4 +88,12 @@ def run(args: argparse.Namespace) -> int:
                 f"(target {90 - sc.stage.slant_deg:g}), load master {r['load_n']['master']:.2f} N, "
                 f"slave {r['load_n']['slave']:.2f} N, peak contact {r['peak_contact_force_n']:.1f} N "
                 f"(damage {sc.limits.damage_force:g}), base deflection {r['max_base_deflection_m'] * 1e3:.3f} mm\n")
+            if "mpc" in r:
+                m = r["mpc"]
+                sys.stdout.write(
+                    f"{'':12s} master MPC: peak torques {', '.join(f'{v:.1f}' for v in m['peak_torque_nm'])} N m "
+                    f"(limits {', '.join(f'{v:g}' for v in m['torque_limit_nm'])}; "
+                    f"{'within' if m['within_limits'] else 'BEYOND'} on every step), solve median "
+                    f"{m['solve_us_median']:.0f} us, p99 {m['solve_us_p99']:.0f} us, {m['fallbacks']} fallbacks\n"
+                    + (f"{'':12s} failed: {m['failure']}\n" if m["failure"] else ""))
     return 0 if out["with_ddc"]["success"] else 1
