@@ -240,41 +240,67 @@ class QpStructure:
         return q, l, u
 
     # -- the condensed form -------------------------------------------------------------------
+    def _input_response(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Sx (N, nx, nx), Su (N, nx, Nb nu))``: ``x_{k+1} = Sx_k x0 + Su_k U`` (no disturbance),
+        by the recursion ``Su_k = A Su_{k-1} + B S_k`` (``S_k`` picks the block of step k): N small
+        products instead of the block-Toeplitz matrix of :meth:`prediction`."""
+        m, N = self.model, self.N
+        nx, nu = m.sizes[0], m.sizes[1]
+        Sx, Su = np.empty((N, nx, nx)), np.zeros((N, nx, self.nb * nu))
+        Ak, prev = np.eye(nx), np.zeros((nx, self.nb * nu))
+        for k in range(N):
+            Ak = m.A @ Ak
+            cur = m.A @ prev
+            b = int(self.b_of_k[k])
+            cur[:, b * nu:(b + 1) * nu] += m.B
+            Sx[k], Su[k], prev = Ak, cur, cur
+        return Sx, Su
+
     def prediction(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``X = Sx x0 + Su U + Sw w`` with ``X = [x_1 .. x_N]``, ``w = [E d_k + f]_k``:
         ``(Sx (N nx, nx), Su (N nx, Nb nu), Sw (N nx, N nx))``."""
         m, N = self.model, self.N
         nx = m.sizes[0]
-        powers = [np.eye(nx)]
-        for _ in range(N):
-            powers.append(m.A @ powers[-1])
-        Sx = np.vstack(powers[1:])
-        Sw = np.zeros((N * nx, N * nx))
-        for i in range(N):
-            for j in range(i + 1):
-                Sw[i * nx:(i + 1) * nx, j * nx:(j + 1) * nx] = powers[i - j]
-        Su = Sw @ np.kron(np.eye(N), m.B) @ self._u_sel()
-        return Sx, Su, Sw
+        Sx, Su = self._input_response()
+        powers = np.concatenate([np.eye(nx)[None], Sx[:-1]])          # A^0 .. A^(N-1)
+        lag = np.subtract.outer(np.arange(N), np.arange(N))
+        blocks = np.where((lag >= 0)[:, :, None, None], powers[np.clip(lag, 0, None)], 0.0)
+        Sw = blocks.transpose(0, 2, 1, 3).reshape(N * nx, N * nx)
+        return Sx.reshape(N * nx, nx), Su.reshape(N * nx, -1), Sw
 
     def _condensed_matrices(self) -> dict:
-        """What the condensed form takes from the model only (cached: built once per structure)."""
+        """What the condensed form takes from the model only (cached: built once per structure),
+        block by block (the stage weight is block-diagonal)."""
         if getattr(self, "_cond", None) is None:
             m, wt = self.model, self.weights
             nx, nu, _, ns = m.sizes
             N, nU, nS = self.N, self.nb * nu, self.N * ns
-            Sx, Su, Sw = self.prediction()
-            Qb = self._state_weight()
+            Sx, Su = self._input_response()
+            Qk = np.broadcast_to(wt.Q, (N, nx, nx)).copy()
+            Qk[-1] = wt.QN
+            SuQ = np.einsum("kai,kab->ikb", Su, Qk)                  # (nU, N, nx): Su' Qb by blocks
             H = np.zeros((nU + nS, nU + nS))
-            H[:nU, :nU] = Su.T @ Qb @ Su + self._input_hessian()
+            H[:nU, :nU] = np.einsum("ikb,kbj->ij", SuQ, Su) + self._input_hessian()
             H[nU:, nU:] = wt.eps * np.eye(nS)
             # soft rows: G_k = Gx x_k (k >= 1 from X; k = 0 from x0) + Gu u_b(k)
-            shift = np.kron(np.eye(N, k=-1), m.Gx)
-            Gu = shift @ Su + np.kron(np.eye(N), m.Gu) @ self._u_sel()
+            Gu = np.zeros((N, ns, nU))
+            Gu[1:] = np.einsum("sa,kaj->ksj", m.Gx, Su[:-1])
+            Gu = Gu.reshape(nS, nU) + np.kron(np.eye(N), m.Gu) @ self._u_sel()
             C = np.zeros((2 * nS, nU + nS))
             C[:nS, :nU], C[:nS, nU:] = Gu, np.eye(nS)
             C[nS:, :nU], C[nS:, nU:] = Gu, -np.eye(nS)
-            self._cond = dict(Sx=Sx, Sw=Sw, SuQ=Su.T @ Qb, H=0.5 * (H + H.T), C=C, shift=shift)
+            self._cond = dict(Sx=Sx.reshape(N * nx, nx), SuQ=SuQ.reshape(nU, N * nx), H=0.5 * (H + H.T), C=C)
         return self._cond
+
+    def _free_response(self, v: QpVectors) -> np.ndarray:
+        """(N, nx): the states under ``U = 0``, ``x_{k+1} = A x_k + E d_k + f`` from ``x0``."""
+        m = self.model
+        w = v.d @ m.E.T + m.f
+        X = np.empty((self.N, m.sizes[0]))
+        x = v.x0
+        for k in range(self.N):
+            x = X[k] = m.A @ x + w[k]
+        return X
 
     def condensed(self, v: QpVectors) -> DenseQp:
         """The dense QP in ``w = [U, S]`` of the same problem (states eliminated); the matrices
@@ -283,14 +309,16 @@ class QpStructure:
         nx, nu, _, ns = m.sizes
         nU, nS = self.nb * nu, self.N * ns
         cm = self._condensed_matrices()
-        free = cm["Sx"] @ v.x0 + cm["Sw"] @ (v.d @ m.E.T + m.f).ravel()
+        free = self._free_response(v)
         g = np.empty(nU + nS)
-        g[:nU] = cm["SuQ"] @ (free - v.r.ravel())
+        g[:nU] = cm["SuQ"] @ (free.ravel() - v.r.ravel())
         g[:nu] -= wt.Rd @ v.u_prev
         g[:nU] -= self._input_reference_term(v)
         g[nU:] = wt.rho
-        g0 = cm["shift"] @ free
-        g0[:ns] += m.Gx @ v.x0
+        g0 = np.zeros((self.N, ns))
+        g0[0] = m.Gx @ v.x0
+        g0[1:] = free[:-1] @ m.Gx.T
+        g0 = g0.ravel()
         lo = np.concatenate([v.lo.ravel() - g0, np.full(nS, -BIG)])
         up = np.concatenate([np.full(nS, BIG), v.hi.ravel() - g0])
         w_lo = np.concatenate([np.tile(v.u_lo, self.nb), np.zeros(nS)])

@@ -112,39 +112,92 @@ class OsqpMpc:
         return x[s.slices[0]].reshape(s.nb, nu), status, dt
 
 
+class _DaqpWorkspace:
+    """One ``daqp.Model``: set up at the first call, then only its vectors updated (each solve
+    starting from the last active set). General rows free on both sides (at :data:`BIG`) are left
+    out; a call where one of them binds sets it up again, as does a failed solve."""
+
+    def __init__(self, daqp):
+        self._daqp, self._model, self._keep, self.stale = daqp, None, None, False
+
+    def solve(self, H, g, C, lo, up, w_lo, w_hi) -> tuple[np.ndarray, int]:
+        """``min 1/2 w' H w + g' w``, ``lo <= C w <= up``, ``w_lo <= w <= w_hi``: ``(w, DAQP's flag)``.
+        After :attr:`stale` is set (new matrices, same sizes) the matrices are updated in place,
+        the last active set kept as the start."""
+        keep = (up < 0.5 * BIG) | (lo > -0.5 * BIG)      # a bound at BIG less a row's offset is free too
+        if self._model is not None and (np.any(keep & ~self._keep) or keep.size != self._keep.size):
+            self._model = None
+        bu = np.concatenate([w_hi, up[self._keep if self._model is not None else keep]])
+        bl = np.concatenate([w_lo, lo[self._keep if self._model is not None else keep]])
+        if self._model is None:
+            model = self._daqp.Model()
+            flag = int(model.setup(H, g, np.ascontiguousarray(C[keep]), bu, bl, np.zeros(bu.size, dtype=np.int32))[0])
+            if flag < 0:            # e.g. a row infeasible on its own (DAQP's setup checks)
+                return np.full(H.shape[0], np.nan), flag
+            self._model, self._keep = model, keep
+        else:
+            mats = dict(H=H, A=np.ascontiguousarray(C[self._keep])) if self.stale else {}
+            flag = int(self._model.update(f=g, bupper=bu, blower=bl, **mats))
+            if flag < 0:            # as the setup's: refused, set up afresh next time
+                self._model = None
+                return np.full(H.shape[0], np.nan), flag
+        self.stale = False
+        x, _, flag, _ = self._model.solve()
+        if int(flag) not in SOLVED:
+            self._model = None
+        return np.asarray(x), int(flag)
+
+
 class DaqpMpc:
-    """DAQP (dual active set, dense) on the condensed form: each sample condenses the vectors and
-    solves from a cold start (its Python ``solve`` takes no previous active set)."""
+    """DAQP (dual active set, dense) on the condensed form, its workspaces set up at the first
+    sample after a refresh and only their vectors updated after (:class:`_DaqpWorkspace`).
+
+    With soft rows, the problem without slacks (the soft rows hard, the inputs ``U`` alone) is
+    solved first: where it is feasible its solution is the soft problem's (the exact penalty,
+    ``rho`` above its multipliers), in a fraction of the time (the slacks, one per row and step,
+    are most of the variables and, at zero, of the active set); where it is infeasible the soft
+    problem is solved. The time returned is the solver's (setups when they happen, updates and
+    solves), the condensing of the vectors excluded (as for the other dense peer)."""
 
     name = "daqp"
 
     def __init__(self, structure: QpStructure):
         import daqp
         self._daqp = daqp
-        self.structure = structure
+        self.refresh(structure)
 
     def refresh(self, structure: QpStructure) -> int:
+        """New model matrices: the workspaces' matrices are updated at the next sample (their
+        active sets kept); new sizes set them up afresh."""
+        old = getattr(self, "structure", None)
         self.structure = structure
+        if old is None or old.n_vars != structure.n_vars or old.nb != structure.nb:
+            self._hard, self._soft = _DaqpWorkspace(self._daqp), _DaqpWorkspace(self._daqp)
+        else:
+            self._hard.stale = self._soft.stale = True
         return 0
 
     def solve(self, v: QpVectors) -> tuple[np.ndarray, int, float]:
         s = self.structure
         nu = s.model.sizes[1]
+        nU, nS = s.nb * nu, s.N * s.model.sizes[3]
         t0 = time.perf_counter()
         try:
             dq = s.condensed(v)
             t0 = time.perf_counter()
-            # DAQP: simple bounds are the first rows (A given for the rest only)
-            bu = np.concatenate([dq.w_hi, dq.up])
-            bl = np.concatenate([dq.w_lo, dq.lo])
-            sense = np.zeros(bu.size, dtype=np.int32)
-            x, _, flag, _ = self._daqp.solve(dq.H, dq.g, dq.C, bu, bl, sense)
+            flag = 0
+            if nS:      # its failure of any kind is the soft problem's turn
+                x, flag = self._hard.solve(dq.H[:nU, :nU], dq.g[:nU], dq.C[:nS, :nU], dq.lo[:nS], dq.up[nS:],
+                                           dq.w_lo[:nU], dq.w_hi[:nU])
+            if flag not in SOLVED:
+                x, flag = self._soft.solve(dq.H, dq.g, dq.C, dq.lo, dq.up, dq.w_lo, dq.w_hi)
             dt = time.perf_counter() - t0
         except Exception:
+            self._hard, self._soft = _DaqpWorkspace(self._daqp), _DaqpWorkspace(self._daqp)
             return np.full((s.nb, nu), np.nan), FAILED, time.perf_counter() - t0
-        if int(flag) not in SOLVED or not np.all(np.isfinite(x)):
-            return np.full((s.nb, nu), np.nan), int(flag), dt
-        return np.asarray(x)[:s.nb * nu].reshape(s.nb, nu), int(flag), dt
+        if flag not in SOLVED or not np.all(np.isfinite(x)):
+            return np.full((s.nb, nu), np.nan), flag, dt
+        return x[:nU].reshape(s.nb, nu), flag, dt
 
 
 class ProxsuiteMpc:
