@@ -31,6 +31,7 @@ from .sections import contact as contact_section
 from .sections import cooperative as cooperative_section
 from .sections import dynamics as dynamics_section
 from .sections import linear as linear_section
+from .sections import mpc as mpc_section
 from .sections import robot as robot_section
 from .sections import summary as summary_section
 from .sections import table2 as table2_section
@@ -44,7 +45,7 @@ __all__ = ["ReportResults", "RequiredCheck", "Page", "compute_report", "build_pa
 #: Seconds each section's computation takes on the paper's robot (two cores), for the time left.
 EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, table2_section: 20.0,
               certify_section: 8.3, zmp_section: 0.5, contact_section: 1.3, cooperative_section: 2.0,
-              summary_section: 0.01, tuning_section: 8.0}
+              summary_section: 0.01, tuning_section: 8.0, mpc_section: 16.0}
 DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"
 _DRAW_S, _WRITE_S = 4.0, 0.05
 
@@ -72,13 +73,14 @@ class ReportResults:
     failures: dict[str, str]            # by section module name: "ErrorType: message"
     quick: bool = False                 # ``ddc report --quick``: coarser grids, fewer seeds and trials
     tuning: tuning_section.TuningSection | None = None   # Table 1's gains against the tuned ones
+    mpc: mpc_section.MpcSection | None = None            # the MPC beside DDC
 
     def by_section(self) -> list[tuple[ModuleType, Any]]:
         """``(section module, its result)`` in the page's order."""
         pairs = [(summary_section, self.summary), (robot_section, self.parameters),
                  (dynamics_section, self.dynamics), (linear_section, self.linear), (table2_section, self.table2),
                  (certify_section, self.certify), (zmp_section, self.zmp), (contact_section, self.contact),
-                 (cooperative_section, self.cooperative), (tuning_section, self.tuning)]
+                 (cooperative_section, self.cooperative), (tuning_section, self.tuning), (mpc_section, self.mpc)]
         return sorted(pairs, key=lambda p: p[0].ORDER)
 
 
@@ -111,7 +113,7 @@ class Page:
 def section_modules() -> list[ModuleType]:
     """The section modules in the page's order (``ORDER``)."""
     mods = [summary_section, robot_section, dynamics_section, linear_section, table2_section,
-            certify_section, zmp_section, contact_section, cooperative_section, tuning_section]
+            certify_section, zmp_section, contact_section, cooperative_section, tuning_section, mpc_section]
     return sorted(mods, key=lambda m: m.ORDER)
 
 
@@ -170,8 +172,9 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Prog
                      zmp=zmp, contact=contact, cooperative=coop)
     tuning = tm.run(tuning_section, tuning_section.compute, robot, table2=not quick,
                     own_table2=None if table2 is None else table2.table2)
+    mpc = tm.run(mpc_section, mpc_section.compute, robot, table2=table2, zmp=zmp, dynamics=dyn, quick=quick)
     return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,
-                         coop, tm.seconds, tm.failures, quick=quick, tuning=tuning)
+                         coop, tm.seconds, tm.failures, quick=quick, tuning=tuning, mpc=mpc)
 
 
 def required_checks(results: ReportResults) -> tuple[RequiredCheck, ...]:
@@ -213,6 +216,8 @@ def _without_clock(result: Any) -> Any:
     nan = float("nan")
     if isinstance(result, table2_section.Table2Section):
         return dataclasses.replace(result, seconds=nan)
+    if isinstance(result, mpc_section.MpcSection):
+        return mpc_section.without_clock(result)
     if isinstance(result, cooperative_section.CooperativeSection) and result.runs is not None:
         runs = result.runs
         return dataclasses.replace(result, runs=dataclasses.replace(

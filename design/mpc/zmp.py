@@ -149,6 +149,14 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     fallback = np.zeros(steps, bool)
     statuses = np.zeros(steps, int)
     tau_prev = tmap.evaluate(x[:nq], x[nq:], np.zeros(n))["tau"]
+    cache: dict[int, tuple] = {}
+
+    def reference(i: int) -> tuple:
+        """The quintic at sample ``i`` (each sample's is read by the N horizons that see it)."""
+        if i not in cache:
+            cache[i] = _quintic(q0, q1, scenario.move_s, i * dt)
+        return cache[i]
+
     solver = structure = None
     cost = jcost = 0.0
     for k in range(steps):
@@ -160,7 +168,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
                 solver = SOLVERS[s.solver](structure)
             else:
                 solver.refresh(structure)
-        refs = [_quintic(q0, q1, scenario.move_s, t_arr[k] + j * dt) for j in range(N + 1)]
+        refs = [reference(k + j) for j in range(N + 1)]
         r = np.zeros((N, 2 * nq))
         for j in range(N):
             r[j, 3:nq] = refs[j + 1][0] - x_op[3:nq]

@@ -1,0 +1,127 @@
+"""Report section: the constrained MPC (design.mpc) beside DDC: Table 2, the ZMP swing, its margins."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+import linmodel
+from design.mpc import (MpcController, MpcMargins, MpcSettings, ZmpMpcRun, ZmpMpcSettings, mpc_margins,
+                        run_mpc_case, simulate_zmp_mpc)
+from design.simulation import SimulationOptions, simulator
+from design.simulation.table2 import Amplitude, Table2Scenario, scenario_robot
+from design.zmp.point import footprint_world
+from design.zmp.scenario import ZmpRun
+
+from ..figures import png_data_uri
+from ..figures.mpc import solve_time_figure
+from ..templating import render as _render
+
+ORDER = 62
+TITLE = "Model predictive control beside DDC: Table 2, the ZMP swing and the MPC's margins"
+
+#: Table 2's frequencies the MPC runs at [Hz] (a Python loop per sample, about 1.3 ms a sample
+#: here: each frequency costs 4-6 s), and with ``--quick``.
+MPC_HZ = (1.0, 100.0)
+QUICK_MPC_HZ = (100.0,)
+#: Frequency grid of the margins (points up to Nyquist), and with ``--quick``.
+MARGIN_POINTS = 2000
+QUICK_MARGIN_POINTS = 400
+
+
+@dataclass(frozen=True)
+class MpcRow:
+    """One Table 2 frequency: DDC's amplitude (the Table 2 section's run; None: not in its sweep)
+    and the MPC's, its statistics (``MpcRunStats.summary``: solve times, fallbacks)."""
+
+    frequency_hz: float
+    ddc: Amplitude | None
+    mpc: Amplitude
+    stats: dict
+
+
+@dataclass(frozen=True)
+class MpcSection:
+    """The MPC's Table 2 rows, its ZMP swing beside the one-step filter's, its margins, and the
+    solve times (clock times: None on a page without timings)."""
+
+    rows: tuple[MpcRow, ...]
+    zmp: ZmpMpcRun | None
+    zmp_rows: tuple[dict, ...]            # the filter's (when its section ran) and the MPC's swing
+    zmp_bounds: tuple[float, float]
+    margins: MpcMargins | None
+    settings: MpcSettings
+    zmp_settings: ZmpMpcSettings
+    quick: bool
+    solve_s: dict | None
+    not_run: str = ""
+    seconds: float = float("nan")
+
+
+def _margins(robot: linmodel.Robot, sc: Table2Scenario, settings: MpcSettings, points: int) -> MpcMargins:
+    """The unconstrained MPC's margins on the Table 2 prediction model (the robot at rest)."""
+    r = scenario_robot(robot, sc)
+    sim = simulator(r, "prescribed", True, sc.substeps)
+    P = sim.params(sc.motion(1.0), SimulationOptions(ddc=False))
+    ctrl = MpcController(sim, P, replace(settings, constrained=False))
+    return mpc_margins(ctrl.structure, sim.dt, points)
+
+
+def _zmp_row(label: str, run: ZmpRun, fallbacks: int) -> dict:
+    """A swing's line: ZMP range [m] (nan: undefined somewhere), fallbacks or infeasible steps,
+    the largest joint error [rad], ``sum |theta - theta_ref|^2 dt`` [rad^2 s], the filter's measure."""
+    z = run.zmp
+    finite = bool(np.all(np.isfinite(z)))
+    return {"label": label, "zmp_min": float(np.min(z)) if finite else float("nan"),
+            "zmp_max": float(np.max(z)) if finite else float("nan"), "fallbacks": fallbacks,
+            "max_error_rad": float(run.max_error_rad),
+            "joint_cost": float(np.sum((run.joints - run.ref) ** 2) * (run.t[1] - run.t[0])),
+            "measure": float(run.tracking_cost)}
+
+
+def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dynamics | None = None,
+            quick: bool = False) -> MpcSection:
+    """``table2``, ``zmp``: the Table 2 and ZMP sections' results (their DDC rows and filter run
+    reused; None: the scenario's defaults, no DDC beside); ``quick``: :data:`QUICK_MPC_HZ` and a
+    coarser margin grid."""
+    t0 = time.perf_counter()
+    settings, zs = MpcSettings(), ZmpMpcSettings()
+    sc = table2.table2.scenario if table2 is not None else Table2Scenario(payload_kg=robot.payload.mass)
+    ddc_rows = {row.frequency_hz: row.with_ddc for row in table2.table2.rows} if table2 is not None else {}
+    r = scenario_robot(robot, sc)
+    rows, solve = [], {}
+    for f in (QUICK_MPC_HZ if quick else MPC_HZ):
+        case = run_mpc_case(r, sc, f, settings)
+        rows.append(MpcRow(f, ddc_rows.get(f), case.amplitude, case.stats.summary()))
+        solve[f"Table 2, {f:g} Hz"] = case.stats.solve_s
+    dyn = dynamics or linmodel.derive(robot)
+    zrun, zrows, why = None, [], ""
+    rear, front = footprint_world(robot)
+    if zmp is not None and not zmp.static_inside:
+        why = ("The ZMP swing with the MPC is not run: the static ZMP at the nominal pose is outside the "
+               "footprint, so no torque keeps it inside.")
+    else:
+        zrun = simulate_zmp_mpc(dyn, settings=zs)
+        solve["ZMP swing"] = zrun.solve_s
+        if zmp is not None:
+            zrows.append(_zmp_row("one-step QP filter", zmp.scenario.with_filter, int(np.sum(
+                zmp.scenario.with_filter.infeasible))))
+        zrows.append(_zmp_row("MPC", zrun.run, zrun.fallbacks))
+    margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
+    return MpcSection(rows=tuple(rows), zmp=zrun, zmp_rows=tuple(zrows), zmp_bounds=(rear + zs.margin, front - zs.margin),
+                      margins=margins, settings=settings, zmp_settings=zs, quick=quick, solve_s=solve,
+                      not_run=why, seconds=time.perf_counter() - t0)
+
+
+def without_clock(result: MpcSection) -> MpcSection:
+    """The result less its clock times (solve times, seconds), for a page that holds none."""
+    rows = tuple(replace(r, stats={k: v for k, v in r.stats.items() if not k.startswith("solve_")})
+                 for r in result.rows)
+    return replace(result, rows=rows, solve_s=None, seconds=float("nan"))
+
+
+def render(result: MpcSection) -> str:
+    fig = png_data_uri(solve_time_figure(result.solve_s)) if result.solve_s else None
+    return _render("mpc.html.j2", r=result, sc=result.settings, zs=result.zmp_settings, solve_png=fig)
