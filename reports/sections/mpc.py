@@ -26,6 +26,10 @@ TITLE = "Model predictive control beside DDC: Table 2, the ZMP swing and the MPC
 #: here: each frequency costs 4-6 s), and with ``--quick``.
 MPC_HZ = (1.0, 100.0)
 QUICK_MPC_HZ = (100.0,)
+#: ``--quick``: the MPC's runs settle and are measured over shorter times [s] (the Table 2
+#: scenario's are 2 s and 1 s; the page says so).
+QUICK_SETTLE_S = 0.5
+QUICK_WINDOW_S = 0.5
 #: Frequency grid of the margins (points up to Nyquist), and with ``--quick``.
 MARGIN_POINTS = 2000
 QUICK_MARGIN_POINTS = 400
@@ -55,6 +59,8 @@ class MpcSection:
     settings: MpcSettings
     zmp_settings: ZmpMpcSettings
     quick: bool
+    settle_s: float                       # the MPC's Table 2 runs: settling before the windows [s]
+    window_s: float                       # and the windows' least length [s]
     solve_s: dict | None
     not_run: str = ""
     seconds: float = float("nan")
@@ -92,8 +98,9 @@ def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dyn
     ddc_rows = {row.frequency_hz: row.with_ddc for row in table2.table2.rows} if table2 is not None else {}
     r = scenario_robot(robot, sc)
     rows, solve = [], {}
+    run_sc = replace(sc, settle_s=QUICK_SETTLE_S, window_s=QUICK_WINDOW_S) if quick else sc
     for f in (QUICK_MPC_HZ if quick else MPC_HZ):
-        case = run_mpc_case(r, sc, f, settings)
+        case = run_mpc_case(r, run_sc, f, settings)
         rows.append(MpcRow(f, ddc_rows.get(f), case.amplitude, case.stats.summary()))
         solve[f"Table 2, {f:g} Hz"] = case.stats.solve_s
     dyn = dynamics or linmodel.derive(robot)
@@ -111,7 +118,8 @@ def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dyn
         zrows.append(_zmp_row("MPC", zrun.run, zrun.fallbacks))
     margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
     return MpcSection(rows=tuple(rows), zmp=zrun, zmp_rows=tuple(zrows), zmp_bounds=(rear + zs.margin, front - zs.margin),
-                      margins=margins, settings=settings, zmp_settings=zs, quick=quick, solve_s=solve,
+                      margins=margins, settings=settings, zmp_settings=zs, quick=quick,
+                      settle_s=run_sc.settle_s, window_s=run_sc.window_s, solve_s=solve,
                       not_run=why, seconds=time.perf_counter() - t0)
 
 
