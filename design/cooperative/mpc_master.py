@@ -58,9 +58,11 @@ class SampledJoint:
         self.P = z(pl.size)
 
     def load_parameters(self, side, P_robot: np.ndarray) -> None:
+        """The robot's controller parameters (:func:`design.simulation.parameters.parameter_layout`)."""
         self.P = np.asarray(P_robot, dtype=float)
 
     def step(self) -> int:
+        """One sample: ``tau`` and the next state ``x`` from ``x``, ``m``, ``ref``, ``tau_ff``; status 0."""
         tau, c_next = self.fn(self.x, self.m, self.ref, self.tau_ff, self.P)
         self.tau[:] = np.asarray(tau).ravel()
         self.x[:] = np.asarray(c_next).ravel()
@@ -116,6 +118,7 @@ class MpcMaster:
         self.refreshes = 0
 
     def load_parameters(self, side, P_robot: np.ndarray) -> None:
+        """The robot's controller parameters; the MPC is built at the next sample from them."""
         self.P = np.asarray(P_robot, dtype=float)
         self.kd = np.asarray(self.sim.parameters.split(self.P)["kd"], dtype=float).ravel()
         self.mpc = None
@@ -142,6 +145,7 @@ class MpcMaster:
         return 0
 
     def stats(self) -> MpcMasterStats:
+        """What the MPC did over the run so far."""
         st = self.steps
         return MpcMasterStats(tau=np.array([s.tau for s in st]), solve_s=np.array([s.solve_s for s in st]),
                               status=np.array([s.status for s in st]), fallbacks=sum(s.fallback for s in st),
