@@ -20,7 +20,7 @@ from ..figures.mpc import solve_time_figure
 from ..templating import render as _render
 
 ORDER = 62
-TITLE = "Model predictive control beside DDC: Table 2, the ZMP swing and the MPC's margins"
+TITLE = "Model predictive control beside DDC: Table 2, the ZMP swing and the margins of the MPC"
 
 #: Table 2's frequencies the MPC runs at [Hz] (a Python loop per sample, about 1.3 ms a sample
 #: here: each frequency costs 4-6 s), and with ``--quick``.
