@@ -1,6 +1,8 @@
 import sys
 from pathlib import Path
 
+import pytest
+
 # tests/ helpers (pinocchio_model) import as top-level modules.
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -23,3 +25,13 @@ def cli_output(argv) -> tuple[int, str]:
             rc = main(list(argv))
         _CLI_OUTPUT[key] = (rc, buf.getvalue())
     return _CLI_OUTPUT[key]
+
+
+@pytest.fixture(scope="session")
+def paper_report(tmp_path_factory):
+    """``(exit status, folder)`` of ``ddc report`` on the paper's robot, written once per session
+    (the browser test and the CLI test read the same page; the page itself never changes)."""
+    from reports.cli import main
+
+    out = tmp_path_factory.mktemp("paper-report") / "rep"
+    return main(["report", "--out", str(out), "--quiet"]), out

@@ -22,7 +22,6 @@ from pathlib import Path
 import pytest
 
 from reports import report
-from reports.cli import main
 
 _FINDINGS_ID = "ddc-browser-findings"
 
@@ -101,9 +100,9 @@ def _probe(exe: str, page: Path, tmp: Path) -> tuple[dict, str]:
 
 
 @pytest.fixture(scope="module")
-def report_page(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("browser") / "rep"
-    assert main(["report", "--out", str(out), "--quiet"]) == 0
+def report_page(paper_report) -> Path:
+    rc, out = paper_report
+    assert rc == 0
     return out / "index.html"
 
 

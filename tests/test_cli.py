@@ -69,9 +69,9 @@ def test_every_command_rejects_an_unknown_scenario_key_in_one_line(command, caps
     assert err.count("\n") == 1 and "no_such_section" in err and "Traceback" not in err
 
 
-def test_report_is_written_and_self_contained(tmp_path):
-    out = tmp_path / "rep"
-    assert main(["report", "--out", str(out)]) == 0
+def test_report_is_written_and_self_contained(paper_report):
+    rc, out = paper_report
+    assert rc == 0
     page = (out / "index.html").read_text()
     assert "Table 1" in page and "0.813" in page
     assert "http://" not in page and "https://" not in page  # nothing to fetch: it stands alone

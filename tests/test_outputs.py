@@ -183,7 +183,7 @@ def test_every_command_that_writes_states_the_rule_in_its_help():
 @pytest.fixture(scope="module")
 def failing_robot_reports(tmp_path_factory):
     """A robot that does not certify (kp = 1 N m/rad on every joint), its report written twice
-    (the certificate on the smallest grid, so the two runs take seconds)."""
+    (``--quick`` and the certificate on the smallest grid: every section, in seconds)."""
     tmp = tmp_path_factory.mktemp("kp1")
     robot = tmp / "kp1.toml"
     text = linmodel.example_toml()
@@ -192,10 +192,11 @@ def failing_robot_reports(tmp_path_factory):
     runs = []
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(report.certify_section, "REPORT_GRID", 2)
+        mp.setattr(report.certify_section, "QUICK_GRID", 2)
         mp.delenv("SOURCE_DATE_EPOCH", raising=False)
         for k in range(2):
             out = tmp / f"rep{k}"
-            rc = main(["report", "--quiet", "--robot", str(robot), "--out", str(out)])
+            rc = main(["report", "--quiet", "--quick", "--robot", str(robot), "--out", str(out)])
             runs.append((rc, (out / "index.html").read_bytes()))
     return runs
 
