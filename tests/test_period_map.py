@@ -178,3 +178,34 @@ def test_the_feed_forward_torque_enters_before_the_ddc_and_the_limits(vehicle):
         on = sim.controller_step(s["c"], m, ref, P)[1].full().ravel()
         on_ff = sim.period.controller_step_ff(s["c"], m, ref, P, ff)[1].full().ravel()
         assert np.max(np.abs((on_ff - on) - ff)) > 1e-6 * np.max(np.abs(ff))
+
+
+def test_newton_solves_regular_and_singular_points_and_gives_up_where_none_exists():
+    """Three points at once: a regular fixed point (LU), one with a free direction (I - A
+    singular: least squares, minimum-norm), and a map with no fixed point (F(d) = d + 1 in one
+    entry): found, found, and given up after a few stalled steps rather than max_iter."""
+    from design.simulation.equilibrium import STALL_STEPS, newton_fixed_point
+    a = np.array([[0.5, 0.1], [0.0, 0.3]])
+    target = np.array([1.0, -2.0])
+
+    def step(X, k):
+        out = X.copy()
+        for j, col in zip(k, range(X.shape[1])):
+            d = X[:, col]
+            if j == 0:
+                out[:, col] = target + a @ (d - target)
+            elif j == 1:
+                out[:, col] = np.array([d[0], 0.5 * d[1] + 1.0])      # d0 free, d1 -> 2
+            else:
+                out[:, col] = np.array([d[0] + 1.0, 0.5 * d[1]])      # no fixed point
+        return out
+
+    def jac(X, k):
+        J = {0: a, 1: np.diag([1.0, 0.5]), 2: np.diag([1.0, 0.5])}
+        return np.stack([J[int(j)] for j in k])
+
+    X, res, ok, it = newton_fixed_point(step, jac, np.zeros((2, 3)), 2, 1e-12, 30)
+    assert ok.tolist() == [True, True, False]
+    np.testing.assert_allclose(X[:, 0], target, atol=1e-12)
+    assert X[1, 1] == pytest.approx(2.0, abs=1e-12) and X[0, 1] == 0.0          # minimum-norm: d0 kept
+    assert res[2] == pytest.approx(1.0) and it <= STALL_STEPS + 3

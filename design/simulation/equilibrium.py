@@ -19,6 +19,10 @@ __all__ = ["Equilibrium", "newton_fixed_point"]
 
 #: Singular values of ``I - A`` below this fraction of the largest are treated as zero.
 RCOND = 1e-12
+#: A point is given up after this many successive Newton steps that left its residual above
+#: ``STALL_RATIO`` times what it was (Newton near a fixed point, even a singular one, does better).
+STALL_STEPS = 4
+STALL_RATIO = 0.99
 
 
 @dataclass
@@ -49,30 +53,42 @@ def newton_fixed_point(step: Callable[[np.ndarray, np.ndarray], np.ndarray],
     not act on them). A step that increases ``|F(d) - d|`` is halved (up to :data:`HALVINGS`
     times). A point has converged when its Newton step and its residual are both within ``tol``
     (the residual alone would not bound the error where ``I - A`` is ill-conditioned, e.g. a small
-    ``ki``); converged points are no longer moved. Returns
+    ``ki``); converged points are no longer moved, nor are points whose residual has not fallen
+    by :data:`STALL_RATIO` in :data:`STALL_STEPS` successive steps (no fixed point near them:
+    a held pose beyond the torque limits, say; they are returned unconverged). Returns
     ``(X, residual max |F(d) - d| (K,), converged (K,), steps)``.
     """
     X = np.array(X0, dtype=float)
     eye = np.eye(nd)
     r = step(X, np.arange(X.shape[1]))[:nd] - X[:nd]
     moved = np.full(X.shape[1], np.inf)
+    stalled = np.zeros(X.shape[1], dtype=int)
     it = 0
-    while it < max_iter and np.any(_unconverged(r, moved, tol)):
-        k = np.flatnonzero(_unconverged(r, moved, tol))
+    while it < max_iter:
+        k = np.flatnonzero(_unconverged(r, moved, tol) & (stalled < STALL_STEPS))
+        if k.size == 0:
+            break
+        before = np.max(np.abs(r[:, k]), axis=0)
         delta = _newton_step(eye - jacobian(X[:, k], k), r[:, k])
         X[:, k], r[:, k] = _damped(step, X[:, k], r[:, k], delta, k, nd, tol)
         moved[k] = np.max(np.abs(delta), axis=0)
+        stalled[k] = np.where(np.max(np.abs(r[:, k]), axis=0) > STALL_RATIO * before, stalled[k] + 1, 0)
         it += 1
     residual = np.max(np.abs(r), axis=0)
     return X, residual, ~_unconverged(r, moved, tol), it
 
 
 def _newton_step(M: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``M^+ r`` per point (M (K, nd, nd), r (nd, K)): LU where every ``M`` is well conditioned,
-    else the least-squares (pseudo-inverse) solution at all points."""
-    if np.all(np.linalg.cond(M) < 1.0 / RCOND):
-        return np.linalg.solve(M, r.T[:, :, None])[:, :, 0].T
-    return np.einsum("kij,jk->ik", np.linalg.pinv(M, rcond=RCOND), r)
+    """``M^+ r`` per point (M (K, nd, nd), r (nd, K)): LU where ``M`` is well conditioned, the
+    least-squares (pseudo-inverse) solution at the points where it is not (a full SVD of every
+    point costs seconds on a many-link arm, where most points are regular)."""
+    well = np.linalg.cond(M) < 1.0 / RCOND
+    out = np.empty_like(r)
+    if well.any():
+        out[:, well] = np.linalg.solve(M[well], r[:, well].T[:, :, None])[:, :, 0].T
+    if not well.all():
+        out[:, ~well] = np.einsum("kij,jk->ik", np.linalg.pinv(M[~well], rcond=RCOND), r[:, ~well])
+    return out
 
 
 #: How many times a Newton step is halved at most.
