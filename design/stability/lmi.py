@@ -285,21 +285,23 @@ class _Bracket:
             self.lo, self.best = a_P, (a_P, Pz, status, solver)
         return a_P
 
-    def probe(self, alpha: float, with_dual: bool = True) -> bool | None:
+    def probe(self, alpha: float, with_dual: bool = True, dual_alpha: float | None = None) -> bool | None:
         """True: a P was found (lo raised to its verified rate); False: a verified dual
-        certificate lowered hi; None: neither."""
+        certificate lowered hi; None: neither. The dual is posed at ``dual_alpha`` (default
+        ``alpha``): at 0 it decides in one solve whether any P certifies a positive rate."""
         status, solver, Pz = _primal(self.Tn, alpha / self.r, self.cap)
         a_P = self.offer("primal", alpha, status, solver, Pz)
         if a_P >= alpha - 1e-3 * max(self.hi - alpha, 1e-3 * abs(alpha)):
             return True
         if not with_dual:
             return None
-        dstatus, Z = _dual(self.Tn, alpha / self.r)
+        ad = alpha if dual_alpha is None else dual_alpha
+        dstatus, Z = _dual(self.Tn, ad / self.r)
         ub, kind = float("inf"), ""
         if Z is not None and all(np.all(np.isfinite(z)) for z in Z):
-            ub, kind = _dual_upper(Z, self.Tn, alpha / self.r, self.cap)
+            ub, kind = _dual_upper(Z, self.Tn, ad / self.r, self.cap)
             ub *= self.r
-        self.log.append(("dual", alpha, dstatus, ub))
+        self.log.append(("dual", ad, dstatus, ub))
         if ub < self.hi:
             self.hi, self.source = ub, kind
             return False
@@ -307,10 +309,10 @@ class _Bracket:
 
     def start(self, alpha_max: float, refine: bool = True) -> None:
         """First bracket: half the slowest pole's rate; failing that, one margin-maximising solve
-        (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound
-        (skipped when not ``refine`` and a dual certificate already showed that none certifies);
-        failing that, the trivial bound of P = I (z coordinates)."""
-        if not self.probe(0.5 * alpha_max) and (refine or self.hi > 0):
+        (max t: T_k^T P + P T_k <= -t I, I <= P <= cap I), whose P gives a verified lower bound;
+        failing that, the trivial bound of P = I (z coordinates). Not ``refine``: the dual is
+        posed at rate 0, the verdict's threshold."""
+        if not self.probe(0.5 * alpha_max, dual_alpha=None if refine else 0.0):
             status, solver, Pz = _margin_lmi(self.Tn, self.cap)
             a_P = _verified_rate(Pz, self.Tn, self.r)
             self.log.append(("margin", float("nan"), status, a_P))
