@@ -237,8 +237,10 @@ def test_a_section_that_raises_does_not_stop_the_report(tmp_path, capsys, monkey
     def boom(*args, **kwargs):
         raise RuntimeError("section failed\non two lines")
 
-    for mod in (report.robot_section, report.table2_section, report.certify_section, report.zmp_section,
-                report.contact_section, report.cooperative_section):   # the slow ones too: seconds, not minutes
+    failing = (report.robot_section, report.table2_section, report.certify_section, report.zmp_section,
+               report.contact_section, report.cooperative_section, report.mpc_section,
+               report.tuning_section)                  # the slow ones too: seconds, not minutes
+    for mod in failing:
         monkeypatch.setattr(mod, "compute", boom)
     out = tmp_path / "rep"
     assert main(["report", "--quiet", "--out", str(out)]) == 3
@@ -246,10 +248,10 @@ def test_a_section_that_raises_does_not_stop_the_report(tmp_path, capsys, monkey
     assert "Traceback" not in captured.err and captured.out.startswith(f"wrote {out / 'index.html'}")
     assert all(line.startswith("ddc: error: report section") for line in captured.err.splitlines())
     html = (out / "index.html").read_text()
-    assert html.count("could not be computed or drawn: RuntimeError: section failed on two lines") == 6
+    assert html.count("could not be computed or drawn: RuntimeError: section failed on two lines") == len(failing)
     assert "Augmented inertia H(q)" in html                            # the dynamics section, computed
     summary = html[html.index("Summary of results"):html.index('<section id="s2">')]
-    assert summary.count("FAIL: RuntimeError") == 6
+    assert summary.count("FAIL: RuntimeError") == len(failing)
 
 
 # -- progress: on stderr, after validation, off with --quiet ----------------------------------
