@@ -307,7 +307,10 @@ def stored_function(name: str, sources: Sequence[ca.Function | str],
         except Exception:                            # damaged or from another CasADi build
             pass
     fn = build()
-    fd, tmp = tempfile.mkstemp(suffix=".casadi", prefix=f".{key}-", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(suffix=".casadi", prefix=f".{key}-", dir=folder)
+    except OSError:                                  # an unwritable cache: keep the Function unsaved
+        return fn, key
     os.close(fd)
     try:
         fn.save(tmp)

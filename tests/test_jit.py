@@ -66,3 +66,21 @@ def test_keyed_library_loads_without_generating_code(tmp_path, monkeypatch):
     assert float(f2([1.0, 0.0])[0]) == float(f1([1.0, 0.0])[0])
     with pytest.raises(cmod.CompileError):
         cmod.compile_function(fn, key="k-2", enabled=True)      # a new key generates: here it cannot
+
+
+def test_stored_function_with_an_unwritable_cache_still_derives(tmp_path, monkeypatch):
+    """Saving fails (the cache folder refuses new files): the derived Function is returned all the
+    same, nothing half-written is left, and the next call derives again."""
+    from linmodel import compile as cmod
+    monkeypatch.setenv("MOBILE_DDC_CACHE", str(tmp_path))
+
+    def refuse(*args, **kwargs):
+        raise PermissionError("read-only cache")
+    monkeypatch.setattr(cmod.tempfile, "mkstemp", refuse)
+    calls = []
+    x = ca.SX.sym("x", 3)
+    src = ca.Function("src", [x], [x])
+    fn, _ = cmod.stored_function("derived", [src], _derive(calls))
+    cmod.stored_function("derived", [src], _derive(calls))
+    assert calls == [1, 1] and fn.n_in() == 1
+    assert list(tmp_path.iterdir()) == []
