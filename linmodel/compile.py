@@ -35,6 +35,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -291,22 +292,28 @@ def source_digest() -> str:
 
 
 def stored_function(name: str, sources: Sequence[ca.Function | str],
-                    build: Callable[[], ca.Function]) -> tuple[ca.Function, str]:
+                    build: Callable[[], ca.Function], min_seconds: float = 0.0) -> tuple[ca.Function, str]:
     """The Function ``build()`` derives from ``sources`` (Functions, serialised into the key, and
     strings), loaded from the cache folder when an earlier run stored it, else built and stored
     (``Function.save`` to a temporary name, then an atomic rename). Returns ``(function, key)``;
-    ``key`` names its compiled library too (:func:`compile_function`). An unreadable or damaged
+    ``key`` names its compiled library too (:func:`compile_function`). Saving removes the files
+    of ``name`` stored by other versions of the package's source. A derivation faster than
+    ``min_seconds`` is not saved (loading would not pay for the file). An unreadable or damaged
     stored file is derived again; an unwritable cache only costs the saving."""
-    parts = [name, source_digest()] + [s.serialize() if isinstance(s, ca.Function) else str(s) for s in sources]
+    version = source_digest()
+    parts = [name, version] + [s.serialize() if isinstance(s, ca.Function) else str(s) for s in sources]
     key = _digest(parts)
     folder = _folder()
-    target = folder / f"{name}_{key}.casadi"
+    target = folder / f"{name}_{version[:12]}_{key}.casadi"
     if target.exists():
         try:
             return ca.Function.load(str(target)), key
         except Exception:                            # damaged or from another CasADi build
             pass
+    t0 = time.perf_counter()
     fn = build()
+    if time.perf_counter() - t0 < min_seconds:
+        return fn, key
     try:
         fd, tmp = tempfile.mkstemp(suffix=".casadi", prefix=f".{key}-", dir=folder)
     except OSError:                                  # an unwritable cache: keep the Function unsaved
@@ -319,4 +326,6 @@ def stored_function(name: str, sources: Sequence[ca.Function | str],
         pass
     finally:
         _unlink(tmp)
+    # derivations stored by another version of the package can never be loaded again: removed
+    _unlink(*(str(p) for p in folder.glob(f"{name}_*_*.casadi") if not p.name.startswith(f"{name}_{version[:12]}_")))
     return fn, key

@@ -41,10 +41,13 @@ def test_stored_function_loads_what_was_derived(tmp_path, monkeypatch):
     _, k3 = stored_function("derived", [ca.Function("src", [x], [ca.cos(x)]), "option=1"], _derive(calls))
     _, k4 = stored_function("derived", [src, "option=2"], _derive(calls))
     assert len({k1, k3, k4}) == 3 and calls == [1, 1, 1]
-    stored = tmp_path / f"derived_{k1}.casadi"
+    (stored,) = tmp_path.glob(f"derived_*_{k1}.casadi")
     stored.write_text("not a function")
+    stale = tmp_path / "derived_000000000000_0123.casadi"          # another version's file
+    stale.write_text("old")
     f5, _ = stored_function("derived", [src, "option=1"], _derive(calls))
     assert len(calls) == 4 and (f5(v).full() == f1(v).full()).all()
+    assert not stale.exists() and len(list(tmp_path.glob("derived_*.casadi"))) == 3
 
 
 @pytest.mark.skipif(not compiler_available(), reason="no C compiler")

@@ -209,3 +209,22 @@ def test_newton_solves_regular_and_singular_points_and_gives_up_where_none_exist
     np.testing.assert_allclose(X[:, 0], target, atol=1e-12)
     assert X[1, 1] == pytest.approx(2.0, abs=1e-12) and X[0, 1] == 0.0          # minimum-norm: d0 kept
     assert res[2] == pytest.approx(1.0) and it <= STALL_STEPS + 3
+
+
+def test_certificate_loops_store_their_derivation_and_a_sweep_does_not(tmp_path, monkeypatch):
+    """A loop of the certificate looks its Jacobian up in the cache and saves a slow derivation
+    (every derivation here: the threshold set to 0); inside ``derivations_not_stored`` (a sweep's
+    variants) nothing is written. Two 1-link structures, so that neither was built before."""
+    from strategies import example_arm
+
+    from design.simulation import period_map
+    from design.stability import certification_grid, derivations_not_stored, evaluate_grid, period_loop
+    monkeypatch.setenv("MOBILE_DDC_CACHE", str(tmp_path))
+    monkeypatch.setattr(period_map, "STORE_MIN_SECONDS", 0.0)
+    swept, kept = (linmodel.robot_from_dict(example_arm(1, lengths=[length])) for length in (0.611, 0.612))
+    with derivations_not_stored():
+        a = period_loop(swept, evaluate_grid(swept, certification_grid(swept, 2)))
+    assert list(tmp_path.glob("period_jacobian_parts_*.casadi")) == []
+    b = period_loop(kept, evaluate_grid(kept, certification_grid(kept, 2)))
+    assert len(list(tmp_path.glob("period_jacobian_parts_*.casadi"))) == 1
+    assert np.all(np.isfinite(a.A)) and np.all(np.isfinite(b.A))

@@ -46,6 +46,11 @@ __all__ = ["PeriodMap", "JacobianParts"]
 FORCE = Layout([("force", 2), ("moment", 1)])
 
 
+#: A derivation of the Jacobian faster than this [s] is not stored on small grids (the file,
+#: tens of MB, would not pay for itself).
+STORE_MIN_SECONDS = 2.0
+
+
 @dataclass
 class JacobianParts:
     """The Jacobians of the three Functions at ``K`` points, NumPy ``(K, rows, cols)``."""
@@ -77,6 +82,9 @@ class PeriodMap:
         self._step_ff: ca.Function | None = None
         self._compiled_parts: ca.Function | None = None
         self._parts_key: str | None = None
+        #: Look the Jacobian's derivation up in the cache (and save a slow one) on any grid, not
+        #: only on compiled ones (set by the certificate's loops; a sweep's variants do not).
+        self.store_derivation = False
         self._maps: dict[tuple[int, bool], ca.Function] = {}
 
     # -- the three Functions ----------------------------------------------------------------------
@@ -125,16 +133,17 @@ class PeriodMap:
     def _jacobian_parts(self, store: bool = False) -> ca.Function:
         """``(x, c, t, P) ->`` the three Jacobians of :class:`JacobianParts` at zero noise and
         tip force, each of one Function at its own operating point along the period. ``store``
-        (where it is also compiled: a large grid): derived once per machine and stored
+        (where it is also compiled: a large grid), or :attr:`store_derivation` and a derivation of at
+        least :data:`STORE_MIN_SECONDS`: derived once per machine and stored
         (:func:`linmodel.compile.stored_function`, keyed by the three Functions it
         differentiates; deriving takes seconds, loading a fraction, the file tens of MB, so not
         for every variant of a sweep)."""
         if self._parts is None or (store and self._parts_key is None):
-            if store:
+            if store or self.store_derivation:
                 self._parts, self._parts_key = stored_function(
                     "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
                                               f"substeps={self.substeps} T={self.T!r}"],
-                    self._derive_jacobian_parts)
+                    self._derive_jacobian_parts, 0.0 if store else STORE_MIN_SECONDS)
             else:
                 self._parts = self._derive_jacobian_parts()
         return self._parts

@@ -27,9 +27,10 @@ gain and phase margins.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from typing import Literal, Sequence
+from typing import Iterator, Literal, Sequence
 
 import numpy as np
 from scipy.sparse.csgraph import connected_components
@@ -42,7 +43,7 @@ from ..simulation.parameters import parameter_vector
 from ..simulation.simulator import Simulator
 from .grid import GridData
 
-__all__ = ["LoopOptions", "PeriodLoop", "period_loop", "broken_loop", "loop_simulator", "SUBSTEPS",
+__all__ = ["LoopOptions", "PeriodLoop", "period_loop", "derivations_not_stored", "broken_loop", "loop_simulator", "SUBSTEPS",
            "EQUILIBRIUM_STEP_TOL", "COMPILE_MIN_POINTS", "coupled_blocks",
            "ddc_loop_gain"]
 
@@ -160,6 +161,21 @@ def _parameters(sim: Simulator, robot: linmodel.Robot, data: GridData, opts: Loo
     return P
 
 
+_STORE_DERIVATIONS = [True]
+
+
+@contextmanager
+def derivations_not_stored() -> Iterator[None]:
+    """Inside the block the loops' Jacobian derivations are neither looked up in the cache nor
+    saved there (:attr:`design.simulation.period_map.PeriodMap.store_derivation`): for a sweep's
+    many variants, where each lookup costs a serialisation and each file tens of MB."""
+    _STORE_DERIVATIONS.append(False)
+    try:
+        yield
+    finally:
+        _STORE_DERIVATIONS.pop()
+
+
 def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribed",
                 opts: LoopOptions = LoopOptions(), compiled: bool | None = None) -> PeriodLoop:
     """The simulator's sampled loop of ``robot`` on a ``vehicle`` ("prescribed" or "free"),
@@ -177,6 +193,7 @@ def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribe
     q[3:] = data.grid.joints.T
     if vehicle == "free":
         q = data.q_eq.T.copy()
+    sim._period_map().store_derivation = _STORE_DERIVATIONS[-1]
     eq = sim.equilibrium(q, P, tol=EQUILIBRIUM_STEP_TOL, compiled=compiled)
     st = sim.state.split(eq.X)
     period = sim._period_map()
