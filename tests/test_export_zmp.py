@@ -48,6 +48,12 @@ def compiled(folder, paper):
     return filt
 
 
+def _same_answer(c, p) -> None:
+    """The C filter's step answers as the Python filter's: same status, torques to TAU_RTOL."""
+    assert c.status == p.status
+    assert np.max(np.abs(c.tau - p.tau) / np.maximum(1.0, np.abs(p.tau))) <= TAU_RTOL
+
+
 def _python(dyn) -> ZmpFilter:
     """A new Python filter (its OSQP problems as set up, like the C's after reset)."""
     return ZmpFilter(dyn, ZmpFilterSettings())
@@ -100,9 +106,8 @@ def test_torque_commands_match_the_python_filter(paper, compiled):
         qd = np.concatenate([rng.uniform(-1, 1, 3) * 2e-2, rng.uniform(-2, 2, 3)])
         tau_cmd = rng.uniform(-150, 150, 3)
         c, p = compiled.step_torque(q, qd, tau_cmd), py.step_torque(q, qd, tau_cmd)
-        assert c.status == p.status
+        _same_answer(c, p)
         statuses.add(c.status)
-        assert np.max(np.abs(c.tau - p.tau) / np.maximum(1.0, np.abs(p.tau))) <= TAU_RTOL
         assert np.max(np.abs(c.a - p.a)) <= TAU_RTOL * max(1.0, np.abs(p.a).max())
     assert {"pass", "solved"} <= statuses
 
@@ -144,9 +149,7 @@ def test_bad_and_infeasible_steps_return_a_status_and_the_fallback(paper, compil
         qj = static_equilibrium(paper, [1.2, -0.4 + 0.1 * k, -0.4])
         vel = np.array([0.0, 0.0, 0.0, 2.0, -2.0, 1.0])
         a = np.array([150.0, -150.0, 80.0])
-        c, p = compiled.step(qj, vel, a), fresh.step(qj, vel, a)
-        assert c.status == p.status
-        assert np.max(np.abs(c.tau - p.tau) / np.maximum(1.0, np.abs(p.tau))) <= TAU_RTOL
+        _same_answer(compiled.step(qj, vel, a), fresh.step(qj, vel, a))
 
 
 def _cli(argv, capsys):
@@ -188,7 +191,6 @@ def test_a_five_link_robot_exports_its_filter_and_matches(tmp_path):
         qd = np.concatenate([rng.uniform(-1, 1, 3) * 2e-2, rng.uniform(-2, 2, 5)])
         a = rng.uniform(-200, 200, 5)
         c, p = compiled.step(q, qd, a), py.step(q, qd, a)
-        assert c.status == p.status
+        _same_answer(c, p)
         statuses.append(c.status)
-        assert np.max(np.abs(c.tau - p.tau) / np.maximum(1.0, np.abs(p.tau))) <= TAU_RTOL
     assert statuses.count("solved") >= 20
