@@ -26,7 +26,8 @@ from linmodel.linearise import ERRORS, VEHICLE, joint_names
 from .closed_loop import Blocks, ClosedLoop, closed_loop, default_blocks, joint_loop
 from .disk_margins import disk_margin_summary, joint_loops_broken
 
-__all__ = ["TABLE2_HZ", "BodeData", "bode_data", "bode_json", "continuous_joint_margins", "frequency_gain"]
+__all__ = ["TABLE2_HZ", "BodeData", "bode_data", "bode_json", "continuous_joint_margins", "frequency_gain",
+           "margin_summary"]
 
 #: Table 2's base-oscillation frequencies [Hz] (periods 17, 10, 2, 1, 0.01 s).
 TABLE2_HZ = (0.06, 0.1, 0.5, 1.0, 100.0)
@@ -107,24 +108,32 @@ def continuous_joint_margins(blocks: Blocks) -> list[dict[str, Any]]:
         L = joint_loop(blocks, j)
         gm, pm, sm, wpc, wgc, wms = (np.atleast_1d(np.asarray(x, dtype=float))
                                      for x in ct.stability_margins(L, returnall=True))
-        keep = np.isfinite(gm) & (gm > 0) & (gm < 1e6)
-        gm_f = wpc_f = None
-        if keep.any():
-            k = int(np.argmin(np.abs(np.log(gm[keep]))))
-            gm_f, wpc_f = float(gm[keep][k]), float(wpc[keep][k])
-        pm_f = wgc_f = None
-        if np.isfinite(pm).any():
-            k = int(np.nanargmin(np.where(np.isfinite(pm), np.abs(pm), np.inf)))
-            pm_f, wgc_f = float(pm[k]), float(wgc[k])
-        sm_f = float(np.min(sm)) if sm.size and np.isfinite(sm).any() else None
-        out.append({"joint": name, "gain_margin": gm_f,
-                    "gain_margin_db": None if gm_f is None else 20 * math.log10(gm_f),
-                    "phase_margin_deg": pm_f,
-                    "phase_crossover_hz": None if wpc_f is None else wpc_f / (2 * np.pi),
-                    "gain_crossover_hz": None if wgc_f is None else wgc_f / (2 * np.pi),
-                    "stability_margin": sm_f,
-                    "open_loop_unstable_poles": int(np.sum(L.poles().real > 1e-9))})
+        out.append(margin_summary(name, gm, pm, sm, wpc, wgc, int(np.sum(L.poles().real > 1e-9))))
     return out
+
+
+def margin_summary(name: str, gm: np.ndarray, pm: np.ndarray, sm: np.ndarray, wpc: np.ndarray,
+                   wgc: np.ndarray, unstable: int) -> dict[str, Any]:
+    """One joint loop's margins chosen among all its crossovers (``control.stability_margins``'s
+    ``returnall`` arrays, or the sweep's batched equivalents): the gain margin closest to 1 in
+    log (finite, in (0, 1e6)), the phase margin smallest in magnitude, the smallest stability
+    margin; crossovers in Hz; ``None`` where a loop has none."""
+    keep = np.isfinite(gm) & (gm > 0) & (gm < 1e6)
+    gm_f = wpc_f = None
+    if keep.any():
+        k = int(np.argmin(np.abs(np.log(gm[keep]))))
+        gm_f, wpc_f = float(gm[keep][k]), float(wpc[keep][k])
+    pm_f = wgc_f = None
+    if np.isfinite(pm).any():
+        k = int(np.nanargmin(np.where(np.isfinite(pm), np.abs(pm), np.inf)))
+        pm_f, wgc_f = float(pm[k]), float(wgc[k])
+    sm_f = float(np.min(sm)) if sm.size and np.isfinite(sm).any() else None
+    return {"joint": name, "gain_margin": gm_f,
+            "gain_margin_db": None if gm_f is None else 20 * math.log10(gm_f),
+            "phase_margin_deg": pm_f,
+            "phase_crossover_hz": None if wpc_f is None else wpc_f / (2 * np.pi),
+            "gain_crossover_hz": None if wgc_f is None else wgc_f / (2 * np.pi),
+            "stability_margin": sm_f, "open_loop_unstable_poles": unstable}
 
 
 def bode_data(robot: linmodel.Robot, frequencies_hz: Sequence[float] | None = None, *,

@@ -21,6 +21,8 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from ..loops.frequency import margin_summary
+
 __all__ = ["batch_margins", "GRID_POINTS", "W_MIN", "W_MAX", "COND_MAX"]
 
 GRID_POINTS = 800
@@ -210,22 +212,7 @@ def _select(name, w180, resp180, wc, wc_resp, ws_resp, unstable) -> dict[str, An
         gm = 1.0 / np.abs(resp180)
     pm = np.remainder(np.angle(wc_resp, deg=True), 360.0) - 180.0
     sm = np.abs(ws_resp + 1.0)
-    keep = np.isfinite(gm) & (gm > 0) & (gm < 1e6)
-    gm_f = wpc_f = None
-    if keep.any():
-        k = int(np.argmin(np.abs(np.log(gm[keep]))))
-        gm_f, wpc_f = float(gm[keep][k]), float(w180[keep][k])
-    pm_f = wgc_f = None
-    if np.isfinite(pm).any():
-        k = int(np.nanargmin(np.where(np.isfinite(pm), np.abs(pm), np.inf)))
-        pm_f, wgc_f = float(pm[k]), float(wc[k])
-    sm_f = float(np.min(sm)) if sm.size and np.isfinite(sm).any() else None
-    return {"joint": name, "gain_margin": gm_f,
-            "gain_margin_db": None if gm_f is None else 20 * math.log10(gm_f),
-            "phase_margin_deg": pm_f,
-            "phase_crossover_hz": None if wpc_f is None else wpc_f / (2 * np.pi),
-            "gain_crossover_hz": None if wgc_f is None else wgc_f / (2 * np.pi),
-            "stability_margin": sm_f, "open_loop_unstable_poles": unstable}
+    return margin_summary(name, gm, pm, sm, w180, wc, unstable)
 
 
 def _reference(A, B, C, D, name) -> dict[str, Any]:
