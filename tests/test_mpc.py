@@ -149,10 +149,13 @@ def test_zmp_swing_with_mpc_keeps_the_zmp_inside_with_the_margin():
     dyn = linmodel.derive(linmodel.paper_robot())
     m = simulate_zmp_mpc(dyn)
     rear, front = footprint_world(dyn.robot)
-    margin, tol = 0.05, 2e-3
+    margin, tol = 0.05, 1e-6          # the true ZMP (the plant's, every sample), no slack beyond float
     assert m.fallbacks == 0
     assert np.all(np.isfinite(m.run.zmp))
     assert m.run.zmp.min() >= rear + margin - tol and m.run.zmp.max() <= front - margin + tol
+    # the margin is reached on both sides, and held there by the corrections of the linearised rows
+    assert m.run.zmp.min() < rear + margin + 1e-3 and m.run.zmp.max() > front - margin - 1e-3
+    assert m.resolves.sum() > 0
     assert np.all(np.abs(m.run.tau) <= np.asarray(dyn.robot.actuators.torque_limit) + 1e-9)
     # a lower joint tracking cost than the one-step filter's on the same swing
     from design.zmp.scenario import run_zmp_scenario

@@ -45,7 +45,7 @@ def test_section_puts_the_runs_numbers_beside_ddc(paper_section):
     # the swing: the filter's run is the ZMP section's, the MPC inside the shrunk footprint
     filt, mpc = sec.zmp_rows
     assert filt["measure"] == zmp.scenario.with_filter.tracking_cost
-    tol = 2e-3
+    tol = 1e-6                                           # the true ZMP, held to float tolerance
     assert sec.zmp_bounds[0] - tol <= mpc["zmp_min"] and mpc["zmp_max"] <= sec.zmp_bounds[1] + tol
     assert mpc["joint_cost"] < filt["joint_cost"]
     assert f"{mpc['zmp_min']:.5f}" in text and f"{mpc['zmp_max']:.5f}" in text

@@ -14,7 +14,13 @@ filter measures it. Per sample::
 ``num``, ``den`` the ZMP's numerator and denominator of Eq. 20 at sample ``k`` as functions of the
 state and the torque (the plant's accelerations through the forward dynamics), linearised at the
 operating point; ``x_lo``, ``x_hi`` the footprint shrunk by the margin; ``tau_ref,k`` the
-computed-torque feed-forward of the reference acceleration at the measured state. The tracking cost
+computed-torque feed-forward of the reference acceleration at the measured state.
+
+The margin is held on the *true* ZMP, not on its linear prediction: every row is shifted by the
+linearisation's residual at the measured state (the exact rows there less the linearised ones), and
+the rows at ``k = 1`` (the ZMP at the plant's next state: on the suspension the ZMP of a sample is a
+function of the state alone, fixed by the torques before it) are tightened by the true ZMP's shortfall
+under the planned torque until it is inside to :data:`ROW_TOL` (:func:`_solve_held`). The tracking cost
 is reported as :mod:`design.zmp.scenario` reports the filter's (``sum |a - a_cmd|_W^2 dt`` with
 ``a_cmd`` the tracker's command at the state and ``a`` the plant's joint accelerations) and as the
 integral of the squared joint error.
@@ -22,7 +28,7 @@ integral of the squared joint error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -50,7 +56,9 @@ class ZmpMpcSettings:
     bounce, which the joint costs alone let the torque limits and ZMP rows excite); ``blocks``
     move blocking: the default 60 samples in 8 blocks (with 20 samples in one block each the
     MPC drives the ZMP from bound to bound in the hold phase and tracks 4.5 times worse than the
-    one-step filter; 60 ms sees enough of the suspension's response)."""
+    one-step filter; 60 ms sees enough of the suspension's response); ``corrections`` the re-solves
+    a sample may take to hold the true ZMP of its next sample inside (:func:`_solve_held`; 0: the
+    linearised rows only, which let the true ZMP pass the margin by 0.18 mm on the default swing)."""
 
     horizon: int = 60
     refresh: int = 5
@@ -63,19 +71,21 @@ class ZmpMpcSettings:
     solver: str = "daqp"
     vehicle_weight: float = 1.0
     blocks: tuple[int, ...] | None = (1, 1, 2, 4, 8, 12, 16, 16)
+    corrections: int = 4
 
 
 @dataclass(frozen=True)
 class ZmpMpcRun:
     """The run (as :class:`design.zmp.scenario.ZmpRun`) and the MPC's solve times [s], fallbacks
     and the joint-error integral ``sum |theta - theta_ref|^2 dt`` [rad^2 s], the solver's status
-    per sample."""
+    and its re-solves (``resolves``: the corrections that held the true ZMP) per sample."""
 
     run: ZmpRun
     solve_s: np.ndarray
     fallbacks: int
     joint_cost: float
     status: np.ndarray
+    resolves: np.ndarray
 
 
 class _Linearisation:
@@ -93,9 +103,14 @@ class _Linearisation:
         rows = ca.vertcat(num - bounds[0] * den, bounds[1] * den - num) / Mg
         self.fn = ca.Function("zmp_mpc_lin", [x, tau], [xn, ca.jacobian(xn, x), ca.jacobian(xn, tau), rows,
                                                         ca.jacobian(rows, x), ca.jacobian(rows, tau)])
+        self.rows_fn = ca.Function("zmp_mpc_rows", [x, tau], [rows])
 
     def __call__(self, x, tau):
         return [np.asarray(v) for v in self.fn(x, tau)]
+
+    def rows(self, x, tau) -> np.ndarray:
+        """The two ZMP rows [m] at the state ``x`` under the torque ``tau`` (the true ZMP's, Eq. 20)."""
+        return np.asarray(self.rows_fn(x, tau)).ravel()
 
 
 def _model(lin: _Linearisation, x_op, tau_op, sx, su):
@@ -122,6 +137,48 @@ def _blocked(structure: QpStructure, per_step: np.ndarray) -> np.ndarray:
     return out / np.bincount(b, minlength=structure.nb)[:, None]
 
 
+def _next_rows(lin: _Linearisation, plant: _Plant, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """The two ZMP rows [m] at the plant's next state from ``x`` under ``tau`` held (Eq. 20 there)."""
+    x_next = np.asarray(plant.fn(x, tau)[0]).ravel()
+    return lin.rows(x_next, tau)
+
+
+#: The true ZMP rows' shortfall [m] up to which a planned first torque is accepted (a float tolerance).
+ROW_TOL = 1e-9
+
+
+def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.ndarray, int, float, int]:
+    """Solve the sample's QP and hold its ZMP rows on the *true* ZMP of the next sample.
+
+    On the suspension the ground wrench is the springs' and dampers' (a function of the state alone),
+    so the ZMP at sample ``k`` is fixed by the torques up to ``k - 1``: the first row the sample's torque
+    moves is the QP's ``k = 1`` row, the ZMP at the plant's next state. ``rows_next(U)``: the two rows of
+    Eq. 20 [m] there, exact (the plant's step under the planned first input, ``U`` scaled). Where a true
+    row falls below zero by more than :data:`ROW_TOL` the ``k = 1`` bounds are tightened by the shortfall
+    and the QP solved again (warm-started), at most ``corrections`` times; each correction shrinks the
+    shortfall by the linear prediction's relative error over one sample. The last solved answer is kept.
+    Returns ``(U, status, seconds, re-solves)``."""
+    U, status, dt = solver.solve(v)
+    resolves = 0
+    if v.lo.shape[0] < 2:
+        return U, status, dt, resolves
+    for _ in range(corrections):
+        if status not in SOLVED or not np.all(np.isfinite(U)):
+            break
+        short = -rows_next(U)
+        if short.max() <= ROW_TOL:
+            break
+        lo = v.lo.copy()
+        lo[1] += np.maximum(short, 0.0)
+        v = replace(v, lo=lo)
+        U1, status1, dt1 = solver.solve(v)
+        dt, resolves = dt + dt1, resolves + 1
+        if status1 not in SOLVED or not np.all(np.isfinite(U1)):
+            break
+        U, status = U1, status1
+    return U, status, dt, resolves
+
+
 def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None = None,
                      settings: ZmpMpcSettings | None = None) -> ZmpMpcRun:
     """The swing of :func:`design.zmp.scenario.simulate_zmp` with the MPC (module docstring)."""
@@ -144,19 +201,11 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     weights = _weights(s, nq, n, sx, tl)
     N = s.horizon
     rec = {k: np.zeros((steps, n)) for k in ("joints", "ref", "a_cmd", "a", "tau")}
-    t_arr = np.arange(steps) * dt
     zmp_true, solve = np.zeros(steps), np.zeros(steps)
     fallback = np.zeros(steps, bool)
-    statuses = np.zeros(steps, int)
+    statuses, resolves = np.zeros(steps, int), np.zeros(steps, int)
     tau_prev = tmap.evaluate(x[:nq], x[nq:], np.zeros(n))["tau"]
-    cache: dict[int, tuple] = {}
-
-    def reference(i: int) -> tuple:
-        """The quintic at sample ``i`` (each sample's is read by the N horizons that see it)."""
-        if i not in cache:
-            cache[i] = _quintic(q0, q1, scenario.move_s, i * dt)
-        return cache[i]
-
+    refs = [_quintic(q0, q1, scenario.move_s, i * dt) for i in range(steps + N + 1)]
     solver = structure = None
     cost = jcost = 0.0
     for k in range(steps):
@@ -168,24 +217,26 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
                 solver = SOLVERS[s.solver](structure)
             else:
                 solver.refresh(structure)
-        refs = [reference(k + j) for j in range(N + 1)]
         r = np.zeros((N, 2 * nq))
         for j in range(N):
-            r[j, 3:nq] = refs[j + 1][0] - x_op[3:nq]
-            r[j, nq + 3:] = refs[j + 1][1] - x_op[nq + 3:]
+            r[j, 3:nq] = refs[k + j + 1][0] - x_op[3:nq]
+            r[j, nq + 3:] = refs[k + j + 1][1] - x_op[nq + 3:]
         r /= sx
         t0 = tmap.evaluate(x[:nq], x[nq:], np.zeros(n))["tau"]
         Tm = np.column_stack([tmap.evaluate(x[:nq], x[nq:], np.eye(n)[i])["tau"] - t0 for i in range(n)])
-        u_ref = _blocked(structure, np.array([Tm @ refs[j][2] + t0 for j in range(N)]) - tau_op)
-        v = QpVectors(x0=(x - x_op) / sx, d=np.zeros((N, 0)), r=r, u_prev=(tau_prev - tau_op) / tl,
+        u_ref = _blocked(structure, np.array([Tm @ refs[k + j][2] + t0 for j in range(N)]) - tau_op)
+        x0 = (x - x_op) / sx
+        # the linearisation's residual at the measured state under the last torque: every row shifted by it
+        resid = (lin.rows(x, tau_prev) - (rows0 + model.Gx @ x0 + model.Gu @ ((tau_prev - tau_op) / tl)))
+        v = QpVectors(x0=x0, d=np.zeros((N, 0)), r=r, u_prev=(tau_prev - tau_op) / tl,
                       u_lo=(-tl - tau_op) / tl, u_hi=(tl - tau_op) / tl,
-                      lo=np.tile(-rows0, (N, 1)), hi=np.full((N, 2), BIG), u_ref=u_ref / tl)
-        U, status, solve[k] = solver.solve(v)
-        statuses[k] = status
-        qr, vr, ar = refs[0]
+                      lo=np.tile(-rows0 - resid, (N, 1)), hi=np.full((N, 2), BIG), u_ref=u_ref / tl)
+        U, statuses[k], solve[k], resolves[k] = _solve_held(
+            solver, v, lambda U: _next_rows(lin, plant, x, np.clip(tau_op + U[0] * tl, -tl, tl)), s.corrections)
+        qr, vr, ar = refs[k]
         qj, vj = x[3:nq], x[nq + 3:]
         a_cmd = ar + kd * (vr - vj) + kp * (qr - qj)
-        if status in SOLVED and np.all(np.isfinite(U)):
+        if statuses[k] in SOLVED and np.all(np.isfinite(U)):
             tau = np.clip(tau_op + U[0] * tl, -tl, tl)
         else:
             fallback[k] = True
@@ -198,6 +249,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
         jcost += float(np.sum((qj - qr) ** 2)) * dt
         x, tau_prev = x_next, tau
     err = float(np.max(np.abs(rec["joints"] - rec["ref"])))
-    run = ZmpRun(t_arr, zmp_true, np.full(steps, np.nan), rec["joints"], rec["ref"], rec["a_cmd"], rec["a"],
-                 rec["tau"], np.zeros(steps, bool), fallback, cost, err, True)
-    return ZmpMpcRun(run=run, solve_s=solve, fallbacks=int(fallback.sum()), joint_cost=jcost, status=statuses)
+    run = ZmpRun(np.arange(steps) * dt, zmp_true, np.full(steps, np.nan), rec["joints"], rec["ref"], rec["a_cmd"],
+                 rec["a"], rec["tau"], np.zeros(steps, bool), fallback, cost, err, True)
+    return ZmpMpcRun(run=run, solve_s=solve, fallbacks=int(fallback.sum()), joint_cost=jcost, status=statuses,
+                     resolves=resolves)

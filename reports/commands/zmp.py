@@ -84,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
             wi = res.with_filter
             print(f"with MPC:       ZMP in [{mpc['zmp_min']:.3f}, {mpc['zmp_max']:.3f}] m, max joint tracking error "
                   f"{mpc['max_error_rad']:.4f} rad, fallbacks {mpc['fallbacks']}, solve median "
-                  f"{mpc['solve_us_median']:.0f} us")
+                  f"{mpc['solve_us_median']:.0f} us, {mpc['resolves']} re-solves on {mpc['corrected_samples']} "
+                  f"samples to hold the true ZMP")
             print(f"joint tracking cost sum |theta - theta_ref|^2 dt: filter {_joint_cost(wi):.3g}, MPC "
                   f"{mpc['joint_cost']:.3g} rad^2 s; filter's cost sum |a - a_cmd|_W^2 dt: filter "
                   f"{wi.tracking_cost:.4g}, MPC {mpc['tracking_cost']:.4g}")
@@ -115,7 +116,8 @@ def _joint_cost(run) -> float:
 
 
 def _mpc(robot, res, progress: bool) -> dict:
-    """The swing with the MPC (design.mpc.zmp): ZMP range [m], tracking costs, solve times [us]."""
+    """The swing with the MPC (design.mpc.zmp): ZMP range [m], tracking costs, solve times [us], the
+    re-solves that held the true ZMP inside the margin (and the samples that took them)."""
     import numpy as np
     import linmodel
     from design.mpc.zmp import simulate_zmp_mpc
@@ -127,5 +129,6 @@ def _mpc(robot, res, progress: bool) -> dict:
     return {"zmp_min": float(np.nanmin(r.zmp)), "zmp_max": float(np.nanmax(r.zmp)),
             "max_error_rad": r.max_error_rad, "tracking_cost": r.tracking_cost, "joint_cost": m.joint_cost,
             "joint_cost_filter": _joint_cost(res.with_filter), "fallbacks": m.fallbacks,
+            "resolves": int(m.resolves.sum()), "corrected_samples": int(np.count_nonzero(m.resolves)),
             "solve_us_median": float(np.median(m.solve_s) * 1e6),
             "solve_us_p99": float(np.percentile(m.solve_s, 99) * 1e6)}

@@ -64,6 +64,7 @@ class MpcSection:
     solve_s: dict | None
     not_run: str = ""
     seconds: float = float("nan")
+    zmp_corrections: tuple[int, int] = (0, 0)   # the swing's re-solves holding the true ZMP, and their samples
 
 
 def _margins(robot: linmodel.Robot, sc: Table2Scenario, settings: MpcSettings, points: int) -> MpcMargins:
@@ -116,11 +117,12 @@ def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dyn
             zrows.append(_zmp_row("one-step QP filter", zmp.scenario.with_filter, int(np.sum(
                 zmp.scenario.with_filter.infeasible))))
         zrows.append(_zmp_row("MPC", zrun.run, zrun.fallbacks))
+    fixes = (int(zrun.resolves.sum()), int(np.count_nonzero(zrun.resolves))) if zrun is not None else (0, 0)
     margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
     return MpcSection(rows=tuple(rows), zmp=zrun, zmp_rows=tuple(zrows), zmp_bounds=(rear + zs.margin, front - zs.margin),
                       margins=margins, settings=settings, zmp_settings=zs, quick=quick,
                       settle_s=run_sc.settle_s, window_s=run_sc.window_s, solve_s=solve,
-                      not_run=why, seconds=time.perf_counter() - t0)
+                      not_run=why, seconds=time.perf_counter() - t0, zmp_corrections=fixes)
 
 
 def without_clock(result: MpcSection) -> MpcSection:
