@@ -63,6 +63,25 @@ def test_dense_peers_solve_the_same_qp(paper_mpc, cls):
     assert np.max(np.abs(U.ravel() - z_ref[:U.size])) < 1e-3
 
 
+@pytest.mark.parametrize("cls", [OsqpMpc, DaqpMpc, ProxsuiteMpc])
+def test_iteration_counts_are_the_solvers_own_and_repeat(paper_mpc, cls):
+    """The report's deterministic measure of effort: the same data give the same counts."""
+    sim, P, settings, _ = paper_mpc
+    s = MpcController(sim, P, settings).structure
+    rng = np.random.default_rng(7)
+    vs = [_random_vectors(rng, s) for _ in range(3)]
+    runs = []
+    for _ in range(2):
+        solver = cls(s)
+        runs.append([(solver.solve(v)[1], solver.iterations) for v in vs])
+    assert runs[0] == runs[1]
+    assert all(status == 1 and it >= 1 for status, it in runs[0])
+    if cls is OsqpMpc:        # the count is the solver's: capped by its iteration limit
+        capped = OsqpMpc(s, max_iter=3)
+        capped.solve(vs[0])
+        assert capped.iterations == 3
+
+
 def test_harmonic_preview_on_a_sinusoid_is_below_one_percent():
     T, N, f = 1e-3, 20, 3.0
     p = HarmonicPredictor(N, 1, T)
@@ -91,6 +110,7 @@ def _short_run(sim, P, settings, sc, corrupt=None, duration=0.3):
 def test_closed_loop_meets_the_constraints_every_step(paper_mpc):
     sim, P, settings, sc = paper_mpc
     ctrl, res, stats = _short_run(sim, P, settings, sc)
+    assert stats.iterations.shape == stats.solve_s.shape and np.all(stats.iterations >= 1)
     lim = ctrl.tlim
     assert np.all(np.abs(res.tau) <= lim + 1e-9)
     # the soft joint-rate rows are met (no violation needed at 1 Hz)

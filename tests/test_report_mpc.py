@@ -51,6 +51,13 @@ def test_section_puts_the_runs_numbers_beside_ddc(paper_section):
     assert f"{mpc['zmp_min']:.5f}" in text and f"{mpc['zmp_max']:.5f}" in text
     # the margins are the unconstrained MPC's, computed here
     assert sec.margins.stable and f"{sec.margins.disk_margin_all:.3f}" in text
+    # the QP's iterations per sample: the solver's counts of each run, in the table
+    assert set(sec.iterations) == {f"Table 2, {f:g} Hz" for f in mpc_section.QUICK_MPC_HZ} | {"ZMP swing"}
+    for row in sec.rows:
+        it = sec.iterations[f"Table 2, {row.frequency_hz:g} Hz"]
+        assert row.stats["iterations_max"] == it.max() >= 1
+        assert f"{np.median(it):g} / {it.max()}" in text
+    assert sec.iterations["ZMP swing"].sum() >= sec.zmp.run.t.size
     assert "histogram" not in text or "QP solve time" in text
 
 
@@ -59,8 +66,11 @@ def test_page_without_timings_holds_no_solve_time(paper_section):
     *_, sec = paper_section
     with_clock = mpc_section.render(sec)
     plain = mpc_section.render(mpc_section.without_clock(sec))
-    assert "<img" in with_clock and "solve median / p99" in with_clock
-    assert "<img" not in plain and "solve median" not in plain
+    assert "QP solve times" in with_clock and "solve median / p99" in with_clock
+    assert "QP solve times" not in plain and "solve median" not in plain
+    # the solver's effort is on every page: its iteration counts, computed in the run
+    assert plain.count("<img") == 1 and "iterations per sample" in plain
+    assert with_clock.count("<img") == 2
     assert "ddc report --stamp" in _text(plain)
     # what is left is the same for the same robot: the MPC's decisions do not depend on the clock
     again = mpc_section.compute(linmodel.paper_robot(), table2=paper_section[1], zmp=paper_section[2], quick=True)

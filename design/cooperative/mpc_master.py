@@ -71,8 +71,8 @@ class SampledJoint:
 
 @dataclass
 class MpcMasterStats:
-    """The master MPC over a run: per-sample torques [N m] and solve times [s], statuses, the
-    fallbacks, bad readings and operating-point refreshes."""
+    """The master MPC over a run: per-sample torques [N m], solve times [s], statuses and the
+    solver's iteration counts, the fallbacks, bad readings and operating-point refreshes."""
 
     tau: np.ndarray
     solve_s: np.ndarray
@@ -80,6 +80,7 @@ class MpcMasterStats:
     fallbacks: int
     bad_measurements: int
     refreshes: int
+    iterations: np.ndarray | None = None
 
     def summary(self, torque_limit: np.ndarray) -> dict:
         """The ``ddc insert --controller mpc --json`` entry of one run."""
@@ -89,6 +90,7 @@ class MpcMasterStats:
                 "torque_limit_nm": [float(v) for v in torque_limit],
                 "within_limits": bool(np.all(np.abs(self.tau) <= np.asarray(torque_limit) * (1 + 1e-12))),
                 "solve_us_median": float(np.median(s)), "solve_us_p99": float(np.percentile(s, 99)),
+                "iterations_median": float(np.median(self.iterations)) if self.iterations is not None else None,
                 "fallbacks": int(self.fallbacks), "bad_measurements": int(self.bad_measurements),
                 "refreshes": int(self.refreshes)}
 
@@ -149,4 +151,5 @@ class MpcMaster:
         st = self.steps
         return MpcMasterStats(tau=np.array([s.tau for s in st]), solve_s=np.array([s.solve_s for s in st]),
                               status=np.array([s.status for s in st]), fallbacks=sum(s.fallback for s in st),
-                              bad_measurements=sum(s.bad_measurement for s in st), refreshes=self.refreshes)
+                              bad_measurements=sum(s.bad_measurement for s in st), refreshes=self.refreshes,
+                              iterations=np.array([s.iterations for s in st], dtype=int))

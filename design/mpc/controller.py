@@ -107,7 +107,8 @@ class MpcSettings:
 class MpcStep:
     """One sample's answer: ``tau`` [N m] applied, ``status`` the solver's (or a negative fallback
     code), ``solve_s`` [s], ``fallback`` and ``bad_measurement`` flags, ``u_plan`` the planned
-    inputs (Nb, n) [N m] beyond gravity compensation."""
+    inputs (Nb, n) [N m] beyond gravity compensation, ``iterations`` the solver's iteration count
+    (:mod:`design.mpc.solvers`; 0 where no solve ran)."""
 
     tau: np.ndarray
     status: int
@@ -115,6 +116,7 @@ class MpcStep:
     fallback: bool
     bad_measurement: bool
     u_plan: np.ndarray = field(repr=False, default=None)
+    iterations: int = 0
 
 
 def mpc_weights(sm: ScaledModel, s: MpcSettings) -> MpcWeights:
@@ -250,8 +252,9 @@ class MpcController:
                       lo=-np.ones((N, ns)), hi=np.ones((N, ns)), u_ref=u_ref / sm.su)
         try:
             U, status, solve_s = self.solver.solve(v)
+            iterations = int(getattr(self.solver, "iterations", 0))
         except Exception:       # a solver's own wrapper failing: the fallback, never an exception
-            U, status, solve_s = np.full((1, self.n), np.nan), -3, 0.0
+            U, status, solve_s, iterations = np.full((1, self.n), np.nan), -3, 0.0, 0
         fallback = status not in SOLVED or not np.all(np.isfinite(U))
         if not fallback:
             plan = list(U * sm.su)
@@ -263,7 +266,7 @@ class MpcController:
         # conditional integration (anti-windup): the integral stops while a torque is at its limit
         if not bad and np.all(np.abs(tau) < self.tlim * (1 - 1e-9)):
             self.z = backward_euler_integral(self.z, e, self.T)
-        return self._finish(tau, status, solve_s, fallback, bad, None if fallback else U * sm.su)
+        return self._finish(tau, status, solve_s, fallback, bad, None if fallback else U * sm.su, iterations)
 
     def _state_reference(self, N: int, nx: int) -> np.ndarray:
         """(N, nx) scaled: zero, or the set point moving at ``ref_rate`` (the error to the present
@@ -296,14 +299,14 @@ class MpcController:
         self.feedforward_scale = alpha
         return alpha * blocks
 
-    def _finish(self, tau, status, solve_s, fallback, bad, plan) -> MpcStep:
+    def _finish(self, tau, status, solve_s, fallback, bad, plan, iterations: int = 0) -> MpcStep:
         self.c[self.sim.controller_state.slices["taup"]] = tau
         Gc = self._last["Gc"] if self._last is not None else tau
         if self._tau_ff is not None and self._last is not None:
             Gc = Gc + self._tau_ff
         self.u_prev = tau - Gc
         return MpcStep(tau=tau, status=int(status), solve_s=float(solve_s), fallback=bool(fallback),
-                       bad_measurement=bool(bad), u_plan=plan)
+                       bad_measurement=bool(bad), u_plan=plan, iterations=int(iterations))
 
 
 _FRONT_OUT = ("c_next", "theta", "w", "dd", "Gc", "Fv", "fvd")

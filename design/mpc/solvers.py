@@ -4,6 +4,10 @@ and ProxSuite on the condensed dense form (peers, and DAQP as an option), cvxpy 
 Every ``solve`` returns ``(inputs U (Nb, nu), status, solve time [s])`` and never raises: a refused
 update, a failed factorisation or an unsolved problem comes back as a status (:data:`SOLVED`
 holds the good ones) with ``U`` NaN, and the caller falls back (:mod:`design.mpc.controller`).
+After it, ``iterations`` holds the solver's own iteration count of that solve (OSQP's ADMM
+iterations, DAQP's active-set changes over the problems it solved, ProxSuite's ``info.iter``;
+0 where it failed before iterating): a measure of the solver's effort that, unlike the clock time,
+is the same on every run of the same data.
 
 OSQP (1.1.3): set up once per operating point; each sample updates only ``q, l, u`` and warm-starts
 from the last solution; an operating-point refresh updates ``P`` and ``A``'s values in place when
@@ -46,7 +50,7 @@ class OsqpMpc:
     name = "osqp"
 
     def __init__(self, structure: QpStructure, eps: float = 1e-4, max_iter: int = 400, polish: bool = False):
-        self.structure = structure
+        self.structure, self.iterations = structure, 0
         self._settings = dict(verbose=False, warm_starting=True, polishing=polish, eps_abs=eps, eps_rel=eps,
                               max_iter=max_iter, check_termination=10, adaptive_rho=True, scaling=10)
         self._setup()
@@ -88,6 +92,7 @@ class OsqpMpc:
         s = self.structure
         nu = s.model.sizes[1]
         t0 = time.perf_counter()
+        self.iterations = 0
         try:
             q, l, u = s.vectors(v)
             l, u = np.where(l <= -BIG, -OSQP_INF, l), np.where(u >= BIG, OSQP_INF, u)
@@ -98,10 +103,12 @@ class OsqpMpc:
                         raise ValueError("update refused")
                     solver.solve()
                     x, status = np.array(solver.solution.x), int(solver.info.status_val)
+                    self.iterations = int(solver.info.iter)
                 else:
                     self.problem.update(q=q, l=l, u=u)
                     res = self.problem.solve(raise_error=False)
                     x, status = np.array(res.x), int(res.info.status_val)
+                    self.iterations = int(res.info.iter)
         except Exception:
             self._setup()
             return np.full((s.nb, nu), np.nan), FAILED, time.perf_counter() - t0
@@ -119,11 +126,14 @@ class _DaqpWorkspace:
 
     def __init__(self, daqp):
         self._daqp, self._model, self._keep, self.stale = daqp, None, None, False
+        self.iterations = 0
 
     def solve(self, H, g, C, lo, up, w_lo, w_hi) -> tuple[np.ndarray, int]:
         """``min 1/2 w' H w + g' w``, ``lo <= C w <= up``, ``w_lo <= w <= w_hi``: ``(w, DAQP's flag)``.
         After :attr:`stale` is set (new matrices, same sizes) the matrices are updated in place,
-        the last active set kept as the start."""
+        the last active set kept as the start. :attr:`iterations`: DAQP's count of this call (0 if
+        it did not get to solve)."""
+        self.iterations = 0
         keep = (up < 0.5 * BIG) | (lo > -0.5 * BIG)      # a bound at BIG less a row's offset is free too
         if self._model is not None and (np.any(keep & ~self._keep) or keep.size != self._keep.size):
             self._model = None
@@ -142,7 +152,8 @@ class _DaqpWorkspace:
                 self._model = None
                 return np.full(H.shape[0], np.nan), flag
         self.stale = False
-        x, _, flag, _ = self._model.solve()
+        x, _, flag, info = self._model.solve()
+        self.iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if int(flag) not in SOLVED:
             self._model = None
         return np.asarray(x), int(flag)
@@ -163,7 +174,7 @@ class DaqpMpc:
 
     def __init__(self, structure: QpStructure):
         import daqp
-        self._daqp = daqp
+        self._daqp, self.iterations = daqp, 0
         self.refresh(structure)
 
     def refresh(self, structure: QpStructure) -> int:
@@ -182,6 +193,7 @@ class DaqpMpc:
         nu = s.model.sizes[1]
         nU, nS = s.nb * nu, s.N * s.model.sizes[3]
         t0 = time.perf_counter()
+        self.iterations = 0
         try:
             dq = s.condensed(v)
             t0 = time.perf_counter()
@@ -189,8 +201,10 @@ class DaqpMpc:
             if nS:      # its failure of any kind is the soft problem's turn
                 x, flag = self._hard.solve(dq.H[:nU, :nU], dq.g[:nU], dq.C[:nS, :nU], dq.lo[:nS], dq.up[nS:],
                                            dq.w_lo[:nU], dq.w_hi[:nU])
+                self.iterations += self._hard.iterations
             if flag not in SOLVED:
                 x, flag = self._soft.solve(dq.H, dq.g, dq.C, dq.lo, dq.up, dq.w_lo, dq.w_hi)
+                self.iterations += self._soft.iterations
             dt = time.perf_counter() - t0
         except Exception:
             self._hard, self._soft = _DaqpWorkspace(self._daqp), _DaqpWorkspace(self._daqp)
@@ -207,7 +221,7 @@ class ProxsuiteMpc:
 
     def __init__(self, structure: QpStructure, max_iter: int = 200):
         self.structure, self.max_iter = structure, max_iter
-        self._qp = None
+        self._qp, self.iterations = None, 0
 
     def refresh(self, structure: QpStructure) -> int:
         self.structure, self._qp = structure, None
@@ -218,6 +232,7 @@ class ProxsuiteMpc:
         s = self.structure
         nu = s.model.sizes[1]
         t0 = time.perf_counter()
+        self.iterations = 0
         try:
             dq = s.condensed(v)
             t0 = time.perf_counter()
@@ -232,6 +247,7 @@ class ProxsuiteMpc:
                 self._qp.update(g=dq.g, l=dq.lo, u=dq.up, l_box=dq.w_lo, u_box=dq.w_hi)
             self._qp.solve()
             x = np.array(self._qp.results.x)
+            self.iterations = int(self._qp.results.info.iter)
             ok = self._qp.results.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
             dt = time.perf_counter() - t0
         except Exception:

@@ -34,19 +34,26 @@ __all__ = ["MpcRunStats", "MpcCase", "run_mpc_case", "simulate_mpc"]
 
 @dataclass
 class MpcRunStats:
-    """What the MPC did over a run: per-sample solve times [s] and statuses, fallbacks, bad
-    readings, and the preview's relative prediction error (nan for no preview)."""
+    """What the MPC did over a run: per-sample solve times [s], statuses and the solver's iteration
+    counts, fallbacks, bad readings, and the preview's relative prediction error (nan for no
+    preview)."""
 
     solve_s: np.ndarray
     status: np.ndarray
     fallbacks: int
     bad_measurements: int
     preview_error: float
+    iterations: np.ndarray | None = None
 
     def summary(self) -> dict:
+        """The run in numbers (``solve_us_*``: clock times, the only entries that differ between two
+        runs of the same case)."""
         s = self.solve_s * 1e6
+        it = np.zeros(1) if self.iterations is None or not self.iterations.size else self.iterations
         return {"solve_us_median": float(np.median(s)), "solve_us_p99": float(np.percentile(s, 99)),
-                "solve_us_max": float(s.max()), "fallbacks": int(self.fallbacks),
+                "solve_us_max": float(s.max()), "iterations_median": float(np.median(it)),
+                "iterations_p99": float(np.percentile(it, 99)), "iterations_max": int(it.max()),
+                "fallbacks": int(self.fallbacks),
                 "bad_measurements": int(self.bad_measurements), "preview_relative_error": self.preview_error}
 
 
@@ -90,7 +97,7 @@ def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: S
     F0 = np.zeros(3)
     out = _output_function(sim)
     Y = np.zeros((sim.nY, N))
-    solve, status = np.zeros(N), np.zeros(N, dtype=int)
+    solve, status, iters = np.zeros(N), np.zeros(N, dtype=int), np.zeros(N, dtype=int)
     fallbacks = bad = 0
     tau = np.asarray(ctrl.c[sim.controller_state.slices["taup"]]).copy()
     for k in range(N):
@@ -100,7 +107,7 @@ def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: S
             m = corrupt(k, m)
         r = ctrl.step(m)
         tau = r.tau
-        solve[k], status[k] = r.solve_s, r.status
+        solve[k], status[k], iters[k] = r.solve_s, r.status, r.iterations
         fallbacks += r.fallback
         bad += r.bad_measurement
         Y[:, k] = np.asarray(out(x, tau, t, P)).ravel()
@@ -108,7 +115,7 @@ def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: S
     Xf = sim.state.join(x=x, c=ctrl.c)
     res = sim._result(Y, Xf, options, motion)
     err = ctrl.preview.relative_error() if ctrl.settings.preview != "none" else float("nan")
-    return res, MpcRunStats(solve, status, fallbacks, bad, err)
+    return res, MpcRunStats(solve, status, fallbacks, bad, err, iters)
 
 
 def run_mpc_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: float,

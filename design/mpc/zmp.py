@@ -78,7 +78,8 @@ class ZmpMpcSettings:
 class ZmpMpcRun:
     """The run (as :class:`design.zmp.scenario.ZmpRun`) and the MPC's solve times [s], fallbacks
     and the joint-error integral ``sum |theta - theta_ref|^2 dt`` [rad^2 s], the solver's status
-    and its re-solves (``resolves``: the corrections that held the true ZMP) per sample."""
+    and its re-solves (``resolves``: the corrections that held the true ZMP) per sample, and the
+    solver's iterations per sample over its solves (``iterations``: the same on every run)."""
 
     run: ZmpRun
     solve_s: np.ndarray
@@ -86,6 +87,7 @@ class ZmpMpcRun:
     joint_cost: float
     status: np.ndarray
     resolves: np.ndarray
+    iterations: np.ndarray
 
 
 class _Linearisation:
@@ -147,7 +149,7 @@ def _next_rows(lin: _Linearisation, plant: _Plant, x: np.ndarray, tau: np.ndarra
 ROW_TOL = 1e-9
 
 
-def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.ndarray, int, float, int]:
+def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.ndarray, int, float, int, int]:
     """Solve the sample's QP and hold its ZMP rows on the *true* ZMP of the next sample.
 
     On the suspension the ground wrench is the springs' and dampers' (a function of the state alone),
@@ -157,11 +159,11 @@ def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.n
     row falls below zero by more than :data:`ROW_TOL` the ``k = 1`` bounds are tightened by the shortfall
     and the QP solved again (warm-started), at most ``corrections`` times; each correction shrinks the
     shortfall by the linear prediction's relative error over one sample. The last solved answer is kept.
-    Returns ``(U, status, seconds, re-solves)``."""
+    Returns ``(U, status, seconds, re-solves, the solver's iterations over all solves)``."""
     U, status, dt = solver.solve(v)
-    resolves = 0
+    resolves, iterations = 0, int(getattr(solver, "iterations", 0))
     if v.lo.shape[0] < 2:
-        return U, status, dt, resolves
+        return U, status, dt, resolves, iterations
     for _ in range(corrections):
         if status not in SOLVED or not np.all(np.isfinite(U)):
             break
@@ -172,11 +174,11 @@ def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.n
         lo[1] += np.maximum(short, 0.0)
         v = replace(v, lo=lo)
         U1, status1, dt1 = solver.solve(v)
-        dt, resolves = dt + dt1, resolves + 1
+        dt, resolves, iterations = dt + dt1, resolves + 1, iterations + int(getattr(solver, "iterations", 0))
         if status1 not in SOLVED or not np.all(np.isfinite(U1)):
             break
         U, status = U1, status1
-    return U, status, dt, resolves
+    return U, status, dt, resolves, iterations
 
 
 def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None = None,
@@ -203,7 +205,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     rec = {k: np.zeros((steps, n)) for k in ("joints", "ref", "a_cmd", "a", "tau")}
     zmp_true, solve = np.zeros(steps), np.zeros(steps)
     fallback = np.zeros(steps, bool)
-    statuses, resolves = np.zeros(steps, int), np.zeros(steps, int)
+    statuses, resolves, iters = np.zeros(steps, int), np.zeros(steps, int), np.zeros(steps, int)
     tau_prev = tmap.evaluate(x[:nq], x[nq:], np.zeros(n))["tau"]
     refs = [_quintic(q0, q1, scenario.move_s, i * dt) for i in range(steps + N + 1)]
     solver = structure = None
@@ -231,7 +233,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
         v = QpVectors(x0=x0, d=np.zeros((N, 0)), r=r, u_prev=(tau_prev - tau_op) / tl,
                       u_lo=(-tl - tau_op) / tl, u_hi=(tl - tau_op) / tl,
                       lo=np.tile(-rows0 - resid, (N, 1)), hi=np.full((N, 2), BIG), u_ref=u_ref / tl)
-        U, statuses[k], solve[k], resolves[k] = _solve_held(
+        U, statuses[k], solve[k], resolves[k], iters[k] = _solve_held(
             solver, v, lambda U: _next_rows(lin, plant, x, np.clip(tau_op + U[0] * tl, -tl, tl)), s.corrections)
         qr, vr, ar = refs[k]
         qj, vj = x[3:nq], x[nq + 3:]
@@ -252,4 +254,4 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     run = ZmpRun(np.arange(steps) * dt, zmp_true, np.full(steps, np.nan), rec["joints"], rec["ref"], rec["a_cmd"],
                  rec["a"], rec["tau"], np.zeros(steps, bool), fallback, cost, err, True)
     return ZmpMpcRun(run=run, solve_s=solve, fallbacks=int(fallback.sum()), joint_cost=jcost, status=statuses,
-                     resolves=resolves)
+                     resolves=resolves, iterations=iters)

@@ -16,7 +16,7 @@ from design.zmp.point import footprint_world
 from design.zmp.scenario import ZmpRun
 
 from ..figures import png_data_uri
-from ..figures.mpc import solve_time_figure
+from ..figures.mpc import iteration_figure, solve_time_figure
 from ..templating import render as _render
 
 ORDER = 62
@@ -48,8 +48,9 @@ class MpcRow:
 
 @dataclass(frozen=True)
 class MpcSection:
-    """The MPC's Table 2 rows, its ZMP swing beside the one-step filter's, its margins, and the
-    solve times (clock times: None on a page without timings)."""
+    """The MPC's Table 2 rows, its ZMP swing beside the one-step filter's, its margins, the QP's
+    iteration counts per sample of each run (on every page: the same on every run) and the solve
+    times (clock times: None on a page without timings)."""
 
     rows: tuple[MpcRow, ...]
     zmp: ZmpMpcRun | None
@@ -65,6 +66,7 @@ class MpcSection:
     not_run: str = ""
     seconds: float = float("nan")
     zmp_corrections: tuple[int, int] = (0, 0)   # the swing's re-solves holding the true ZMP, and their samples
+    iterations: dict | None = None              # {run: the QP's iterations per sample}
 
 
 def _margins(robot: linmodel.Robot, sc: Table2Scenario, settings: MpcSettings, points: int) -> MpcMargins:
@@ -98,12 +100,13 @@ def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dyn
     sc = table2.table2.scenario if table2 is not None else Table2Scenario(payload_kg=robot.payload.mass)
     ddc_rows = {row.frequency_hz: row.with_ddc for row in table2.table2.rows} if table2 is not None else {}
     r = scenario_robot(robot, sc)
-    rows, solve = [], {}
+    rows, solve, iters = [], {}, {}
     run_sc = replace(sc, settle_s=QUICK_SETTLE_S, window_s=QUICK_WINDOW_S) if quick else sc
     for f in (QUICK_MPC_HZ if quick else MPC_HZ):
         case = run_mpc_case(r, run_sc, f, settings)
         rows.append(MpcRow(f, ddc_rows.get(f), case.amplitude, case.stats.summary()))
         solve[f"Table 2, {f:g} Hz"] = case.stats.solve_s
+        iters[f"Table 2, {f:g} Hz"] = case.stats.iterations
     dyn = dynamics or linmodel.derive(robot)
     zrun, zrows, why = None, [], ""
     rear, front = footprint_world(robot)
@@ -113,6 +116,7 @@ def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dyn
     else:
         zrun = simulate_zmp_mpc(dyn, settings=zs)
         solve["ZMP swing"] = zrun.solve_s
+        iters["ZMP swing"] = zrun.iterations
         if zmp is not None:
             zrows.append(_zmp_row("one-step QP filter", zmp.scenario.with_filter, int(np.sum(
                 zmp.scenario.with_filter.infeasible))))
@@ -122,7 +126,7 @@ def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dyn
     return MpcSection(rows=tuple(rows), zmp=zrun, zmp_rows=tuple(zrows), zmp_bounds=(rear + zs.margin, front - zs.margin),
                       margins=margins, settings=settings, zmp_settings=zs, quick=quick,
                       settle_s=run_sc.settle_s, window_s=run_sc.window_s, solve_s=solve,
-                      not_run=why, seconds=time.perf_counter() - t0, zmp_corrections=fixes)
+                      not_run=why, seconds=time.perf_counter() - t0, zmp_corrections=fixes, iterations=iters)
 
 
 def without_clock(result: MpcSection) -> MpcSection:
@@ -134,4 +138,5 @@ def without_clock(result: MpcSection) -> MpcSection:
 
 def render(result: MpcSection) -> str:
     fig = png_data_uri(solve_time_figure(result.solve_s)) if result.solve_s else None
-    return _render("mpc.html.j2", r=result, sc=result.settings, zs=result.zmp_settings, solve_png=fig)
+    it = png_data_uri(iteration_figure(result.iterations)) if result.iterations else None
+    return _render("mpc.html.j2", r=result, sc=result.settings, zs=result.zmp_settings, solve_png=fig, iter_png=it)
