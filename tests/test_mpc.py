@@ -3,6 +3,8 @@ a sinusoid, constraint satisfaction in a closed loop, and no exception on bad me
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -80,6 +82,26 @@ def test_iteration_counts_are_the_solvers_own_and_repeat(paper_mpc, cls):
         capped = OsqpMpc(s, max_iter=3)
         capped.solve(vs[0])
         assert capped.iterations == 3
+
+
+@pytest.mark.parametrize("rate_limit", [None, 3.0])
+def test_daqp_refresh_answers_as_a_fresh_solver(paper_mpc, rate_limit):
+    """New matrices of the same sizes, with and without soft rows (DAQP's update refused a
+    matrix of no rows: every refresh of the cooperative master's MPC fell back for a sample)."""
+    sim, P, settings, _ = paper_mpc
+    s = dataclasses.replace(settings, rate_limit=rate_limit)
+    ctrl = MpcController(sim, P, s)
+    a = ctrl.structure
+    b = MpcController(sim, P, s, theta_op=ctrl.theta_op + 0.3).structure
+    rng = np.random.default_rng(11)
+    v1, v2 = _random_vectors(rng, a), _random_vectors(rng, a)
+    solver = DaqpMpc(a)
+    assert solver.solve(v1)[1] == 1
+    solver.refresh(b)
+    U, status, _ = solver.solve(v2)
+    U_ref, status_ref, _ = DaqpMpc(b).solve(v2)
+    assert status == status_ref == 1
+    np.testing.assert_allclose(U, U_ref, atol=1e-9)
 
 
 def test_harmonic_preview_on_a_sinusoid_is_below_one_percent():

@@ -57,6 +57,11 @@ def test_mpc_master_keeps_every_torque_within_its_limits():
     assert abs(run.load_n["master"] + run.load_n["slave"] - 2 * 9.81) < 1.0
     # not seated within 6 s: the run reports why, one sentence naming the criteria
     assert not run.success and "not seated" in m["failure"]
+    # the descent's set-point ramp does not shake the segment into a false contact (the former tuning
+    # read 2.2 N at 5.54 s, before any contact; the first contact is at about 7.5 s)
+    assert not np.any(run.y["fmax"] > 0)
+    assert not any("contact detected" in text for _, text in run.events)
+    assert run.phase[-1] == co.PHASES.index("descend")
 
 
 @pytest.mark.slow
@@ -64,10 +69,17 @@ def test_insert_cli_with_mpc_reports_the_master(capsys):
     import json
     code = main(["insert", "--controller", "mpc", "--json", "--quiet"])
     out = json.loads(capsys.readouterr().out)
+    sc = co.CooperativeScenario()
     for key in ("with_ddc", "without_ddc"):
         r = out[key]
-        assert r["mpc"]["within_limits"]
+        assert r["mpc"]["within_limits"] and r["mpc"]["fallbacks"] == 0
         assert (r["mpc"]["failure"] == "") == r["success"]
+        # the segment ends in the slot, at its depth and angle, below the damage force
+        assert abs(r["final_y_m"] - sc.stage.target_height) <= sc.limits.position_tol
+        assert abs(r["final_angle_deg"] - (90.0 - sc.stage.slant_deg)) <= sc.limits.angle_tol_deg
+        assert r["peak_contact_force_n"] < sc.limits.damage_force
+    # with the slave's controller without DDC the MPC master seats the segment
+    assert out["without_ddc"]["success"]
     assert code == (0 if out["with_ddc"]["success"] else 1)
 
 

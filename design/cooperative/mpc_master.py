@@ -32,12 +32,20 @@ from .chain import ChainModel
 
 __all__ = ["MpcMaster", "SampledJoint", "MpcMasterStats", "COOPERATIVE_MPC"]
 
-#: The MPC's tuning as the cooperative master: soft (small tip and integral weights, the torque and
-#: its increments weighted up). With the Table 2 tuning (:class:`design.mpc.MpcSettings`'s
-#: defaults) the master's torque steps, about 38 N m a sample on joint 1 at rest through encoder
-#: quantisation, shake the segment: the wrist-sensed contact wrench reaches 6 N at rest, above the
-#: planner's contact-detection threshold (1 N); with these, 0.5 N.
-COOPERATIVE_MPC = MpcSettings(tip_weight=1e-4, torque_weight=1.0, increment_weight=100.0, integral_weight=0.1)
+#: The MPC's tuning as the cooperative master: as soft as the package's PID. The unconstrained law
+#: (:func:`design.mpc.linear_mpc` on the paper's robot at the start pose) has position gains of
+#: 66/27/12 N m/rad on the diagonal (the PID's kp: 80/110/150), rate gains 39/12/4.5 N m s/rad
+#: (kd: 7/6/9), integral gains 12/5/3 N m/(rad s) and keeps 8 % of its last input (the increment
+#: weight). With the Table 2 tuning (:class:`design.mpc.MpcSettings`'s defaults) the master's torque
+#: steps, about 38 N m a sample on joint 1 at rest through encoder quantisation, shook the segment
+#: (6 N at rest in the wrist-sensed wrench, the planner's contact threshold 1 N); the former
+#: cooperative tuning (tip 1e-4, torque 1, increment 100, integral 0.1: position gains
+#: 1957/831/402, integral 10,807/5,728/3,085, 80 % of the last input kept) rang at the descent's
+#: set-point ramp (joint 2 at twice the PID's rate, the segment at 1 m/s^2): 2.2 N at 5.54 s, a
+#: contact detected before any contact. With this one the wrench stays below 0.52 N before the
+#: first contact (the PID: 0.80 N).
+COOPERATIVE_MPC = MpcSettings(tip_weight=1e-8, joint_weight=1e-8, integral_weight=1e-12, torque_weight=1.0,
+                              increment_weight=0.1)
 
 
 class SampledJoint:

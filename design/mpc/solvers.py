@@ -33,6 +33,8 @@ __all__ = ["OsqpMpc", "DaqpMpc", "ProxsuiteMpc", "cvxpy_reference", "SOLVED", "S
 SOLVED = frozenset({1, 2})
 #: Status of an update or a solve that raised or was refused (not a solver's own value).
 FAILED = -100
+#: DAQP's exit flag of a problem it proved infeasible (not retried from a fresh start).
+DAQP_INFEASIBLE = -1
 #: OSQP's infinity (rows bounded by it are free; a finite large bound would be a constraint row).
 OSQP_INF = 1e30
 
@@ -122,7 +124,10 @@ class OsqpMpc:
 class _DaqpWorkspace:
     """One ``daqp.Model``: set up at the first call, then only its vectors updated (each solve
     starting from the last active set). General rows free on both sides (at :data:`BIG`) are left
-    out; a call where one of them binds sets it up again, as does a failed solve."""
+    out; a call where one of them binds sets it up again, as does a refused update (at once, in
+    the same call) or a failed solve: one that the warm start may have caused (any failure but
+    "infeasible", :data:`DAQP_INFEASIBLE`: e.g. cycling from an active set the new matrices no
+    longer suit) is solved again from a fresh setup in the same call."""
 
     def __init__(self, daqp):
         self._daqp, self._model, self._keep, self.stale = daqp, None, None, False
@@ -132,31 +137,44 @@ class _DaqpWorkspace:
         """``min 1/2 w' H w + g' w``, ``lo <= C w <= up``, ``w_lo <= w <= w_hi``: ``(w, DAQP's flag)``.
         After :attr:`stale` is set (new matrices, same sizes) the matrices are updated in place,
         the last active set kept as the start. :attr:`iterations`: DAQP's count of this call (0 if
-        it did not get to solve)."""
+        it did not get to solve; both solves' where the warm one failed)."""
         self.iterations = 0
+        x, flag, warm = self._attempt(H, g, C, lo, up, w_lo, w_hi)
+        if warm and flag not in SOLVED and flag != DAQP_INFEASIBLE:
+            self._model = None
+            x, flag, _ = self._attempt(H, g, C, lo, up, w_lo, w_hi)
+        return x, flag
+
+    def _attempt(self, H, g, C, lo, up, w_lo, w_hi) -> tuple[np.ndarray, int, bool]:
+        """One solve (:meth:`solve`'s arguments): ``(w, flag, whether the workspace was reused)``."""
         keep = (up < 0.5 * BIG) | (lo > -0.5 * BIG)      # a bound at BIG less a row's offset is free too
         if self._model is not None and (np.any(keep & ~self._keep) or keep.size != self._keep.size):
             self._model = None
-        bu = np.concatenate([w_hi, up[self._keep if self._model is not None else keep]])
-        bl = np.concatenate([w_lo, lo[self._keep if self._model is not None else keep]])
+        if self._model is not None and self.stale and not np.any(self._keep):
+            self._model = None      # new matrices, no general rows: DAQP 0.11's update then reads A out of bounds
+        if self._model is not None:
+            bu, bl = np.concatenate([w_hi, up[self._keep]]), np.concatenate([w_lo, lo[self._keep]])
+            mats = dict(H=H, A=np.ascontiguousarray(C[self._keep])) if self.stale else {}
+            try:
+                flag = int(self._model.update(f=g, bupper=bu, blower=bl, **mats))
+            except Exception:       # its wrapper refusing the data
+                flag = -1
+            if flag < 0:            # refused: set up afresh below
+                self._model = None
+        warm = self._model is not None
         if self._model is None:
+            bu, bl = np.concatenate([w_hi, up[keep]]), np.concatenate([w_lo, lo[keep]])
             model = self._daqp.Model()
             flag = int(model.setup(H, g, np.ascontiguousarray(C[keep]), bu, bl, np.zeros(bu.size, dtype=np.int32))[0])
             if flag < 0:            # e.g. a row infeasible on its own (DAQP's setup checks)
-                return np.full(H.shape[0], np.nan), flag
+                return np.full(H.shape[0], np.nan), flag, False
             self._model, self._keep = model, keep
-        else:
-            mats = dict(H=H, A=np.ascontiguousarray(C[self._keep])) if self.stale else {}
-            flag = int(self._model.update(f=g, bupper=bu, blower=bl, **mats))
-            if flag < 0:            # as the setup's: refused, set up afresh next time
-                self._model = None
-                return np.full(H.shape[0], np.nan), flag
         self.stale = False
         x, _, flag, info = self._model.solve()
-        self.iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        self.iterations += int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if int(flag) not in SOLVED:
             self._model = None
-        return np.asarray(x), int(flag)
+        return np.asarray(x), int(flag), warm
 
 
 class DaqpMpc:
