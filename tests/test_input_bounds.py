@@ -10,6 +10,7 @@ import pytest
 import linmodel
 from design.stability.grid import DEFAULT_MAX_POINTS, MAX_GRID_POINTS, default_points_per_axis, grid_points
 from reports.cli import main
+from strategies import example_arm
 
 EXAMPLE = linmodel.example_toml()
 
@@ -51,15 +52,51 @@ def test_seed_must_be_a_nonnegative_whole_number(argv, capsys):
     assert err.count("\n") == 1 and "--seed" in err
 
 
+def _largest_named(err: str) -> int:
+    import re
+    return int(re.search(r"use --grid (\d+) or less", err).group(1))
+
+
+def _fits(robot, g: int, max_s: float, max_b: float) -> bool:
+    from design.stability.cost import certify_cost
+    c = certify_cost(robot, g)
+    return grid_points(robot.n, g) <= MAX_GRID_POINTS and c.seconds <= max_s and c.bytes <= max_b
+
+
 def test_certify_grid_is_bounded_and_coarser_for_many_links(capsys):
+    from design.stability.cost import DEFAULT_GRID_SECONDS, DEFAULT_MAX_SECONDS, default_grid, memory_limit_bytes
     assert main(["certify", "--grid", "100", "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "100,000,000 grid points" in err and "use --grid 11 or less" in err
-    assert grid_points(3, 11) <= MAX_GRID_POINTS < grid_points(3, 12)
-    assert default_points_per_axis(3) == 6
+    assert "100,000,000 grid points" in err and err.count("\n") == 1
+    g = _largest_named(err)                 # the grid named fits, the next one does not
+    robot = linmodel.paper_robot()
+    assert _fits(robot, g, DEFAULT_MAX_SECONDS, memory_limit_bytes())
+    assert not _fits(robot, g + 1, DEFAULT_MAX_SECONDS, memory_limit_bytes())
+    assert default_points_per_axis(3) == 6 and default_grid(robot) == 6
     for n in (1, 5, 8):
         g = default_points_per_axis(n)
         assert grid_points(n, g) <= max(DEFAULT_MAX_POINTS, grid_points(n, 2)) and g >= 2
+    from design.stability.cost import certify_cost
+    arm = linmodel.robot_from_dict(example_arm(5))
+    g = default_grid(arm)                   # the finest within the default grid's time estimate
+    assert 2 <= g < default_points_per_axis(5) and certify_cost(arm, g).seconds <= DEFAULT_GRID_SECONDS
+    assert certify_cost(arm, g + 1).seconds > DEFAULT_GRID_SECONDS
+
+
+def test_certify_refuses_a_grid_estimated_over_the_memory_or_the_time_limit(tmp_path, capsys):
+    from design.stability.cost import certify_cost
+    arm = linmodel.robot_from_dict(example_arm(5))
+    r = _file(tmp_path, linmodel.robot_to_toml(arm))
+    assert main(["certify", "--robot", r, "--grid", "4", "--max-memory-gb", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "GB" in err and "--max-memory-gb" in err and "4,096 grid points" in err
+    g = _largest_named(err)
+    assert certify_cost(arm, g).bytes <= 2 ** 30 < certify_cost(arm, g + 1).bytes
+    assert main(["certify", "--max-seconds", "5", "--quiet"]) == 2       # the paper's robot: about 10 s
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--max-seconds" in err and "estimated" in err
+    assert main(["certify", "--max-seconds", "-1", "--quiet"]) == 2
+    assert "--max-seconds must be a positive number" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("stage", ["target_height = 5.0", "mouth_x = 8.0"])
@@ -77,7 +114,10 @@ def test_certify_grid_far_beyond_the_bound_is_refused_at_once(capsys):
     t0 = time.perf_counter()
     assert main(["certify", "--grid", "99999999999999999999", "--quiet"]) == 2
     assert time.perf_counter() - t0 < 5.0
-    assert "use --grid 11 or less" in capsys.readouterr().err
+    robot = linmodel.paper_robot()
+    from design.stability.cost import DEFAULT_MAX_SECONDS, memory_limit_bytes
+    g = _largest_named(capsys.readouterr().err)
+    assert _fits(robot, g, DEFAULT_MAX_SECONDS, memory_limit_bytes())
 
 
 @pytest.mark.parametrize("xs", [(0.0,), (0.3,), (0.0, 0.0)])

@@ -211,20 +211,74 @@ def test_newton_solves_regular_and_singular_points_and_gives_up_where_none_exist
     assert res[2] == pytest.approx(1.0) and it <= STALL_STEPS + 3
 
 
-def test_certificate_loops_store_their_derivation_and_a_sweep_does_not(tmp_path, monkeypatch):
-    """A loop of the certificate looks its Jacobian up in the cache and saves a slow derivation
-    (every derivation here: the threshold set to 0); inside ``derivations_not_stored`` (a sweep's
-    variants) nothing is written. Two 1-link structures, so that neither was built before."""
+def test_newton_does_not_iterate_points_known_to_have_no_fixed_point():
+    """``no_fixed_point`` points get one Jacobian evaluation (at the start: the caller's
+    linearisation there), are not moved and come back unconverged; the others converge as
+    without the mask."""
+    from design.simulation.equilibrium import newton_fixed_point
+    a = np.array([[0.5, 0.1], [0.0, 0.3]])
+    target = np.array([1.0, -2.0])
+    seen = []
+
+    def step(X, k):
+        return target[:, None] + a @ (X - target[:, None])
+
+    def jac(X, k):
+        seen.append(list(map(int, k)))
+        return np.repeat(a[None], len(k), axis=0)
+
+    X0 = np.zeros((2, 3))
+    X, res, ok, it = newton_fixed_point(step, jac, X0, 2, 1e-12, 30, no_fixed_point=np.array([False, True, False]))
+    assert ok.tolist() == [True, False, True]
+    np.testing.assert_allclose(X[:, [0, 2]], np.repeat(target[:, None], 2, axis=1), atol=1e-12)
+    assert np.array_equal(X[:, 1], X0[:, 1]) and res[1] > 0.5
+    assert seen[0] == [0, 1, 2] and all(1 not in k for k in seen[1:])
+
+
+def test_a_pose_gravity_holds_beyond_the_torque_limits_has_no_equilibrium_and_the_certificate_says_so():
+    """A 1-link arm whose torque limit is below its holding torque on part of the grid: those
+    points are marked, Newton leaves them (no fixed point: the saturated arm sags), the equilibrium
+    check fails and says why; the other points converge."""
     from strategies import example_arm
 
-    from design.simulation import period_map
-    from design.stability import certification_grid, derivations_not_stored, evaluate_grid, period_loop
+    from design.stability import certification_grid, evaluate_grid, holding_beyond_limits, period_loop
+    from design.stability.certificate import _equilibrium_check
+    d = example_arm(1)
+    robot = linmodel.robot_from_dict(d)
+    grid = certification_grid(robot, 3)
+    data = evaluate_grid(robot, grid)
+    hold = np.abs(data.G_rest[:, 3])
+    d["actuators"]["torque_limit"] = [float(np.median(hold))]
+    limited = linmodel.robot_from_dict(d)
+    beyond = holding_beyond_limits(limited, data, "prescribed")
+    assert np.array_equal(beyond, hold > np.median(hold)) and 0 < beyond.sum() < grid.size
+    loop = period_loop(limited, data, "prescribed")
+    assert np.array_equal(loop.beyond_limits, beyond)
+    assert not loop.converged[beyond].any() and loop.converged[~beyond].all()
+    check = _equilibrium_check("sampled_equilibrium", "sampled", loop, grid)
+    assert not check.passed and check.numbers["points_beyond_torque_limits"] == int(beyond.sum())
+    assert "torque limit" in check.note
+
+
+def test_a_small_grid_derives_its_jacobian_without_storing_it_and_as_the_stored_form_does(tmp_path, monkeypatch):
+    """On a small grid (CasADi's virtual machine) the loop's Jacobian is derived without common
+    subexpression elimination and never written to the cache; the eliminated form that a compiled
+    grid stores gives the same Jacobian parts. A 1-link structure not built before."""
+    from strategies import example_arm
+
+    from design.stability import certification_grid, evaluate_grid, period_loop
+    from design.stability.period_loop import loop_simulator
     monkeypatch.setenv("MOBILE_DDC_CACHE", str(tmp_path))
-    monkeypatch.setattr(period_map, "STORE_MIN_SECONDS", 0.0)
-    swept, kept = (linmodel.robot_from_dict(example_arm(1, lengths=[length])) for length in (0.611, 0.612))
-    with derivations_not_stored():
-        a = period_loop(swept, evaluate_grid(swept, certification_grid(swept, 2)))
-    assert list(tmp_path.glob("period_jacobian_parts_*.casadi")) == []
-    b = period_loop(kept, evaluate_grid(kept, certification_grid(kept, 2)))
-    assert len(list(tmp_path.glob("period_jacobian_parts_*.casadi"))) == 1
-    assert np.all(np.isfinite(a.A)) and np.all(np.isfinite(b.A))
+    robot = linmodel.robot_from_dict(example_arm(1, lengths=[0.613]))
+    loop = period_loop(robot, evaluate_grid(robot, certification_grid(robot, 2)))
+    assert list(tmp_path.glob("*.casadi")) == []
+    period = loop_simulator(robot, "prescribed")._period_map()
+    plain, cse = period._derive_jacobian_parts(cse=False), period._derive_jacobian_parts(cse=True)
+    assert cse.n_instructions() < plain.n_instructions()
+    x, c = loop.X[:period.plant.state.size, :1], loop.X[period.plant.state.size:period.dynamic.size, :1]
+    P = period.parameters.size
+    rng = np.random.default_rng(3)
+    args = [x, c, 0.0, rng.uniform(0.5, 1.5, (P, 1))]
+    for a, b in zip(plain(*args), cse(*args)):
+        np.testing.assert_allclose(a.full(), b.full(), rtol=1e-10, atol=1e-10)
+

@@ -45,7 +45,8 @@ class Equilibrium:
 
 def newton_fixed_point(step: Callable[[np.ndarray, np.ndarray], np.ndarray],
                        jacobian: Callable[[np.ndarray, np.ndarray], np.ndarray], X0: np.ndarray, nd: int,
-                       tol: float, max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+                       tol: float, max_iter: int, no_fixed_point: np.ndarray | None = None,
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Newton on ``d = F(d)`` over the leading ``nd`` entries of the states ``X0`` (nX, K).
 
     ``step(X, k)`` the period map of the states ``X`` (nX, len(k)) of the points ``k``;
@@ -55,7 +56,9 @@ def newton_fixed_point(step: Callable[[np.ndarray, np.ndarray], np.ndarray],
     (the residual alone would not bound the error where ``I - A`` is ill-conditioned, e.g. a small
     ``ki``); converged points are no longer moved, nor are points whose residual has not fallen
     by :data:`STALL_RATIO` in :data:`STALL_STEPS` successive steps (no fixed point near them:
-    a held pose beyond the torque limits, say; they are returned unconverged). Returns
+    a held pose beyond the torque limits, say; they are returned unconverged). ``no_fixed_point``
+    (K,) marks points known to have none (the caller's reason): their Jacobian is evaluated once,
+    at ``X0`` (the caller's linearisation there), and they are neither moved nor iterated. Returns
     ``(X, residual max |F(d) - d| (K,), converged (K,), steps)``.
     """
     X = np.array(X0, dtype=float)
@@ -63,16 +66,21 @@ def newton_fixed_point(step: Callable[[np.ndarray, np.ndarray], np.ndarray],
     r = step(X, np.arange(X.shape[1]))[:nd] - X[:nd]
     moved = np.full(X.shape[1], np.inf)
     stalled = np.zeros(X.shape[1], dtype=int)
+    skip = np.zeros(X.shape[1], dtype=bool) if no_fixed_point is None else np.asarray(no_fixed_point, dtype=bool)
     it = 0
     while it < max_iter:
         k = np.flatnonzero(_unconverged(r, moved, tol) & (stalled < STALL_STEPS))
         if k.size == 0:
             break
         before = np.max(np.abs(r[:, k]), axis=0)
-        delta = _newton_step(eye - jacobian(X[:, k], k), r[:, k])
+        M = eye - jacobian(X[:, k], k)
+        delta = np.zeros((nd, k.size))
+        go = ~skip[k]            # a point without a fixed point is linearised, not solved for
+        delta[:, go] = _newton_step(M[go], r[:, k[go]])
         X[:, k], r[:, k] = _damped(step, X[:, k], r[:, k], delta, k, nd, tol)
         moved[k] = np.max(np.abs(delta), axis=0)
-        stalled[k] = np.where(np.max(np.abs(r[:, k]), axis=0) > STALL_RATIO * before, stalled[k] + 1, 0)
+        stalled[k] = np.where(skip[k], STALL_STEPS,
+                              np.where(np.max(np.abs(r[:, k]), axis=0) > STALL_RATIO * before, stalled[k] + 1, 0))
         it += 1
     residual = np.max(np.abs(r), axis=0)
     return X, residual, ~_unconverged(r, moved, tol), it

@@ -46,11 +46,6 @@ __all__ = ["PeriodMap", "JacobianParts"]
 FORCE = Layout([("force", 2), ("moment", 1)])
 
 
-#: A derivation of the Jacobian faster than this [s] is not stored on small grids (the file,
-#: tens of MB, would not pay for itself).
-STORE_MIN_SECONDS = 2.0
-
-
 @dataclass
 class JacobianParts:
     """The Jacobians of the three Functions at ``K`` points, NumPy ``(K, rows, cols)``."""
@@ -78,13 +73,11 @@ class PeriodMap:
         self.measure = self._measure()
         self.controller_step = self._controller_step()
         self.plant_step = self._plant_step()
-        self._parts: ca.Function | None = None
+        self._parts: ca.Function | None = None          # derived with CSE and stored
+        self._plain_parts: ca.Function | None = None    # derived as it is (small grids)
         self._step_ff: ca.Function | None = None
         self._compiled_parts: ca.Function | None = None
         self._parts_key: str | None = None
-        #: Look the Jacobian's derivation up in the cache (and save a slow one) on any grid, not
-        #: only on compiled ones (set by the certificate's loops; a sweep's variants do not).
-        self.store_derivation = False
         self._maps: dict[tuple[int, bool], ca.Function] = {}
 
     # -- the three Functions ----------------------------------------------------------------------
@@ -132,25 +125,31 @@ class PeriodMap:
     # -- the Jacobian -----------------------------------------------------------------------------
     def _jacobian_parts(self, store: bool = False) -> ca.Function:
         """``(x, c, t, P) ->`` the three Jacobians of :class:`JacobianParts` at zero noise and
-        tip force, each of one Function at its own operating point along the period. ``store``
-        (where it is also compiled: a large grid), or :attr:`store_derivation` and a derivation of at
-        least :data:`STORE_MIN_SECONDS`: derived once per machine and stored
-        (:func:`linmodel.compile.stored_function`, keyed by the three Functions it
-        differentiates; deriving takes seconds, loading a fraction, the file tens of MB, so not
-        for every variant of a sweep)."""
-        if self._parts is None or (store and self._parts_key is None):
-            if store or self.store_derivation:
-                self._parts, self._parts_key = stored_function(
-                    "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
-                                              f"substeps={self.substeps} T={self.T!r}"],
-                    self._derive_jacobian_parts, 0.0 if store else STORE_MIN_SECONDS)
-            else:
-                self._parts = self._derive_jacobian_parts()
-        return self._parts
+        tip force, each of one Function at its own operating point along the period.
 
-    def _derive_jacobian_parts(self) -> ca.Function:
+        ``store`` (a large grid, compiled to C): with common subexpressions eliminated (a third
+        fewer instructions, so a smaller C file and a faster evaluation; on an 8-link arm the
+        elimination itself takes 20 s), derived once per machine and stored
+        (:func:`linmodel.compile.stored_function`, keyed by the three Functions it
+        differentiates). Otherwise (a small grid, CasADi's virtual machine): derived as it is, in
+        seconds, never stored (on an 8-link arm 3-6 s, where loading the stored file takes 5 s and
+        the file holds 400 MB)."""
+        if store and self._parts_key is None:
+            self._parts, self._parts_key = stored_function(
+                "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
+                                          f"substeps={self.substeps} T={self.T!r}"],
+                lambda: self._derive_jacobian_parts(cse=True), 0.0)
+            self._plain_parts = None
+        if store:
+            return self._parts
+        if self._parts is None and self._plain_parts is None:
+            self._plain_parts = self._derive_jacobian_parts(cse=False)
+        return self._parts if self._parts is not None else self._plain_parts
+
+    def _derive_jacobian_parts(self, cse: bool) -> ca.Function:
         """The three Jacobians by CasADi's ``jacobian`` of :attr:`measure`, :attr:`controller_step`
-        and the plant's variational equations, in one Function with common subexpressions shared."""
+        and the plant's variational equations, in one Function (``cse``: with the common
+        subexpressions of the three, e.g. the dynamics at the measured pose, shared)."""
         n, nx = self.model.n, self.plant.state.size
         x, c = ca.SX.sym("x", nx), ca.SX.sym("c", self.controller_state.size)
         t, P = ca.SX.sym("t"), ca.SX.sym("P", self.parameters.size)
@@ -168,8 +167,7 @@ class PeriodMap:
         tau_at = self.controller_step(c, m_at, ref, P)[1]
         # dense outputs: converting a sparse DM to NumPy costs more than evaluating it
         outs = [ca.densify(j) for j in (jm(x, taup, t, P), jc(c, m_at, P), jp(x, tau_at, t, P))]
-        # common subexpressions of the three (e.g. the dynamics at the measured pose) once
-        return ca.Function("period_jacobian_parts", [x, c, t, P], outs, {"cse": True})
+        return ca.Function("period_jacobian_parts", [x, c, t, P], outs, {"cse": cse})
 
     def _plant_jacobian(self, x, tau, t, P) -> ca.SX:
         """``d x_next / d (x, tau)`` of ``plant_step`` at zero tip force (:meth:`Plant.hold_jacobian`)."""

@@ -306,13 +306,16 @@ class Simulator:
         return period.jacobian(s["x"], s["c"], P2, t, compiled), period.dynamic
 
     def equilibrium(self, q_guess: np.ndarray, P: np.ndarray, tol: float = 1e-9,
-                    max_iter: int = 30, compiled: bool = False) -> Equilibrium:
+                    max_iter: int = 30, compiled: bool = False,
+                    no_fixed_point: np.ndarray | None = None) -> Equilibrium:
         """The closed loop's equilibrium near ``q_guess`` (nq,) or (nq, K) under ``P`` (nP,) or
         (nP, K) (quantisation off): Newton on ``d = F(d)`` over the dynamic state
         (:func:`design.simulation.equilibrium.newton_fixed_point`, the Jacobian of
         :meth:`period_jacobian`, least squares where ``I - A`` is singular) from the state at
         rest at ``q_guess`` (every filter settled, :attr:`init_fn`), at ``t = 0`` with zero noise
-        and tip force. ``tol`` on ``max |F(d) - d|`` (the state's units: rad, m, N m, ...)."""
+        and tip force. ``tol`` on ``max |F(d) - d|`` (the state's units: rad, m, N m, ...).
+        ``no_fixed_point`` (K,): points known to have no equilibrium, linearised at the rest state
+        and not iterated (e.g. gravity beyond the torque limits)."""
         self._period_map()
         q = np.asarray(q_guess, dtype=float).reshape(self.nq, -1)
         K = max(q.shape[1], np.asarray(P).reshape(self.parameters.size, -1).shape[1])
@@ -322,7 +325,7 @@ class Simulator:
         X0 = init(X2, 0.0, P2).full()
         last = LastJacobians(self.period, self.state, P2, compiled)
         X, res, ok, it = newton_fixed_point(lambda Xk, k: self._step_at_rest(Xk, P2[:, k], compiled), last,
-                                            X0, self.period.dynamic.size, tol, max_iter)
+                                            X0, self.period.dynamic.size, tol, max_iter, no_fixed_point)
         E0 = self.state.split(init(X, 0.0, P2).full())["E0"]
         X[self.state.slices["W"]], X[self.state.slices["absP"]], X[self.state.slices["E0"]] = 0.0, 0.0, E0
         return Equilibrium(X=X, residual=res, converged=ok, iterations=it, jacobian=last.parts())

@@ -153,12 +153,18 @@ def _equilibrium_check(name: str, part: str, loop: PeriodLoop, grid: Certificati
     """The closed loop's equilibrium about which ``loop`` is linearised: Newton's residual."""
     k = int(loop.residual.argmax())
     bad = int((~loop.converged).sum())
+    beyond = 0 if loop.beyond_limits is None else int(loop.beyond_limits.sum())
+    note = "fixed point d = F(d) of the simulator's period map, by Newton's method"
+    if beyond:
+        note += (f"; at {beyond} points gravity asks more of a joint than its torque limit: "
+                 "no equilibrium there, Newton not run")
     return _check(name, part, f"all {grid.size} grid points (worst at point {k})", bad == 0,
                   EQUILIBRIUM_STEP_TOL - float(loop.residual.max()),
                   {"max_residual": float(loop.residual.max()), "tolerance": EQUILIBRIUM_STEP_TOL,
-                   "points_without_equilibrium": bad, "worst_point": _point(grid, k),
+                   "points_without_equilibrium": bad, "points_beyond_torque_limits": beyond,
+                   "worst_point": _point(grid, k),
                    "margin_unit": "tolerance - max |F(d) - d| (the state's units)"},
-                  note="fixed point d = F(d) of the simulator's period map, by Newton's method")
+                  note=note)
 
 
 def _lyap_check(name: str, part: str, A: np.ndarray, grid: CertificationGrid) -> Check:

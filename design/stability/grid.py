@@ -189,6 +189,7 @@ class GridData:
     eq_residual : max |K q_v - [0, M g, 0] + G_v(q_eq)| over the grid [N, N m].
     eq_residuals : (N,) that residual per point, relative to the weight ``M g``.
     eq_iterations : Newton iterations taken (the most over the grid).
+    G_rest : (N, nq) gravity at ``q = [0, 0, 0, theta]`` [N, N m].
     K, D : suspension stiffness and damping on the vehicle coordinates (3 x 3).
     """
 
@@ -204,6 +205,7 @@ class GridData:
     G_eq: np.ndarray
     eq_residuals: np.ndarray
     eq_iterations: int
+    G_rest: np.ndarray | None = None
 
     @property
     def eq_converged(self) -> np.ndarray:
@@ -222,6 +224,7 @@ def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
     N = grid.size
     H_rest, dG_rest = np.zeros((N, nq, nq)), np.zeros((N, nq, nq))
     H_eq, dG_eq, q_eq, G_eq = np.zeros((N, nq, nq)), np.zeros((N, nq, nq)), np.zeros((N, nq)), np.zeros((N, nq))
+    G_rest = np.zeros((N, nq))
     rel = np.zeros(N)
     K, D = (np.asarray(m, float) for m in robot.vehicle.planar_matrices())
     P = grid.poses.shape[0]
@@ -231,14 +234,14 @@ def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
         dyn = linmodel.derive(robot.with_payload(float(m)))
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
-        H_rest[sl], dG_rest[sl], G = _pieces(dyn, q)
+        H_rest[sl], dG_rest[sl], G_rest[sl] = _pieces(dyn, q)
         weight = dyn.robot.total_mass * robot.world.gravity
         q, pieces, rel[sl], its = _vehicle_equilibrium(dyn, q, K, weight, _pieces(dyn, q))
         H_eq[sl], dG_eq[sl], G_eq[sl] = pieces
         q_eq[sl] = q
         iterations = max(iterations, its)
     residual = float(np.max(rel * robot.total_mass * robot.world.gravity)) if N else 0.0
-    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D, G_eq, rel, iterations)
+    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D, G_eq, rel, iterations, G_rest)
 
 
 def _vehicle_equilibrium(dyn: linmodel.Dynamics, q: np.ndarray, K: np.ndarray, weight: float, pieces):

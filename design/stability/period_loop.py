@@ -27,10 +27,9 @@ gain and phase margins.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from typing import Iterator, Literal, Sequence
+from typing import Literal, Sequence
 
 import numpy as np
 from scipy.sparse.csgraph import connected_components
@@ -43,15 +42,12 @@ from ..simulation.parameters import parameter_vector
 from ..simulation.simulator import Simulator
 from .grid import GridData
 
-__all__ = ["LoopOptions", "PeriodLoop", "period_loop", "derivations_not_stored", "broken_loop", "loop_simulator", "SUBSTEPS",
-           "EQUILIBRIUM_STEP_TOL", "COMPILE_MIN_POINTS", "coupled_blocks",
+__all__ = ["LoopOptions", "PeriodLoop", "period_loop", "broken_loop", "holding_beyond_limits", "loop_simulator", "SUBSTEPS",
+           "EQUILIBRIUM_STEP_TOL", "coupled_blocks",
            "ddc_loop_gain"]
 
 #: RK4 sub-steps per control period of the certified loop (the simulator's default).
 SUBSTEPS = 2
-#: Grids of at least this many points evaluate the loop's Jacobians through C (compiled once per
-#: machine and robot, about 40 s, then cached; five times faster than CasADi's virtual machine).
-COMPILE_MIN_POINTS = 1000
 #: The closed loop's equilibrium: Newton stops when ``max |F(d) - d|`` and its step are below this
 #: (the state's units: rad, m, N m, ...).
 EQUILIBRIUM_STEP_TOL = 1e-9
@@ -100,7 +96,9 @@ class PeriodLoop:
     ``controller``, ``plant`` the three Functions' Jacobians (K, rows, cols): ``d m / d (x,
     tau_prev)``, ``d c_next / d (c, m)``, ``d x_next / d (x, tau)``; ``X`` (nX, K) the equilibria,
     ``residual`` (K,) their ``max |F(d) - d|``, ``converged`` (K,); ``Ts`` [s]; ``kind``
-    ("prescribed" or "free"); ``n`` joints; ``taup`` the slice of the torque in ``c``.
+    ("prescribed" or "free"); ``n`` joints; ``taup`` the slice of the torque in ``c``;
+    ``beyond_limits`` (K,) the points where gravity asks more of a joint than its torque limit
+    (:func:`holding_beyond_limits`: no equilibrium, Newton not run, linearised at rest).
     """
 
     A: np.ndarray
@@ -115,6 +113,7 @@ class PeriodLoop:
     kind: str
     n: int
     taup: slice
+    beyond_limits: np.ndarray | None = None
 
     @property
     def states(self) -> tuple[str, ...]:
@@ -161,21 +160,6 @@ def _parameters(sim: Simulator, robot: linmodel.Robot, data: GridData, opts: Loo
     return P
 
 
-_STORE_DERIVATIONS = [True]
-
-
-@contextmanager
-def derivations_not_stored() -> Iterator[None]:
-    """Inside the block the loops' Jacobian derivations are neither looked up in the cache nor
-    saved there (:attr:`design.simulation.period_map.PeriodMap.store_derivation`): for a sweep's
-    many variants, where each lookup costs a serialisation and each file tens of MB."""
-    _STORE_DERIVATIONS.append(False)
-    try:
-        yield
-    finally:
-        _STORE_DERIVATIONS.pop()
-
-
 def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribed",
                 opts: LoopOptions = LoopOptions(), compiled: bool | None = None) -> PeriodLoop:
     """The simulator's sampled loop of ``robot`` on a ``vehicle`` ("prescribed" or "free"),
@@ -183,18 +167,20 @@ def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribe
     the Jacobian of Newton's last step at each point, evaluated at most
     :data:`EQUILIBRIUM_STEP_TOL` from the equilibrium it returns (as close as that equilibrium is
     known).
-    ``compiled``: evaluate the Jacobians through C (None: for grids of :data:`COMPILE_MIN_POINTS`
-    points or more)."""
+    ``compiled``: evaluate the Jacobians through C (None: where
+    :func:`design.stability.cost.compile_worth_it`, a large grid of a robot whose Jacobian
+    compiles in seconds)."""
     sim = loop_simulator(robot, vehicle)
     if compiled is None:
-        compiled = data.grid.size >= COMPILE_MIN_POINTS
+        from .cost import compile_worth_it
+        compiled = compile_worth_it(robot, data.grid.size)
     P = _parameters(sim, robot, data, opts)
     q = np.zeros((sim.nq, data.grid.size))
     q[3:] = data.grid.joints.T
     if vehicle == "free":
         q = data.q_eq.T.copy()
-    sim._period_map().store_derivation = _STORE_DERIVATIONS[-1]
-    eq = sim.equilibrium(q, P, tol=EQUILIBRIUM_STEP_TOL, compiled=compiled)
+    beyond = holding_beyond_limits(robot, data, vehicle)
+    eq = sim.equilibrium(q, P, tol=EQUILIBRIUM_STEP_TOL, compiled=compiled, no_fixed_point=beyond)
     st = sim.state.split(eq.X)
     period = sim._period_map()
     parts = eq.jacobian
@@ -203,7 +189,20 @@ def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribe
     A = period.compose(parts)
     return PeriodLoop(A=A, measure=parts.measure, controller=parts.controller, plant=parts.plant,
                       layout=period.dynamic, X=eq.X, residual=eq.residual, converged=eq.converged,
-                      Ts=sim.dt, kind=vehicle, n=robot.n, taup=sim.controller_state.slices["taup"])
+                      Ts=sim.dt, kind=vehicle, n=robot.n, taup=sim.controller_state.slices["taup"],
+                      beyond_limits=beyond)
+
+
+def holding_beyond_limits(robot: linmodel.Robot, data: GridData, vehicle: str) -> np.ndarray:
+    """(K,) the grid points where the torque that holds the arm still, ``|G_arm|`` (Eq. 5) with
+    the vehicle at rest (``prescribed``) or at its static equilibrium (``free``), exceeds a
+    joint's ``actuators.torque_limit``: the saturated loop has no fixed point there (the arm
+    sags and the integral winds up), so Newton's method would only grind."""
+    lim = robot.actuators.torque_limit
+    G = data.G_eq if vehicle == "free" or data.G_rest is None else data.G_rest
+    if lim is None:
+        return np.zeros(data.grid.size, dtype=bool)
+    return (np.abs(G[:, N_VEHICLE:]) > np.asarray(lim, float)).any(axis=1)
 
 
 def broken_loop(loop: PeriodLoop, k: int, joints: Sequence[int] | None = None) -> tuple[np.ndarray, ...]:

@@ -24,10 +24,8 @@ __all__ = ["certify_row", "table2_row", "zmp_row"]
 def certify_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     """``certified``, ``certify_verdict``, ``certify_failed`` and ``margin_<check>`` per required check."""
     from ..stability.certificate import certify
-    from ..stability.period_loop import derivations_not_stored
-    with derivations_not_stored():          # thousands of variants: no cache lookups, no files
-        cert = certify(robot, cfg.n_per_axis, simulations=cfg.simulations, ddc_torque=False,
-                       robust=cfg.robust, information=False, seed=0)
+    cert = certify(robot, cfg.n_per_axis, simulations=cfg.simulations, ddc_torque=False,
+                   robust=cfg.robust, information=False, seed=0)
     row: dict[str, Any] = {"certified": bool(cert.passed), "certify_verdict": cert.verdict,
                            "certify_failed": cert.failed()[0].name if cert.failed() else None}
     for c in cert.checks:

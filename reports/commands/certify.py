@@ -23,8 +23,15 @@ HELP = "certify closed-loop stability over a pose x payload grid (Lyapunov, eige
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_robot_argument(p)
     p.add_argument("--grid", type=int, default=None, metavar="N",
-                   help="grid points per joint axis and on the payload axis (default 6: 6^3 poses x 6 payloads "
-                        "for 3 links; fewer for more links, at most 5,000 points; any grid at most 20,000)")
+                   help="grid points per joint axis and on the payload axis (default: 6 per axis, 6^3 poses x 6 "
+                        "payloads for 3 links; for more links the finest grid of at most 5,000 points estimated "
+                        "within 60 s, 2 per axis at least; any grid at most 20,000 points and within the time and "
+                        "memory limits below)")
+    p.add_argument("--max-seconds", type=float, default=None, metavar="S",
+                   help="refuse a grid whose run is estimated longer than S seconds (default 120)")
+    p.add_argument("--max-memory-gb", type=float, default=None, metavar="GB",
+                   help="refuse a grid whose run is estimated to need more than GB gigabytes (default half the "
+                        "machine's memory, at most 4)")
     p.add_argument("--payload-range", nargs=2, type=float, metavar=("MIN", "MAX"), default=None,
                    help="certified payload range [kg] (default 0 to the robot's payload)")
     p.add_argument("--pose-halfwidth-deg", type=float, default=15.0, metavar="DEG",
@@ -40,10 +47,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "is a certificate ddc wrote, any other only with --force; never a directory")
     add_force_argument(p, "let --out replace an existing file that is not a certificate ddc wrote")
     add_quiet_argument(p)
-
-
-#: Seconds of a whole certificate (every part) on the paper's robot, two cores: fixed + per grid point.
-SECONDS_FIXED, SECONDS_PER_POINT = 1.0, 0.005
 
 
 def certificate_is_ours(head: bytes) -> bool:
@@ -66,6 +69,9 @@ def _validate(args: argparse.Namespace) -> None:
             raise InputError(f"--payload-range MIN must be >= 0 kg (got {lo})")
         if lo > hi:
             raise InputError(f"--payload-range MIN must be <= MAX (got {lo} > {hi})")
+    for flag, value in (("--max-seconds", args.max_seconds), ("--max-memory-gb", args.max_memory_gb)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise InputError(f"{flag} must be a positive number (got {value})")
     if not (np.isfinite(args.pose_halfwidth_deg) and args.pose_halfwidth_deg >= 0):
         raise InputError(f"--pose-halfwidth-deg must be >= 0 (got {args.pose_halfwidth_deg})")
     from design.stability.certificate import SCOPES
@@ -78,22 +84,46 @@ def _validate(args: argparse.Namespace) -> None:
         check_file(args.out, args.force, certificate_is_ours)      # refused before anything is computed
 
 
+def _check_budget(robot, n: int, args: argparse.Namespace):
+    """The grid's estimate (:func:`design.stability.cost.certify_cost`), refused with the largest
+    ``--grid`` that fits when it is over the points, memory or time limit."""
+    from design.stability.cost import DEFAULT_MAX_SECONDS, certify_cost, memory_limit_bytes
+    from design.stability.grid import MAX_GRID_POINTS, grid_points
+    max_s = args.max_seconds or DEFAULT_MAX_SECONDS
+    max_b = args.max_memory_gb * 2 ** 30 if args.max_memory_gb else memory_limit_bytes()
+
+    def fits(g: int):
+        if grid_points(robot.n, g) > MAX_GRID_POINTS:       # counted first: --grid may be a huge number
+            return None
+        c = certify_cost(robot, g)
+        return c if c.seconds <= max_s and c.bytes <= max_b else None
+
+    cost = fits(n)
+    if cost is not None:
+        return cost
+    largest = max((g for g in range(1, min(n, 200)) if fits(g) is not None), default=None)
+    hint = f"use --grid {largest} or less" if largest else "no grid fits: raise the limits"
+    points = grid_points(robot.n, n)
+    if points > MAX_GRID_POINTS:
+        raise InputError(f"--grid {n} on {robot.n} joints gives {points:,} grid points, more than {MAX_GRID_POINTS:,} "
+                         f"(memory grows with points x states^2); {hint}")
+    c = certify_cost(robot, n)
+    what = (f"about {c.bytes / 2 ** 30:.1f} GB, more than the {max_b / 2 ** 30:.1f} GB of --max-memory-gb"
+            if c.bytes > max_b else f"about {c.seconds:,.0f} s, more than the {max_s:g} s of --max-seconds")
+    raise InputError(f"--grid {n} on {robot.n} joints ({points:,} grid points, {c.states} states per loop) is "
+                     f"estimated to need {what}; {hint}, or raise the limit")
+
+
 def run(args: argparse.Namespace) -> int:
     _validate(args)
     robot = load_robot_arg(args.robot)
     import warnings
     from design.stability.certificate import certify
-    from design.stability.grid import MAX_GRID_POINTS, default_points_per_axis, grid_points
-    n = args.grid or default_points_per_axis(robot.n)
-    points = grid_points(robot.n, n)            # every joint axis and the payload axis
-    if points > MAX_GRID_POINTS:
-        largest = 1                        # counted up: --grid may be a huge number
-        while grid_points(robot.n, largest + 1) <= MAX_GRID_POINTS:
-            largest += 1
-        raise InputError(f"--grid {n} on {robot.n} joints gives {points:,} grid points, more than {MAX_GRID_POINTS:,} "
-                         f"(memory grows with points x states^2); use --grid {largest} or less")
-    label = f"certifying {points:,} grid points"
-    with Progress("certify", [(label, SECONDS_FIXED + SECONDS_PER_POINT * points)], enabled=not args.quiet) as bar, \
+    from design.stability.cost import default_grid
+    n = args.grid or default_grid(robot)
+    cost = _check_budget(robot, n, args)
+    label = f"certifying {cost.points:,} grid points"
+    with Progress("certify", [(label, cost.seconds)], enabled=not args.quiet) as bar, \
             bar.stage(label), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cert = certify(robot, n, args.payload_range,

@@ -6,7 +6,8 @@ import warnings
 from dataclasses import dataclass, field
 
 import linmodel
-from design.stability.grid import DEFAULT_GRID, default_points_per_axis, grid_points
+from design.stability.cost import default_grid
+from design.stability.grid import DEFAULT_GRID, grid_points
 from design.stability.certificate import Certificate, Check, certify
 from design.stability.lyapunov import LyapunovMotion
 
@@ -62,8 +63,8 @@ def compute(robot: linmodel.Robot, certificate: Certificate | None = None, quick
             certificate = certify(robot, grid, simulations=QUICK_SIMULATIONS if quick else SIMULATIONS,
                                   ddc_torque=not quick)
     return CertifySection(certificate=certificate, checks={c.name: c for c in certificate.checks},
-                          report_grid=grid, cli_grid=default_points_per_axis(robot.n),
-                          cli_points=grid_points(robot.n, default_points_per_axis(robot.n)),
+                          report_grid=grid, cli_grid=default_grid(robot),
+                          cli_points=grid_points(robot.n, default_grid(robot)),
                           vehicle_mass=robot.vehicle.mass, is_paper_robot=robot == linmodel.paper_robot())
 
 

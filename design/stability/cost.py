@@ -1,0 +1,129 @@
+"""What a certificate will cost before it starts: seconds and bytes, from the grid and the loops' size.
+
+Most of a certificate on a fine grid is the Jacobian of each loop's period map
+(:mod:`design.stability.period_loop`) evaluated at every grid point, about once per loop and
+point plus Newton's few steps where an equilibrium exists; its cost is the Jacobian Function's
+instruction count times the time per instruction. Measured on the 2-core machine of the README
+(Limits): CasADi's virtual machine about :data:`VM_SECONDS_PER_INSTRUCTION`, compiled C about
+:data:`COMPILED_SPEEDUP` times faster. The grid's arrays hold about :data:`ARRAYS_PER_POINT`
+(states x states) float64 matrices per point over the loops kept; the fixed part (the loops' SX
+graphs, the Lyapunov and Table 2 simulations) grows with the free loop's Jacobian.
+
+C is worth it only where its compilation stays small: a Jacobian of more than
+:data:`COMPILE_MAX_INSTRUCTIONS` (a 5-link arm's free loop has 1.3 million) makes a C file that
+``gcc -O1`` compiles for minutes in gigabytes (a 5-link arm: over 5 minutes and 3.7 GB), so such
+loops stay in the virtual machine whatever the grid.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+
+import linmodel
+
+from .grid import DEFAULT_GRID, DEFAULT_MAX_POINTS, MAX_GRID_POINTS, grid_points
+
+__all__ = ["CertifyCost", "certify_cost", "loop_instructions", "compile_worth_it", "default_grid",
+           "memory_limit_bytes", "DEFAULT_MAX_SECONDS", "DEFAULT_GRID_SECONDS", "COMPILE_MIN_POINTS",
+           "COMPILE_MAX_INSTRUCTIONS"]
+
+#: Seconds per instruction of a Jacobian evaluated by CasADi's virtual machine (6-7 ns measured).
+VM_SECONDS_PER_INSTRUCTION = 7e-9
+#: Compiled C (``-O1``) against the virtual machine on the same Function.
+COMPILED_SPEEDUP = 5.0
+#: Jacobian evaluations per loop and grid point: one, plus Newton's steps where it iterates.
+EVALUATIONS_PER_POINT = 1.3
+#: Loops of a full certificate: the prescribed vehicle, and on the free vehicle the package's
+#: DDC and the two information laws (naive, lagged).
+FREE_LOOPS = 3
+#: (states x states) float64 arrays held per grid point over the loops (measured: 9 on the
+#: paper's robot, 1,296 -> 4,096 points).
+ARRAYS_PER_POINT = 10
+#: Fixed part: bytes per Jacobian instruction held (the SX graphs: measured 230) and a base.
+BYTES_PER_INSTRUCTION, BASE_BYTES = 230, 300e6
+#: Fixed part: seconds per free-loop Jacobian instruction (simulations grow with the robot's
+#: dynamics as the Jacobian does; 6 us measured on 3 and 8 links) and a base.
+FIXED_SECONDS_PER_INSTRUCTION, BASE_SECONDS = 6e-6, 5.0
+
+#: Grids of at least this many points evaluate through C (when :func:`compile_worth_it`).
+COMPILE_MIN_POINTS = 1000
+#: No C for a Jacobian with more instructions than this (the free loop's, as derived).
+COMPILE_MAX_INSTRUCTIONS = 600_000
+
+#: ``ddc certify`` refuses a grid whose estimate is longer than this unless told otherwise [s].
+DEFAULT_MAX_SECONDS = 120.0
+#: The default grid is the finest (up to :data:`DEFAULT_GRID` per axis) estimated within this [s].
+DEFAULT_GRID_SECONDS = 60.0
+
+
+@dataclass(frozen=True)
+class CertifyCost:
+    """An estimate: ``points`` of the grid, ``states`` of the largest loop, whether its Jacobians
+    go through C, ``seconds`` (the fixed part and the grid's, on the README's 2-core machine,
+    without a first compilation) and peak ``bytes``."""
+
+    points: int
+    states: int
+    compiled: bool
+    seconds: float
+    bytes: float
+
+
+@lru_cache(maxsize=32)
+def loop_instructions(robot: linmodel.Robot) -> tuple[int, int, int]:
+    """``(prescribed, free, states)``: the instructions of the prescribed and the free loop's
+    Jacobian as derived for the virtual machine, and the free loop's states. Derives them (the
+    loop simulators and the derivations are cached: a certificate that follows reuses them)."""
+    from .period_loop import loop_simulator
+    counts = []
+    for vehicle in ("prescribed", "free"):
+        period = loop_simulator(robot, vehicle)._period_map()
+        counts.append(int(period._jacobian_parts(store=False).n_instructions()))
+    return counts[0], counts[1], int(period.dynamic.size)
+
+
+def compile_worth_it(robot: linmodel.Robot, points: int) -> bool:
+    """Whether the loops' Jacobians go through C on a grid of ``points``: a large grid, and a
+    Jacobian small enough to compile in seconds (module docstring)."""
+    return points >= COMPILE_MIN_POINTS and loop_instructions(robot)[1] <= COMPILE_MAX_INSTRUCTIONS
+
+
+def certify_cost(robot: linmodel.Robot, n_per_axis: int) -> CertifyCost:
+    """The estimate for ``certify(robot, n_per_axis)`` with every part (module docstring)."""
+    points = grid_points(robot.n, n_per_axis)
+    pre, free, states = loop_instructions(robot)
+    compiled = compile_worth_it(robot, points)
+    per_point = EVALUATIONS_PER_POINT * (pre + FREE_LOOPS * free) * VM_SECONDS_PER_INSTRUCTION
+    if compiled:
+        per_point /= COMPILED_SPEEDUP
+    seconds = BASE_SECONDS + FIXED_SECONDS_PER_INSTRUCTION * free + points * per_point
+    nbytes = BASE_BYTES + BYTES_PER_INSTRUCTION * (pre + free) + points * ARRAYS_PER_POINT * 8.0 * states ** 2
+    return CertifyCost(points, states, compiled, float(seconds), float(nbytes))
+
+
+def default_grid(robot: linmodel.Robot) -> int:
+    """Points per axis of ``ddc certify``'s default grid: the finest of at most
+    :data:`DEFAULT_GRID` per axis, :data:`DEFAULT_MAX_POINTS` points and an estimate of
+    :data:`DEFAULT_GRID_SECONDS` within :func:`memory_limit_bytes` (2 per axis at least: the
+    box's vertices)."""
+    g = DEFAULT_GRID
+    while g > 2:
+        points = grid_points(robot.n, g)
+        if points <= min(DEFAULT_MAX_POINTS, MAX_GRID_POINTS):
+            cost = certify_cost(robot, g)
+            if cost.seconds <= DEFAULT_GRID_SECONDS and cost.bytes <= memory_limit_bytes():
+                break
+        g -= 1
+    return g
+
+
+def memory_limit_bytes() -> float:
+    """The memory a certificate may plan for: half the machine's physical memory, at most 4 GiB
+    (a run shares the machine)."""
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        physical = 8 * 2 ** 30
+    return float(min(0.5 * physical, 4 * 2 ** 30))
