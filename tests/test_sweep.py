@@ -247,3 +247,32 @@ def test_example_sweep_file_is_valid():
     spec = sweep_from_dict(tomllib.loads(example_sweep_toml()))
     assert len(spec.variants) == 1000
     assert spec.keys == ("payload.mass", "vehicle.stiffness[1]", "vehicle.mount[1]")
+
+
+def test_a_certify_analysis_over_the_limits_is_refused_before_any_work(tmp_path, capsys):
+    """A 5-link base robot's certificate on 5 points per axis (15,625 grid points a variant) is
+    estimated beyond one process's time limit: one line naming the key, the estimate and the
+    largest grid that fits, exit 2, nothing written; that grid is accepted."""
+    from strategies import example_arm
+
+    from design.stability.cost import DEFAULT_MAX_SECONDS, certify_cost
+    robot = linmodel.robot_from_dict(example_arm(5))
+    (tmp_path / "arm5.toml").write_text(linmodel.robot_to_toml(robot))
+    text = textwrap.dedent("""
+        name = "certify5"
+        robot = "arm5.toml"
+        [[parameters]]
+        key = "payload.mass"
+        values = [1.0, 2.0]
+        [analyses.certify]
+        n_per_axis = {n}
+        """)
+    path = tmp_path / "c.toml"
+    path.write_text(text.format(n=5))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "analyses.certify.n_per_axis = 5" in err[0] and "15,625 grid points" in err[0]
+    assert "use n_per_axis = 4 or less" in err[0] and not (tmp_path / "o").exists()
+    assert certify_cost(robot, 4, information=False).seconds <= DEFAULT_MAX_SECONDS
+    path.write_text(text.format(n=4))
+    assert len(load_sweep(path).variants) == 2

@@ -90,12 +90,14 @@ def compile_worth_it(robot: linmodel.Robot, points: int) -> bool:
     return points >= COMPILE_MIN_POINTS and loop_instructions(robot)[1] <= COMPILE_MAX_INSTRUCTIONS
 
 
-def certify_cost(robot: linmodel.Robot, n_per_axis: int) -> CertifyCost:
-    """The estimate for ``certify(robot, n_per_axis)`` with every part (module docstring)."""
+def certify_cost(robot: linmodel.Robot, n_per_axis: int, information: bool = True) -> CertifyCost:
+    """The estimate for ``certify(robot, n_per_axis, information=...)`` with every part (module
+    docstring); without ``information`` one free loop instead of three."""
     points = grid_points(robot.n, n_per_axis)
     pre, free, states = loop_instructions(robot)
     compiled = compile_worth_it(robot, points)
-    per_point = EVALUATIONS_PER_POINT * (pre + FREE_LOOPS * free) * VM_SECONDS_PER_INSTRUCTION
+    loops = FREE_LOOPS if information else 1
+    per_point = EVALUATIONS_PER_POINT * (pre + loops * free) * VM_SECONDS_PER_INSTRUCTION
     if compiled:
         per_point /= COMPILED_SPEEDUP
     seconds = BASE_SECONDS + FIXED_SECONDS_PER_INSTRUCTION * free + points * per_point

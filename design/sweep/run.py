@@ -11,8 +11,9 @@ error row and never stops the sweep. Workers build the parametric derivation onc
 Local runs use joblib's ``loky`` process pool (``jobs`` processes; ``jobs = 1`` runs in this
 process); ``scheduler`` runs the same tasks on a Dask distributed cluster (``"local:N"`` starts a
 ``LocalCluster`` of N single-threaded workers on 127.0.0.1, any other value is a scheduler's
-address). Records are stored by the calling process as each task finishes
-(:class:`design.sweep.store.SweepStore`); a batch with every variant stored is skipped, one with
+address). Records are stored as each task finishes (:class:`design.sweep.store.SweepStore`): by
+the pool's workers themselves on a local run of several jobs (:func:`run_and_store`), by the
+calling process otherwise (a cluster's workers need not see its disk); a batch with every variant stored is skipped, one with
 some missing is recomputed whole (the same batch, so the same numbers) and only the missing
 variants are stored.
 """
@@ -30,7 +31,7 @@ import linmodel
 from .spec import Analyses, SweepSpec, Variant
 from .store import SweepStore
 
-__all__ = ["run_batch", "run_sweep", "SweepRun", "batches"]
+__all__ = ["run_batch", "run_and_store", "run_sweep", "SweepRun", "batches"]
 
 
 def _finite(row: dict[str, Any]) -> str | None:
@@ -121,14 +122,26 @@ class SweepRun:
     records: dict = field(default_factory=dict, repr=False)
 
 
-def _local(tasks, jobs: int) -> Iterator[list[dict]]:
+def run_and_store(store: SweepStore, wanted: set[str], *task) -> list[dict[str, Any]]:
+    """:func:`run_batch`, its ``wanted`` records saved to ``store`` by the worker itself (a local
+    pool's workers share the machine's disk: the saves run in parallel, not in the calling
+    process between its bookkeeping); each record returned marked ``"_stored"``."""
+    records = run_batch(*task)
+    for rec in records:
+        if rec["hash"] in wanted:
+            store.save(rec)
+            rec["_stored"] = True
+    return records
+
+
+def _local(tasks, jobs: int, store: SweepStore) -> Iterator[list[dict]]:
     if jobs == 1:
-        for t in tasks:
+        for t, _ in tasks:
             yield run_batch(*t)
         return
     from joblib import Parallel, delayed
     yield from Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(
-        delayed(run_batch)(*t) for t in tasks)
+        delayed(run_and_store)(store, w, *t) for t, w in tasks)
 
 
 def _dask(tasks, scheduler) -> Iterator[list[dict]]:
@@ -175,12 +188,17 @@ def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: A
                disable=not progress, desc="ddc sweep", smoothing=0.1, dynamic_ncols=True)
     wanted = set().union(*(w for _, w in todo)) if todo else set()
     computed, kept = 0, {}
-    source = _dask([t for t, _ in todo], scheduler) if scheduler is not None else _local([t for t, _ in todo], jobs)
+    source = _dask([t for t, _ in todo], scheduler) if scheduler is not None else _local(todo, jobs, store)
     try:
         for records in source:
             for rec in records:
-                if rec["hash"] in wanted and (recompute or not store.has(rec["hash"])):
+                if rec.pop("_stored", False):
+                    pass                    # saved by the worker
+                elif rec["hash"] in wanted and (recompute or not store.has(rec["hash"])):
                     store.save(rec)
+                else:
+                    continue
+                if rec["hash"] in wanted:
                     kept[rec["hash"]] = rec
                     wanted.discard(rec["hash"])
                     computed += 1

@@ -342,9 +342,27 @@ def sweep_from_dict(data: dict, source: str = "", folder: Path | None = None) ->
             shown = ", ".join(f"{k} = {v:g}" for k, v in zip(keys, values))
             raise RobotConfigError([f"variant {i} ({shown}): {line}" for line in e.errors]) from None
         variants.append(Variant(i, variant_hash(prefix, keys, values), values))
+    if sp.analyses.certify is not None and robots:
+        _check_certify_cost(robots[0], sp.analyses.certify.n_per_axis)
     return SweepSpec(source=source, name=sp.name, base=base, base_name=base_name, parameters=sp.parameters,
                      analyses=sp.analyses, sampling=sp.sampling, batch=sp.batch, points=points,
                      variants=tuple(variants), robots=tuple(robots))
+
+
+def _check_certify_cost(robot: linmodel.Robot, n: int) -> None:
+    """A variant's certificate within one process's limits (:mod:`design.stability.cost`: the
+    variants share the base robot's links, so its estimate is theirs), refused before any work."""
+    from ..stability.cost import DEFAULT_MAX_SECONDS, certify_cost, memory_limit_bytes
+    cost = certify_cost(robot, n, information=False)
+    if cost.bytes <= memory_limit_bytes() and cost.seconds <= DEFAULT_MAX_SECONDS:
+        return
+    fits = [g for g in range(2, n) if certify_cost(robot, g, information=False).bytes <= memory_limit_bytes()
+            and certify_cost(robot, g, information=False).seconds <= DEFAULT_MAX_SECONDS]
+    hint = f"use n_per_axis = {fits[-1]} or less" if fits else "no grid of 2 or more points per axis fits"
+    raise RobotConfigError(f"analyses.certify.n_per_axis = {n}: {cost.points:,} grid points per variant of this "
+                           f"{robot.n}-link robot, estimated {cost.bytes / 2 ** 30:.1f} GB and {cost.seconds:,.0f} s "
+                           f"a variant, more than {memory_limit_bytes() / 2 ** 30:.1f} GB or {DEFAULT_MAX_SECONDS:g} s; "
+                           f"{hint}")
 
 
 def _base_robot(robot: str, folder: Path | None) -> tuple[dict, str]:
