@@ -139,12 +139,13 @@ class PeriodMap:
                 "period_jacobian_parts", [self.measure, self.controller_step, self.plant_step,
                                           f"substeps={self.substeps} T={self.T!r}"],
                 lambda: self._derive_jacobian_parts(cse=True), 0.0)
-            self._plain_parts = None
         if store:
             return self._parts
-        if self._parts is None and self._plain_parts is None:
+        # always this form in the virtual machine, whatever was built before: the two forms agree
+        # to rounding, and a certificate's numbers must not depend on the order of the calls
+        if self._plain_parts is None:
             self._plain_parts = self._derive_jacobian_parts(cse=False)
-        return self._parts if self._parts is not None else self._plain_parts
+        return self._plain_parts
 
     def _derive_jacobian_parts(self, cse: bool) -> ca.Function:
         """The three Jacobians by CasADi's ``jacobian`` of :attr:`measure`, :attr:`controller_step`
