@@ -8,8 +8,8 @@ whose computation fails is run again one variant at a time, so a failing variant
 error row and never stops the sweep. Workers build the parametric derivation once per process
 (:func:`linmodel.parametric.parametric_model` is cached), never once per variant.
 
-Local runs use joblib's ``loky`` process pool (``jobs`` processes; ``jobs = 1`` runs in this
-process); ``scheduler`` runs the same tasks on a Dask distributed cluster (``"local:N"`` starts a
+Local runs use ``jobs`` processes forked from this one on Linux (:func:`_forks`; elsewhere joblib's
+``loky`` pool of fresh interpreters; ``jobs = 1`` runs in this process); ``scheduler`` runs the same tasks on a Dask distributed cluster (``"local:N"`` starts a
 ``LocalCluster`` of N single-threaded workers on 127.0.0.1, any other value is a scheduler's
 address). Records are stored as each task finishes (:class:`design.sweep.store.SweepStore`): by
 the pool's workers themselves on a local run of several jobs (:func:`run_and_store`), by the
@@ -139,9 +139,33 @@ def _local(tasks, jobs: int, store: SweepStore) -> Iterator[list[dict]]:
         for t, _ in tasks:
             yield run_batch(*t)
         return
+    if _forks():
+        yield from _forked(tasks, jobs, store)
+        return
     from joblib import Parallel, delayed
     yield from Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(
         delayed(run_and_store)(store, w, *t) for t, w in tasks)
+
+
+def _forks() -> bool:
+    """Whether the local pool forks this process (Linux): its workers then inherit the imported
+    package and the derivations built so far instead of importing them again in a fresh
+    interpreter (joblib's loky: 1.6-2 s a worker before its first batch, python-control most of
+    it). joblib's own fork backend ("multiprocessing") returns nothing before the last task, so
+    the standard library's executor is used: results as they finish."""
+    return sys.platform == "linux"
+
+
+def _forked(tasks, jobs: int, store: SweepStore) -> Iterator[list[dict]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
+    try:
+        futures = [pool.submit(run_and_store, store, w, *t) for t, w in tasks]
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)     # a stopped sweep starts no more batches
 
 
 def _dask(tasks, scheduler) -> Iterator[list[dict]]:
