@@ -11,11 +11,12 @@ from .dynamics import N_VEHICLE, Body, Dynamics, derive
 from .compiled import BatchHCG, FastHCG, batch_hcg, fast_hcg
 from .suspension import cg_matrices, planar_suspension, series_element
 from .linearise import Linearisation, linearise
-from . import compile, discrete, frames, latency, layout, reaction
+from . import compile, discrete, frames, latency, layout, reaction, step_limit
 from .reaction import reaction_matrix
 from .compile import CompileError, compile_function, compiler_available
 from .layout import Layout
 from .parametric import ParametricModel, parametric_model
+from .step_limit import RK4_SAFETY, StepLimit, check_rk4_step, rk4_step_limit, suspension_modes
 
 __all__ = [
     "RobotConfigError", "RobotConfigWarning", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
@@ -26,6 +27,7 @@ __all__ = [
     "Linearisation", "linearise",
     "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "CompileError", "Layout",
     "ParametricModel", "parametric_model",
+    "step_limit", "RK4_SAFETY", "StepLimit", "check_rk4_step", "rk4_step_limit", "suspension_modes",
 ]
 
 __version__ = "0.1.0"

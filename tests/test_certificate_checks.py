@@ -96,16 +96,32 @@ def test_a_scope_that_leaves_a_required_check_out_never_certifies(capsys):
     assert set(REQUIRED_CHECKS) <= {c.name for c in full.checks}
 
 
-@pytest.mark.parametrize("controller, sensors", [({"sample_rate_hz": 20.0}, {}), ({"sample_rate_hz": 100.0}, {}),
-                                                 ({}, {"delay_s": 0.0}), ({"sample_rate_hz": 640.5}, {})])
-def test_degenerate_sampling_gives_a_verdict_and_strict_json(controller, sensors, tmp_path, capsys):
+@pytest.mark.parametrize("controller, sensors, scope", [({"sample_rate_hz": 20.0}, {}, "sampled"),
+                                                        ({"sample_rate_hz": 100.0}, {}, "sampled"),
+                                                        ({}, {"delay_s": 0.0}, "sampled,coupled"),
+                                                        ({"sample_rate_hz": 640.5}, {}, "sampled,coupled")])
+def test_degenerate_sampling_gives_a_verdict_and_strict_json(controller, sensors, scope, tmp_path, capsys):
     robot = _robot(controller=controller, sensors=sensors)
     path = tmp_path / "r.toml"
     path.write_text(linmodel.robot_to_toml(robot))
-    rc = main(["certify", "--robot", str(path), "--grid", "1", "--scope", "sampled,coupled", "--json"])
+    rc = main(["certify", "--robot", str(path), "--grid", "1", "--scope", scope, "--json"])
     out = capsys.readouterr().out
     doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert rc in (0, 1) and doc["passed"] == (rc == 0) and doc["verdict"].startswith(("certified", "not certified"))
+
+
+@pytest.mark.parametrize("rate", [20.0, 100.0])
+def test_a_rate_too_slow_for_the_coupled_loops_rk4_is_refused(rate, tmp_path, capsys):
+    """At 20 and 100 Hz the certificate's 2 RK4 sub-steps (25 and 5 ms) step past the stability
+    limit of the paper's fastest suspension mode (-723.6 1/s: 3.85 ms): the coupled loop's
+    eigenvalues came out 1.4e7 and 10.8 (1.0013 at 100 Hz with 8 sub-steps). Refused in one line."""
+    path = tmp_path / "r.toml"
+    path.write_text(linmodel.robot_to_toml(_robot(controller={"sample_rate_hz": rate})))
+    rc = main(["certify", "--robot", str(path), "--grid", "1", "--scope", "sampled,coupled", "--json", "--quiet"])
+    cap = capsys.readouterr()
+    assert rc == 2 and cap.out == "" and cap.err.count("\n") == 1
+    assert cap.err.startswith("ddc: error: vehicle.stiffness / vehicle.damping: the suspension's fastest mode, -723.6")
+    assert f"controller.sample_rate_hz = {rate:g} x the certificate's RK4 substeps = 2, fixed" in cap.err
 
 
 def test_no_simulations_means_the_paper_checks_are_not_run_never_passed():

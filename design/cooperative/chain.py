@@ -54,6 +54,7 @@ from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler
 from linmodel.discrete import backward_euler_integral, rk4_step, tustin_lowpass
 from linmodel.frames import cross2, rotation, unit
 from linmodel.latency import lowpass_lag_s
+from linmodel.step_limit import check_rk4_step
 
 from ..blocks.sensors import thv_ddot_filter
 from ..simulation.controller import (ControllerModel, delay_line, measured_pose, measurement_layout,
@@ -378,12 +379,14 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     and angle offsets, grasp gains, slot geometry (mouth centre, slant, width, depth), contact
     stiffness/damping/friction, F/T bandwidth. ``X`` by :attr:`ChainModel.state`, ``noise`` the
     motion sensors' (master's three, slave's three), ``P`` by :data:`PARAM_LAYOUT`, ``Y`` by
-    :data:`Y_LAYOUT`. ``jit``: compile to C (None: when a compiler works).
+    :data:`Y_LAYOUT`. ``jit``: compile to C (None: when a compiler works). A suspension the RK4
+    sub-steps cannot resolve is refused (:func:`linmodel.step_limit.check_rk4_step`: RobotConfigError).
     """
     dyn = linmodel.derive(robot)
     n, nq = robot.n, robot.n + N_VEHICLE
     if n != 3:
         raise ValueError(f"the cooperative scene needs 3-link arms (task space x, y, angle) (got {n} links)")
+    check_rk4_step(dyn, substeps, "[run] substeps")
     T = 1.0 / robot.controller.sample_rate_hz
     Dn = int(round(robot.sensors.delay_s / T))
     plant = _Plant(dyn, nq, robot.world.gravity, geo)

@@ -114,7 +114,7 @@ class MpcMaster:
         robot = ctrl.robot
         self.settings, self.refresh_rad = settings or COOPERATIVE_MPC, refresh_rad
         # layouts and sensor chain of a free-vehicle controller (the chain's), model on a prescribed one
-        self.sim = simulator(robot, "free", True, substeps, jit=False)
+        self.sim = simulator(robot, "free", True, substeps, jit=False, substeps_key="[run] substeps")
         self.model_sim = simulator(robot, "prescribed", True, substeps)
         if list(self.sim.controller_state.parts) != list(model.joint.parts):
             raise ValueError(f"the MPC's controller state {list(self.sim.controller_state.parts)} is not the "

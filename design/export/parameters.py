@@ -116,7 +116,8 @@ def controller_export(robot: linmodel.Robot, vehicle: str = "free",
     """The deployable form of the sampled controller of ``robot`` on a ``vehicle`` ("free": on its
     suspension, the reaction-aware DDC; "prescribed": a vehicle whose motion is imposed, Eq. 16
     as printed), built from the simulator's ``controller_step`` (``simulator``: reuse one)."""
-    sim = simulator if simulator is not None else Simulator(robot, vehicle, sampled=True, jit=False)
+    sim = (simulator if simulator is not None
+           else Simulator(robot, vehicle, sampled=True, jit=False, substeps_key=None))   # nothing integrated
     if sim.vehicle != vehicle or not sim.sampled or sim.robot != robot:
         raise ValueError(f"the simulator must be of this robot, sampled, on a {vehicle} vehicle (got {sim.vehicle})")
     period = sim._period_map()

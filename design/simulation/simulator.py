@@ -29,6 +29,7 @@ import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
 from linmodel.discrete import rk4_step
 from linmodel.latency import estimator_latency_s
+from linmodel.step_limit import check_rk4_step
 
 from ..blocks import thv_ddot_filter, tracking_filter
 from .accuracy import energy_residual
@@ -88,11 +89,21 @@ class Simulator:
     ``payload_parameter``: the plant's payload mass (and the gravity compensation's, the robot's
     own model) is the run-time ``P["payload"]`` instead of ``robot.payload.mass`` (``H``, ``C``,
     ``G`` and the energies are affine in it), so one build covers every payload of a certificate.
+
+    On a free vehicle the RK4 step ``dt / substeps`` must resolve the suspension's fastest mode
+    (:func:`linmodel.step_limit.check_rk4_step`, at the nominal pose, with no payload where the
+    payload is a run-time parameter: the lightest robot has the fastest modes), else
+    :class:`linmodel.RobotConfigError` names the keys, the mode and the steps; ``substeps_key``
+    names where ``substeps`` came from in that message (``substeps_fixed``: the caller's cannot be
+    changed), None skips the check (a caller that takes the controller step and integrates
+    nothing, :func:`design.export.controller_export`). A prescribed vehicle does not integrate the
+    suspension: no check.
     """
 
     def __init__(self, robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True,
                  substeps: int = 2, chunk: int = 2000, jit: bool | None = None,
-                 dynamics: linmodel.Dynamics | None = None, payload_parameter: bool = False):
+                 dynamics: linmodel.Dynamics | None = None, payload_parameter: bool = False,
+                 substeps_key: str | None = "substeps", substeps_fixed: bool = False):
         if vehicle not in ("prescribed", "free"):
             raise ValueError(f"vehicle must be 'prescribed' or 'free' (got {vehicle!r})")
         if substeps < 1:
@@ -105,6 +116,8 @@ class Simulator:
         self.delay_samples = int(round(robot.sensors.delay_s / self.dt)) if sampled else 0
         self.jit = jit_available() if jit is None else jit
         dyn0, dyn1 = linmodel.derive(robot.with_payload(0.0)), linmodel.derive(robot.with_payload(1.0))
+        if vehicle == "free" and substeps_key is not None:
+            check_rk4_step(dyn0 if payload_parameter else self.dyn, substeps, substeps_key, substeps_fixed)
         self.payload_parameter = payload_parameter
         self.plant = Plant(robot, self.dyn, vehicle == "free", motion_function(),
                            (dyn0, dyn1) if payload_parameter else None)
@@ -449,13 +462,16 @@ _CLEANUP: list[bool] = []
 
 
 def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True, substeps: int = 2,
-              chunk: int = 2000, jit: bool | None = None, payload_parameter: bool = False) -> Simulator:
-    """The compiled :class:`Simulator` for this robot and structure (built once per process)."""
+              chunk: int = 2000, jit: bool | None = None, payload_parameter: bool = False,
+              substeps_key: str = "substeps", substeps_fixed: bool = False) -> Simulator:
+    """The compiled :class:`Simulator` for this robot and structure (built once per process;
+    ``substeps_key``, ``substeps_fixed``: how the step check's message names ``substeps``)."""
     key = (robot, vehicle, sampled, substeps, chunk, jit, payload_parameter)
     with _LOCK:
         if key not in _CACHE:
             _CACHE[key] = Simulator(robot, vehicle, sampled, substeps, chunk, jit,
-                                    payload_parameter=payload_parameter)
+                                    payload_parameter=payload_parameter, substeps_key=substeps_key,
+                                    substeps_fixed=substeps_fixed)
             if not _CLEANUP:
                 # registered after the compiler's temp-dir removal, so it runs first: the compiled
                 # functions release their files before the directory goes

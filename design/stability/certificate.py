@@ -44,14 +44,15 @@ import control as ct
 import numpy as np
 
 import linmodel
+from linmodel.step_limit import check_rk4_step
 
 from ..blocks.ddc import ddc_mode
 from .checks import Certificate, Check, _check, _point
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .statics import ddc_torque_check, statics_checks
-from .period_loop import (EQUILIBRIUM_STEP_TOL, LoopOptions, PeriodLoop, broken_loop, coupled_blocks, ddc_loop_gain,
-                          period_loop)
+from .period_loop import (EQUILIBRIUM_STEP_TOL, SUBSTEPS, LoopOptions, PeriodLoop, broken_loop, coupled_blocks,
+                          ddc_loop_gain, period_loop)
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
 from .disk_margin_check import disk_margin_check
@@ -368,11 +369,16 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
+    The coupled part simulates the free vehicle with :data:`SUBSTEPS` RK4 steps a period: a
+    suspension they cannot resolve is refused before anything runs
+    (:func:`linmodel.step_limit.check_rk4_step`, RobotConfigError), not certified as unstable.
     """
     t0 = time.perf_counter()
     bad = [s for s in scope if s not in SCOPES]
     if bad:
         raise ValueError(f"scope entries must be among {SCOPES} (got {bad})")
+    if "coupled" in scope:   # the loop simulator's own check, before the other parts' minutes
+        check_rk4_step(linmodel.derive(robot.with_payload(0.0)), SUBSTEPS, "the certificate's RK4 substeps", True)
     rng = np.random.default_rng(seed)
     grid = certification_grid(robot, n_per_axis, payload_range, pose_halfwidth)
     data = evaluate_grid(robot, grid)

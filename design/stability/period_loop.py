@@ -131,7 +131,8 @@ def loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
 
 @lru_cache(maxsize=16)
 def _loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
-    return simulator(robot, vehicle, True, SUBSTEPS, jit=False, payload_parameter=True)
+    return simulator(robot, vehicle, True, SUBSTEPS, jit=False, payload_parameter=True,
+                     substeps_key="the certificate's RK4 substeps", substeps_fixed=True)
 
 
 def _structure(robot: linmodel.Robot) -> linmodel.Robot:

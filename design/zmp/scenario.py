@@ -34,6 +34,7 @@ import numpy as np
 
 import linmodel
 from linmodel.discrete import rk4_step
+from linmodel.step_limit import check_rk4_step
 
 from .point import footprint_world, zmp_functions
 from .filter import ZmpFilter, ZmpFilterSettings, zmp_filter
@@ -154,10 +155,13 @@ def static_equilibrium(dynamics: linmodel.Dynamics, joints: Sequence[float], ite
 
 
 class _Plant:
-    """``step(x, tau) -> (x_next, qdd_k, zmp_k)``: RK4 over one period; qdd and true ZMP at the sample."""
+    """``step(x, tau) -> (x_next, qdd_k, zmp_k)``: RK4 over one period; qdd and true ZMP at the sample.
+    A suspension the sub-steps cannot resolve is refused (:func:`linmodel.step_limit.check_rk4_step`:
+    RobotConfigError naming ``ZmpScenario.substeps``)."""
 
     def __init__(self, dyn: linmodel.Dynamics, dt: float, substeps: int):
         nq, n = dyn.nq, dyn.n
+        check_rk4_step(dyn, substeps, "ZmpScenario.substeps")   # dt = 1 / controller.sample_rate_hz
         x = ca.SX.sym("x", 2 * nq)
         tau = ca.SX.sym("tau", n)
         F = ca.DM.zeros(3)

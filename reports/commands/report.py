@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(str(e)) from None
     check_report_dir(args.out, args.force)          # refused before anything is computed
     robot = load_robot_arg(args.robot)
+    check_simulated_suspension(robot)
     source = str(args.robot) if args.robot else "built-in paper robot"
     with report_progress(enabled=not args.quiet) as progress:
         index, page = write_report(robot, args.out, robot_source=source, force=args.force, stamp=stamp,
@@ -59,3 +60,14 @@ def run(args: argparse.Namespace) -> int:
     if page.errors:
         return INTERNAL_ERROR
     return 0 if page.passed else 1
+
+
+def check_simulated_suspension(robot) -> None:
+    """RobotConfigError (one line, exit 2, nothing computed) for a suspension the report's free-vehicle
+    simulations cannot resolve with their fewest RK4 sub-steps (the certificate's, the insertion's
+    default: 2 a period; linmodel.step_limit), instead of sections failing one by one."""
+    import linmodel
+    from design.stability import SUBSTEPS
+
+    linmodel.check_rk4_step(linmodel.derive(robot.with_payload(0.0)), SUBSTEPS, "the report's RK4 substeps",
+                            fixed=True)

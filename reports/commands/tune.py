@@ -91,6 +91,11 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_arg(args.robot)
     spec = load_tuning_spec(args.spec) if args.spec is not None else TuningSpec()
     check_file(args.out, args.force, robot_file_is_ours)
+    if spec.certify:            # the certificate's free-vehicle loop: refused now, not after the search
+        import linmodel
+        from design.stability import SUBSTEPS
+        linmodel.check_rk4_step(linmodel.derive(robot.with_payload(0.0)), SUBSTEPS, "the certificate's RK4 substeps",
+                                fixed=True)
     per = SECONDS_PER_EVALUATION * robot.n / 3
     stages = [("search (linear model)", min(spec.time_limit_s, per * spec.max_evaluations)), ("exact disk margins", 1.0)]
     if spec.certify:

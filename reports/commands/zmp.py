@@ -36,7 +36,9 @@ MAX_STEPS = 20_000
 
 def _check_bounds(robot) -> None:
     """InputError (one line, exit 2) for a robot the swing cannot be run on in bounded time, or
-    whose footprint leaves the filter no admissible ZMP."""
+    whose footprint leaves the filter no admissible ZMP; RobotConfigError (the same) for a
+    suspension the swing's RK4 sub-steps cannot resolve (linmodel.step_limit)."""
+    import linmodel
     from design.zmp.scenario import ZmpScenario
 
     sc = ZmpScenario()
@@ -50,6 +52,7 @@ def _check_bounds(robot) -> None:
         raise InputError(f"controller.sample_rate_hz = {rate:g} gives {steps:,.0f} control periods for ddc zmp's "
                          f"{sc.move_s + sc.hold_s:g} s swing, more than {MAX_STEPS:,} (a bound on run time): "
                          f"at most {MAX_STEPS / (sc.move_s + sc.hold_s):,.0f} Hz")
+    linmodel.check_rk4_step(linmodel.derive(robot), sc.substeps, "ddc zmp's RK4 substeps", fixed=True)
 
 
 def run(args: argparse.Namespace) -> int:
