@@ -11,7 +11,7 @@ from .dynamics import N_VEHICLE, Body, Dynamics, derive
 from .compiled import BatchHCG, FastHCG, batch_hcg, fast_hcg
 from .suspension import cg_matrices, planar_suspension, series_element
 from .linearise import Linearisation, linearise
-from . import compile, discrete, frames, latency, layout, reaction, step_limit
+from . import compile, discrete, frames, latency, layout, reaction, step_limit, strict_json
 from .reaction import reaction_matrix
 from .compile import CompileError, compile_function, compiler_available
 from .layout import Layout
@@ -27,7 +27,7 @@ __all__ = [
     "Linearisation", "linearise",
     "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "CompileError", "Layout",
     "ParametricModel", "parametric_model",
-    "step_limit", "RK4_SAFETY", "StepLimit", "check_rk4_step", "rk4_step_limit", "suspension_modes",
+    "step_limit", "strict_json", "RK4_SAFETY", "StepLimit", "check_rk4_step", "rk4_step_limit", "suspension_modes",
 ]
 
 __version__ = "0.1.0"

@@ -106,7 +106,7 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return _jsonable(x.tolist())
     if isinstance(x, (np.floating, float)):
-        return float(x)   # non-finite numbers stay floats: the JSON writer says which (reports.strict_json)
+        return float(x)   # non-finite numbers stay floats: the JSON writer says which (linmodel.strict_json)
     if isinstance(x, (np.integer,)):
         return int(x)
     if isinstance(x, np.bool_):

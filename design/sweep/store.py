@@ -4,10 +4,13 @@
 written to a temporary name and renamed, so a file is whole or absent: a run that is killed,
 crashes or loses a worker leaves only finished variants, and the next run of the same sweep
 computes the rest. The hash covers the base robot, the analyses and every swept value
-(:func:`design.sweep.spec.variant_hash`), so changing any of them computes afresh. JSON floats
-round-trip exactly (shortest ``repr``), so a table read from the store is the computed one bit
-for bit. The folder is marked with :data:`SWEEP_MARKER`; a folder without it that is not empty
-is never written into.
+(:func:`design.sweep.spec.variant_hash`), so changing any of them computes afresh. The records
+are strict JSON (:mod:`linmodel.strict_json`): a number that is not finite (an infinite gain
+margin: no phase crossover) is ``null`` with ``"<key>_nonfinite": "inf"`` (``"-inf"``, ``"nan"``)
+beside it, and reading puts the number back, so the table shows ``inf`` as the computed record
+did. JSON floats round-trip exactly (shortest ``repr``), so a table read from the store is the
+computed one bit for bit. The folder is marked with :data:`SWEEP_MARKER`; a folder without it
+that is not empty is never written into.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
+
+from linmodel import strict_json
 
 from .spec import SweepSpec
 
@@ -68,10 +73,13 @@ class SweepStore:
         return self.path(hash).exists()
 
     def save(self, record: dict[str, Any]) -> None:
-        atomic_write(self.path(record["hash"]), json.dumps(record, sort_keys=True).encode())
+        """Store ``record`` as strict JSON (non-finite numbers ``null``, the reason beside them)."""
+        atomic_write(self.path(record["hash"]), strict_json.dumps(record, sort_keys=True).encode())
 
     def load(self, hash: str) -> dict[str, Any]:
-        return json.loads(self.path(hash).read_text(encoding="utf-8"))
+        """The stored record with its non-finite numbers restored (:func:`linmodel.strict_json.restore`;
+        an earlier version's ``Infinity``/``NaN`` read as they are)."""
+        return strict_json.restore(json.loads(self.path(hash).read_text(encoding="utf-8")))
 
     def records(self, spec: SweepSpec, known: dict[str, dict] | None = None) -> list[dict[str, Any]]:
         """The records of every variant of ``spec`` (all must be stored), in variant order;

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from .. import strict_json
+from linmodel import strict_json
 from ..cli import InputError, add_force_argument, add_robot_argument, load_robot_arg
 from ..output import OutputError, check_file, png_is_ours, svg_is_ours, write_bytes
 

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from .. import strict_json
+from linmodel import strict_json
 from ..cli import seed, InputError, add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..output import OutputError, check_file, write_text
 from ..progress import Progress

@@ -10,7 +10,7 @@ from design.contact.geometry import paper_geometry
 from design.contact.montecarlo import DEFAULT_NOISE_LEVELS, location_error_study
 from design.contact.planner import insertion_study
 
-from .. import strict_json
+from linmodel import strict_json
 from ..cli import seed, InputError, add_quiet_argument
 from ..progress import Progress
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .. import strict_json
+from linmodel import strict_json
 from ..cli import InputError, add_controller_argument, add_quiet_argument, add_robot_argument, load_controller_arg, load_robot_arg
 from ..progress import Progress
 

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .. import strict_json
+from linmodel import strict_json
 from .. import paper
 from ..cli import InputError, add_controller_argument, add_quiet_argument, add_robot_argument, load_controller_arg, load_robot_arg
 from ..progress import Progress

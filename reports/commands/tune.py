@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .. import strict_json
+from linmodel import strict_json
 from ..cli import add_force_argument, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..output import SIGNATURE, OutputError, check_file, write_text
 from ..progress import Progress

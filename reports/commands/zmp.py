@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .. import strict_json
+from linmodel import strict_json
 from ..cli import InputError, add_quiet_argument, add_robot_argument, load_robot_arg
 from ..progress import Progress
 
