@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Sequence
 
 import linmodel
 
@@ -72,32 +73,45 @@ class CertifyCost:
 
 
 @lru_cache(maxsize=32)
-def loop_instructions(robot: linmodel.Robot) -> tuple[int, int, int]:
+def loop_instructions(robot: linmodel.Robot) -> tuple[int, int | None, int]:
     """``(prescribed, free, states)``: the instructions of the prescribed and the free loop's
-    Jacobian as derived for the virtual machine, and the free loop's states. Derives them (the
-    loop simulators and the derivations are cached: a certificate that follows reuses them)."""
+    Jacobian as derived for the virtual machine (``free`` None where the free vehicle cannot be
+    simulated: :func:`linmodel.step_limit`'s refusal, raised by a certificate that needs it), and
+    the loops' states. Derives them (the loop simulators and the derivations are cached: a
+    certificate that follows reuses them)."""
     from .period_loop import loop_simulator
-    counts = []
-    for vehicle in ("prescribed", "free"):
-        period = loop_simulator(robot, vehicle)._period_map()
-        counts.append(int(period._jacobian_parts(store=False).n_instructions()))
-    return counts[0], counts[1], int(period.dynamic.size)
+    period = loop_simulator(robot, "prescribed")._period_map()
+    pre = int(period._jacobian_parts(store=False).n_instructions())
+    try:
+        free = int(loop_simulator(robot, "free")._period_map()._jacobian_parts(store=False).n_instructions())
+    except linmodel.RobotConfigError:
+        free = None
+    return pre, free, int(period.dynamic.size)
+
+
+def _free_size(robot: linmodel.Robot) -> int:
+    pre, free, _ = loop_instructions(robot)
+    return free if free is not None else 3 * pre        # the free loop is about three times larger
 
 
 def compile_worth_it(robot: linmodel.Robot, points: int) -> bool:
     """Whether the loops' Jacobians go through C on a grid of ``points``: a large grid, and a
     Jacobian small enough to compile in seconds (module docstring)."""
-    return points >= COMPILE_MIN_POINTS and loop_instructions(robot)[1] <= COMPILE_MAX_INSTRUCTIONS
+    return points >= COMPILE_MIN_POINTS and _free_size(robot) <= COMPILE_MAX_INSTRUCTIONS
 
 
-def certify_cost(robot: linmodel.Robot, n_per_axis: int, information: bool = True) -> CertifyCost:
-    """The estimate for ``certify(robot, n_per_axis, information=...)`` with every part (module
-    docstring); without ``information`` one free loop instead of three."""
+def certify_cost(robot: linmodel.Robot, n_per_axis: int, information: bool = True,
+                 scope: Sequence[str] = ("paper", "sampled", "coupled")) -> CertifyCost:
+    """The estimate for ``certify(robot, n_per_axis, information=..., scope=...)`` (module
+    docstring): the prescribed loop for ``sampled``, for ``coupled`` the free loop with the
+    package's DDC and, with ``information``, the two information laws."""
     points = grid_points(robot.n, n_per_axis)
-    pre, free, states = loop_instructions(robot)
+    pre, _, states = loop_instructions(robot)
+    free = _free_size(robot)
     compiled = compile_worth_it(robot, points)
-    loops = FREE_LOOPS if information else 1
-    per_point = EVALUATIONS_PER_POINT * (pre + loops * free) * VM_SECONDS_PER_INSTRUCTION
+    work = (pre if "sampled" in scope else 0) + \
+        ((FREE_LOOPS if information else 1) * free if "coupled" in scope else 0)
+    per_point = EVALUATIONS_PER_POINT * work * VM_SECONDS_PER_INSTRUCTION
     if compiled:
         per_point /= COMPILED_SPEEDUP
     seconds = BASE_SECONDS + FIXED_SECONDS_PER_INSTRUCTION * free + points * per_point

@@ -95,7 +95,7 @@ def _check_budget(robot, n: int, args: argparse.Namespace):
     def fits(g: int):
         if grid_points(robot.n, g) > MAX_GRID_POINTS:       # counted first: --grid may be a huge number
             return None
-        c = certify_cost(robot, g)
+        c = certify_cost(robot, g, scope=args.scope_parts)
         return c if c.seconds <= max_s and c.bytes <= max_b else None
 
     cost = fits(n)
@@ -107,7 +107,7 @@ def _check_budget(robot, n: int, args: argparse.Namespace):
     if points > MAX_GRID_POINTS:
         raise InputError(f"--grid {n} on {robot.n} joints gives {points:,} grid points, more than {MAX_GRID_POINTS:,} "
                          f"(memory grows with points x states^2); {hint}")
-    c = certify_cost(robot, n)
+    c = certify_cost(robot, n, scope=args.scope_parts)
     what = (f"about {c.bytes / 2 ** 30:.1f} GB, more than the {max_b / 2 ** 30:.1f} GB of --max-memory-gb"
             if c.bytes > max_b else f"about {c.seconds:,.0f} s, more than the {max_s:g} s of --max-seconds")
     raise InputError(f"--grid {n} on {robot.n} joints ({points:,} grid points, {c.states} states per loop) is "
