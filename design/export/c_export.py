@@ -11,7 +11,6 @@ was made for (robot fingerprint, vehicle mode, layouts, design values), read bac
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import casadi as ca
@@ -19,6 +18,7 @@ import jinja2
 import numpy as np
 
 import linmodel
+from linmodel import strict_json
 
 from .parameters import ControllerExport
 
@@ -161,6 +161,6 @@ def export_sources(export: ControllerExport, zmp_filter=None) -> dict[str, str]:
     if zmp_filter is not None:
         files.update(zmp_filter_sources(zmp_filter, env))
         zmp = zmp_metadata(zmp_filter)
-    files["export.json"] = json.dumps(export_metadata(export, zmp), indent=1) + "\n"
+    files["export.json"] = strict_json.dumps(export_metadata(export, zmp), indent=1) + "\n"
     files["robot.toml"] = linmodel.robot_to_toml(export.robot)
     return files
