@@ -36,6 +36,7 @@ Scenario file: a TOML file with one ``[table2]`` table of the keys of :class:`Ta
 from __future__ import annotations
 
 import dataclasses
+import sys
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -271,9 +272,17 @@ def _forced(r: linmodel.Robot, scenario: Table2Scenario, options: SimulationOpti
     keys = (("without_ddc", False), ("with_ddc", True))
     if n_jobs <= 1:
         return {key: forced_responses(r, scenario, ddc, options) for key, ddc in keys}
-    import joblib   # the workers build their own simulators (CasADi functions do not cross processes)
-    out = joblib.Parallel(n_jobs=min(n_jobs, 2), backend="loky")(
-        joblib.delayed(forced_responses)(r, scenario, ddc, options) for _, ddc in keys)
+    args = [(r, scenario, ddc, options) for _, ddc in keys]
+    if sys.platform == "linux":
+        # forked workers inherit the imported package and the simulators built so far (a fresh
+        # interpreter imports python-control and the rest again: 1.6-2 s before its first step)
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=min(n_jobs, 2), mp_context=multiprocessing.get_context("fork")) as pool:
+            out = list(pool.map(forced_responses, *zip(*args)))
+    else:
+        import joblib   # the workers build their own simulators (CasADi functions do not cross processes)
+        out = joblib.Parallel(n_jobs=min(n_jobs, 2), backend="loky")(joblib.delayed(forced_responses)(*a) for a in args)
     return {key: v for (key, _), v in zip(keys, out)}
 
 
@@ -288,8 +297,9 @@ def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
     ``controller``: as :func:`run_case` (the compiled export of a prescribed vehicle in the loop).
     ``forced``: also measure the forced response and the residual over ``scenario.seeds``
     seeds (:func:`design.simulation.forced_response.forced_responses`, in :attr:`Table2Row.forced`).
-    ``n_jobs``: processes for the forced response (2: without and with DDC at once, joblib's loky
-    workers; the same numbers as one process, each series keeps its seeds).
+    ``n_jobs``: processes for the forced response (2: without and with DDC at once, forked from
+    this one on Linux, else joblib's loky workers; the same numbers as one process, each series
+    keeps its seeds).
     """
     scenario = scenario or Table2Scenario()
     r = scenario_robot(robot, scenario)
