@@ -26,7 +26,7 @@ import linmodel
 
 from .grid import DEFAULT_GRID, DEFAULT_MAX_POINTS, MAX_GRID_POINTS, grid_points
 
-__all__ = ["CertifyCost", "certify_cost", "loop_instructions", "compile_worth_it", "default_grid",
+__all__ = ["CertifyCost", "certify_cost", "loop_instructions", "compile_worth_it", "finest_grid", "default_grid",
            "memory_limit_bytes", "DEFAULT_MAX_SECONDS", "DEFAULT_GRID_SECONDS", "COMPILE_MIN_POINTS",
            "COMPILE_MAX_INSTRUCTIONS"]
 
@@ -119,20 +119,27 @@ def certify_cost(robot: linmodel.Robot, n_per_axis: int, information: bool = Tru
     return CertifyCost(points, states, compiled, float(seconds), float(nbytes))
 
 
+def finest_grid(robot: linmodel.Robot, up_to: int, max_seconds: float, max_bytes: float,
+                max_points: int = MAX_GRID_POINTS, lowest: int = 1, information: bool = True,
+                scope: Sequence[str] = ("paper", "sampled", "coupled")) -> int | None:
+    """The most points per axis in ``[lowest, up_to]`` whose grid has at most ``max_points``
+    points and is estimated (:func:`certify_cost`) within ``max_seconds`` and ``max_bytes``;
+    None if none is."""
+    for g in range(int(up_to), int(lowest) - 1, -1):
+        if grid_points(robot.n, g) <= max_points:      # counted first: cheap, and g may be huge
+            cost = certify_cost(robot, g, information, scope)
+            if cost.seconds <= max_seconds and cost.bytes <= max_bytes:
+                return g
+    return None
+
+
 def default_grid(robot: linmodel.Robot) -> int:
     """Points per axis of ``ddc certify``'s default grid: the finest of at most
     :data:`DEFAULT_GRID` per axis, :data:`DEFAULT_MAX_POINTS` points and an estimate of
     :data:`DEFAULT_GRID_SECONDS` within :func:`memory_limit_bytes` (2 per axis at least: the
     box's vertices)."""
-    g = DEFAULT_GRID
-    while g > 2:
-        points = grid_points(robot.n, g)
-        if points <= min(DEFAULT_MAX_POINTS, MAX_GRID_POINTS):
-            cost = certify_cost(robot, g)
-            if cost.seconds <= DEFAULT_GRID_SECONDS and cost.bytes <= memory_limit_bytes():
-                break
-        g -= 1
-    return g
+    return finest_grid(robot, DEFAULT_GRID, DEFAULT_GRID_SECONDS, memory_limit_bytes(),
+                       min(DEFAULT_MAX_POINTS, MAX_GRID_POINTS), lowest=3) or 2
 
 
 def memory_limit_bytes() -> float:

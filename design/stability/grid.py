@@ -205,7 +205,7 @@ class GridData:
     G_eq: np.ndarray
     eq_residuals: np.ndarray
     eq_iterations: int
-    G_rest: np.ndarray | None = None
+    G_rest: np.ndarray
 
     @property
     def eq_converged(self) -> np.ndarray:
@@ -234,9 +234,10 @@ def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
         dyn = linmodel.derive(robot.with_payload(float(m)))
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
-        H_rest[sl], dG_rest[sl], G_rest[sl] = _pieces(dyn, q)
+        rest = _pieces(dyn, q)
+        H_rest[sl], dG_rest[sl], G_rest[sl] = rest
         weight = dyn.robot.total_mass * robot.world.gravity
-        q, pieces, rel[sl], its = _vehicle_equilibrium(dyn, q, K, weight, _pieces(dyn, q))
+        q, pieces, rel[sl], its = _vehicle_equilibrium(dyn, q, K, weight, rest)   # from the undeflected vehicle
         H_eq[sl], dG_eq[sl], G_eq[sl] = pieces
         q_eq[sl] = q
         iterations = max(iterations, its)

@@ -200,7 +200,7 @@ def holding_beyond_limits(robot: linmodel.Robot, data: GridData, vehicle: str) -
     joint's ``actuators.torque_limit``: the saturated loop has no fixed point there (the arm
     sags and the integral winds up), so Newton's method would only grind."""
     lim = robot.actuators.torque_limit
-    G = data.G_eq if vehicle == "free" or data.G_rest is None else data.G_rest
+    G = data.G_eq if vehicle == "free" else data.G_rest
     if lim is None:
         return np.zeros(data.grid.size, dtype=bool)
     return (np.abs(G[:, N_VEHICLE:]) > np.asarray(lim, float)).any(axis=1)

@@ -216,17 +216,17 @@ def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: A
     try:
         for records in source:
             for rec in records:
-                if rec.pop("_stored", False):
-                    pass                    # saved by the worker
-                elif rec["hash"] in wanted and (recompute or not store.has(rec["hash"])):
-                    store.save(rec)
-                else:
+                saved = rec.pop("_stored", False)          # saved by the worker already
+                if rec["hash"] not in wanted:
                     continue
-                if rec["hash"] in wanted:
-                    kept[rec["hash"]] = rec
-                    wanted.discard(rec["hash"])
-                    computed += 1
-                    bar.update(1)
+                if not saved:
+                    if not recompute and store.has(rec["hash"]):
+                        continue
+                    store.save(rec)
+                kept[rec["hash"]] = rec
+                wanted.discard(rec["hash"])
+                computed += 1
+                bar.update(1)
     finally:
         bar.close()
     return SweepRun(computed=computed, stored_before=stored, tasks=len(todo),

@@ -352,13 +352,13 @@ def sweep_from_dict(data: dict, source: str = "", folder: Path | None = None) ->
 def _check_certify_cost(robot: linmodel.Robot, n: int) -> None:
     """A variant's certificate within one process's limits (:mod:`design.stability.cost`: the
     variants share the base robot's links, so its estimate is theirs), refused before any work."""
-    from ..stability.cost import DEFAULT_MAX_SECONDS, certify_cost, memory_limit_bytes
-    cost = certify_cost(robot, n, information=False)
-    if cost.bytes <= memory_limit_bytes() and cost.seconds <= DEFAULT_MAX_SECONDS:
+    from ..stability.cost import DEFAULT_MAX_SECONDS, certify_cost, finest_grid, memory_limit_bytes
+    limits = (DEFAULT_MAX_SECONDS, memory_limit_bytes())
+    if finest_grid(robot, n, *limits, lowest=n, information=False) == n:
         return
-    fits = [g for g in range(2, n) if certify_cost(robot, g, information=False).bytes <= memory_limit_bytes()
-            and certify_cost(robot, g, information=False).seconds <= DEFAULT_MAX_SECONDS]
-    hint = f"use n_per_axis = {fits[-1]} or less" if fits else "no grid of 2 or more points per axis fits"
+    cost = certify_cost(robot, n, information=False)
+    fits = finest_grid(robot, n - 1, *limits, lowest=2, information=False)
+    hint = f"use n_per_axis = {fits} or less" if fits else "no grid of 2 or more points per axis fits"
     raise RobotConfigError(f"analyses.certify.n_per_axis = {n}: {cost.points:,} grid points per variant of this "
                            f"{robot.n}-link robot, estimated {cost.bytes / 2 ** 30:.1f} GB and {cost.seconds:,.0f} s "
                            f"a variant, more than {memory_limit_bytes() / 2 ** 30:.1f} GB or {DEFAULT_MAX_SECONDS:g} s; "

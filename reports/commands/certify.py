@@ -87,21 +87,13 @@ def _validate(args: argparse.Namespace) -> None:
 def _check_budget(robot, n: int, args: argparse.Namespace):
     """The grid's estimate (:func:`design.stability.cost.certify_cost`), refused with the largest
     ``--grid`` that fits when it is over the points, memory or time limit."""
-    from design.stability.cost import DEFAULT_MAX_SECONDS, certify_cost, memory_limit_bytes
+    from design.stability.cost import DEFAULT_MAX_SECONDS, certify_cost, finest_grid, memory_limit_bytes
     from design.stability.grid import MAX_GRID_POINTS, grid_points
     max_s = args.max_seconds or DEFAULT_MAX_SECONDS
     max_b = args.max_memory_gb * 2 ** 30 if args.max_memory_gb else memory_limit_bytes()
-
-    def fits(g: int):
-        if grid_points(robot.n, g) > MAX_GRID_POINTS:       # counted first: --grid may be a huge number
-            return None
-        c = certify_cost(robot, g, scope=args.scope_parts)
-        return c if c.seconds <= max_s and c.bytes <= max_b else None
-
-    cost = fits(n)
-    if cost is not None:
-        return cost
-    largest = max((g for g in range(1, min(n, 200)) if fits(g) is not None), default=None)
+    if finest_grid(robot, n, max_s, max_b, lowest=n, scope=args.scope_parts) == n:
+        return certify_cost(robot, n, scope=args.scope_parts)
+    largest = finest_grid(robot, min(n - 1, 199), max_s, max_b, scope=args.scope_parts)
     hint = f"use --grid {largest} or less" if largest else "no grid fits: raise the limits"
     points = grid_points(robot.n, n)
     if points > MAX_GRID_POINTS:
