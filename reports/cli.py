@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 import warnings
@@ -28,6 +29,8 @@ __all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument", "add_fo
 
 #: Exit status of an internal error (a bug or a failed library call, not the user's input).
 INTERNAL_ERROR = 3
+#: Exit status when stdout was closed by its reader (128 + SIGPIPE, as a shell reports a piped command).
+BROKEN_PIPE = 141
 
 
 class InputError(ValueError):
@@ -153,6 +156,12 @@ def _main(argv: Sequence[str] | None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:          # the reader of stdout went away (`ddc certify | head`): stop quietly
+        try:                         # and keep the interpreter's final flush from failing again
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+        return BROKEN_PIPE
     except Exception as e:  # noqa: BLE001  one line, never a traceback (unless asked)
         if getattr(args, "debug", False):
             raise

@@ -129,3 +129,19 @@ def test_all_problems_of_a_robot_file_one_line_each_and_degree_warnings(capsys, 
     assert [s.split(":")[1].strip() for s in err].count("error") >= 2
     assert all(s.startswith(("ddc: error: ", "ddc: warning: ")) for s in err)
     assert any("nominal.joints[0] = 45.0 is in radians" in s and s.startswith("ddc: warning: ") for s in err)
+
+
+def test_stdout_closed_by_its_reader_stops_quietly(monkeypatch, capsys):
+    """``ddc robot --example | head -1``: the reader closes the pipe; the command stops with the
+    shell's status for it (141), no 'internal error' line."""
+    import io
+
+    from reports.cli import BROKEN_PIPE, main
+
+    class ClosedPipe(io.StringIO):
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr("sys.stdout", ClosedPipe())
+    assert main(["robot", "--example"]) == BROKEN_PIPE == 141
+    assert capsys.readouterr().err == ""

@@ -94,7 +94,7 @@ def _check_budget(robot, n: int, args: argparse.Namespace):
     if finest_grid(robot, n, max_s, max_b, lowest=n, scope=args.scope_parts) == n:
         return certify_cost(robot, n, scope=args.scope_parts)
     largest = finest_grid(robot, min(n - 1, 199), max_s, max_b, scope=args.scope_parts)
-    hint = f"use --grid {largest} or less" if largest else "no grid fits: raise the limits"
+    hint = f"use --grid {largest} or less" if largest else "no grid fits"
     points = grid_points(robot.n, n)
     if points > MAX_GRID_POINTS:
         raise InputError(f"--grid {n} on {robot.n} joints gives {points:,} grid points, more than {MAX_GRID_POINTS:,} "
@@ -103,7 +103,7 @@ def _check_budget(robot, n: int, args: argparse.Namespace):
     what = (f"about {c.bytes / 2 ** 30:.1f} GB, more than the {max_b / 2 ** 30:.1f} GB of --max-memory-gb"
             if c.bytes > max_b else f"about {c.seconds:,.0f} s, more than the {max_s:g} s of --max-seconds")
     raise InputError(f"--grid {n} on {robot.n} joints ({points:,} grid points, {c.states} states per loop) is "
-                     f"estimated to need {what}; {hint}, or raise the limit")
+                     f"estimated to need {what}; {hint} (or raise the limit)")
 
 
 def run(args: argparse.Namespace) -> int:
