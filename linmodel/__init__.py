@@ -7,7 +7,7 @@ from .config import RobotConfigError, RobotConfigWarning
 from .description import (Actuators, Controller, Link, Nominal, Payload, Robot, Sensors, Vehicle,
                           Wheel, World, example_toml, load_robot, paper_robot, robot_from_dict,
                           robot_to_toml)
-from .dynamics import N_VEHICLE, Body, Dynamics, derive
+from .dynamics import N_VEHICLE, Body, Dynamics, derive, derived
 from .compiled import BatchHCG, FastHCG, batch_hcg, fast_hcg
 from .suspension import cg_matrices, planar_suspension, series_element
 from .linearise import Linearisation, linearise
@@ -16,17 +16,20 @@ from .reaction import reaction_matrix
 from .compile import CompileError, compile_function, compiler_available
 from .layout import Layout
 from .parametric import ParametricModel, parametric_model
+from .parametric_dynamics import (BoundDynamics, ParametricDynamics, geometry_names, geometry_vector,
+                                  parametric_dynamics)
 from .step_limit import RK4_SAFETY, StepLimit, check_rk4_step, rk4_step_limit, suspension_modes
 
 __all__ = [
     "RobotConfigError", "RobotConfigWarning", "Robot", "Vehicle", "Wheel", "Link", "Payload", "World", "Controller",
     "Sensors", "Actuators", "Nominal", "load_robot", "robot_from_dict", "paper_robot",
-    "example_toml", "robot_to_toml", "Dynamics", "Body", "derive", "N_VEHICLE",
+    "example_toml", "robot_to_toml", "Dynamics", "Body", "derive", "derived", "N_VEHICLE",
     "cg_matrices", "planar_suspension", "series_element",
     "FastHCG", "BatchHCG", "fast_hcg", "batch_hcg",
     "Linearisation", "linearise",
     "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "CompileError", "Layout",
     "ParametricModel", "parametric_model",
+    "ParametricDynamics", "BoundDynamics", "parametric_dynamics", "geometry_names", "geometry_vector",
     "step_limit", "strict_json", "RK4_SAFETY", "StepLimit", "check_rk4_step", "rk4_step_limit", "suspension_modes",
 ]
 

@@ -28,7 +28,7 @@ all numeric work in the package evaluates these (no second copy of the dynamics)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Sequence
 
 import casadi as ca
@@ -36,7 +36,7 @@ import numpy as np
 
 from .description import Robot
 
-__all__ = ["Body", "Dynamics", "derive", "tip_wrench", "N_VEHICLE"]
+__all__ = ["Body", "Dynamics", "derive", "derived", "tip_wrench", "suspension_terms", "velocity_term", "N_VEHICLE"]
 
 #: Number of vehicle coordinates at the front of q.
 N_VEHICLE = 3
@@ -85,19 +85,9 @@ class Dynamics:
         bodies, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(
             q, qd, (veh.mass, veh.inertia, ca.DM(veh.mount)), links, robot.payload.mass, g)
         self.bodies: tuple[Body, ...] = tuple(bodies)
-
-        # Suspension on the vehicle rows: spring, damper, weight preload.
         K, D = veh.planar_matrices()
         self.K_suspension, self.D_suspension = K, D
-        qv, qdv = q[:N_VEHICLE], qd[:N_VEHICLE]
-        preload = ca.DM([0.0, robot.total_mass * g, 0.0])
-        S = ca.vertcat(-ca.DM(K) @ qv - ca.DM(D) @ qdv + preload, ca.SX.zeros(n))
-
-        # Tip: position Jacobian plus the last link's angular row (for a moment M_z).
-        J = ca.vertcat(ca.jacobian(tip, q), ca.jacobian(phi, q))
-
-        T = 0.5 * ca.dot(qd, Hqd)
-        V = Vg + 0.5 * ca.dot(qv, ca.DM(K) @ qv) - preload[1] * q[1]
+        S, J, T, V = suspension_terms(q, qd, Hqd, Vg, tip, phi, ca.DM(K), ca.DM(D), robot.total_mass * g)
         # Kept for the Functions built on first use (HCG_fn, fd_fn, energy_fn, below).
         self._expr = {"H": H, "Hqd": Hqd, "G": G, "S": S, "J": J, "T": T, "V": V}
 
@@ -114,8 +104,7 @@ class Dynamics:
     def _Cqd(self) -> ca.SX:
         # C qd = Hdot qd - 1/2 d(qd^T H qd)/dq: C(q, qd) qd of the Christoffel C above,
         # without forming the nq x nq matrix (about half the operations after CSE).
-        q, qd, Hqd = self.q, self.qd, self._expr["Hqd"]
-        return ca.jtimes(Hqd, q, qd) - 0.5 * ca.gradient(ca.dot(qd, Hqd), q)
+        return velocity_term(self.q, self.qd, self._expr["Hqd"])
 
     @cached_property
     def HCG_fn(self) -> ca.Function:
@@ -184,6 +173,11 @@ class Dynamics:
         T, V = self.energy_fn(q, qd)
         return float(T), float(V)
 
+    def bind(self, geometry=None) -> "Dynamics":
+        """Itself: the numbers are built in (the parametric form's :meth:`linmodel.parametric.
+        ParametricDynamics.bind` takes them at run time)."""
+        return self
+
     def rest_state(self, joints: Sequence[float] | None = None) -> np.ndarray:
         """q with the vehicle at its rest position and the arm at ``joints`` (default: nominal)."""
         joints = self.robot.nominal_joints if joints is None else np.asarray(joints, dtype=float)
@@ -230,6 +224,27 @@ def lagrangian_terms(q: ca.SX, qd: ca.SX, vehicle: tuple, links: Sequence[tuple]
     return bodies, H, G, Vg, Hqd, C, tip, phi
 
 
+def suspension_terms(q: ca.SX, qd: ca.SX, Hqd: ca.SX, Vg, tip: ca.SX, phi: ca.SX, K, D, weight) -> tuple:
+    """The suspension's forces ``S`` (Eq. 2's spring, damper and the preload ``[0, M g, 0]`` that
+    carries the weight ``weight = M g`` [N] at ``y_v = 0``), the tip Jacobian ``J`` (position rows
+    and the last link's angle), the kinetic ``T`` and potential ``V`` energies [J]; ``K``, ``D``
+    the planar 3x3 stiffness and damping (numbers or SX)."""
+    n_arm = q.numel() - N_VEHICLE
+    qv, qdv = q[:N_VEHICLE], qd[:N_VEHICLE]
+    preload = ca.vertcat(0.0, weight, 0.0)
+    S = ca.vertcat(-K @ qv - D @ qdv + preload, ca.SX.zeros(n_arm))
+    J = ca.vertcat(ca.jacobian(tip, q), ca.jacobian(phi, q))
+    T = 0.5 * ca.dot(qd, Hqd)
+    V = Vg + 0.5 * ca.dot(qv, K @ qv) - preload[1] * q[1]
+    return S, J, T, V
+
+
+def velocity_term(q: ca.SX, qd: ca.SX, Hqd: ca.SX) -> ca.SX:
+    """``C(q, qd) qd = Hdot qd - 1/2 d(qd^T H qd)/dq`` (Eq. 2's velocity term of the Christoffel
+    ``C``) without forming the nq x nq matrix (about half the operations after CSE)."""
+    return ca.jtimes(Hqd, q, qd) - 0.5 * ca.gradient(ca.dot(qd, Hqd), q)
+
+
 def tip_wrench(tip_force: Sequence[float] | None) -> np.ndarray:
     """``tip_force`` (None, ``[F_x, F_y]`` or ``[F_x, F_y, M_z]``, acting on the robot) as a length-3 array."""
     F = np.zeros(3)
@@ -243,4 +258,12 @@ def tip_wrench(tip_force: Sequence[float] | None) -> np.ndarray:
 
 def derive(robot: Robot) -> Dynamics:
     """Derive the symbolic dynamics of ``robot`` and build its CasADi functions."""
+    return Dynamics(robot)
+
+
+@lru_cache(maxsize=32)
+def derived(robot: Robot) -> Dynamics:
+    """:func:`derive`, once per process for each robot: for analyses that ask for the same
+    robot's dynamics several times (a certificate's payloads in its statics, grid and Lyapunov
+    checks). The object is shared; nothing in it changes after it is built."""
     return Dynamics(robot)

@@ -24,8 +24,9 @@ import casadi as ca
 import numpy as np
 
 from .description import Robot
-from .dynamics import N_VEHICLE, lagrangian_terms
+from .dynamics import N_VEHICLE, lagrangian_terms, velocity_term
 from .linearise import arm_jacobian_terms
+from .parametric_dynamics import symbolic_bodies
 
 __all__ = ["ParametricModel", "parametric_model", "ARM_TERMS"]
 
@@ -100,11 +101,9 @@ def _arm_function(n: int, names: Sequence[str]) -> tuple[ca.Function, ca.Functio
     p = ca.SX.sym("p", len(names))
     at = {name: p[k] for k, name in enumerate(names)}
     q, qd = ca.SX.sym("q", nq), ca.SX.sym("qd", nq)
-    links = [tuple(at[f"links[{i}].{k}"] for k in ("length", "mass", "inertia", "com")) for i in range(n)]
-    mount = ca.vertcat(at["vehicle.mount[0]"], at["vehicle.mount[1]"])
-    _, H, G, _, Hqd, _, tip, _ = lagrangian_terms(q, qd, (at["vehicle.mass"], at["vehicle.inertia"], mount),
-                                                  links, at["payload.mass"], at["world.gravity"])
-    Cqd = ca.jtimes(Hqd, q, qd) - 0.5 * ca.gradient(ca.dot(qd, Hqd), q)   # as Dynamics.HCG_fn
+    vehicle, links = symbolic_bodies(at, n)
+    _, H, G, _, Hqd, _, tip, _ = lagrangian_terms(q, qd, vehicle, links, at["payload.mass"], at["world.gravity"])
+    Cqd = velocity_term(q, qd, Hqd)                                      # as Dynamics.HCG_fn
     hcg = ca.Function("HCG_p", [q, qd, p], [H, Cqd, G], ["q", "qd", "p"], ["H", "Cqd", "G"])
     tip_fn = ca.Function("tip_p", [q, p], [tip])
     x_arm, u_arm, terms = arm_jacobian_terms(lambda qq, qqd: hcg(qq, qqd, p), lambda qq: tip_fn(qq, p), n)

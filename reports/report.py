@@ -24,6 +24,7 @@ from markupsafe import Markup
 
 import linmodel
 
+from . import background
 from .output import check_report_dir, report_dir
 from .progress import Progress
 from .sections import certify as certify_section
@@ -48,6 +49,8 @@ EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, t
               summary_section: 0.01, tuning_section: 8.0, mpc_section: 16.0}
 DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"
 _DRAW_S, _WRITE_S = 4.0, 0.05
+#: Seconds the report waits for its background sections after its own (they take less).
+_WAIT_S = 0.5
 
 #: How long an error message may be on the page.
 _ERROR_CHARS = 400
@@ -118,8 +121,12 @@ def section_modules() -> list[ModuleType]:
 
 
 def report_progress(enabled: bool = True) -> Progress:
-    """The progress bar of a whole report: every section, the figures, the write."""
-    stages = [(m.TITLE, EXPECTED_S[m]) for m in section_modules() if m is not summary_section]
+    """The progress bar of a whole report: every section, the figures, the write (the sections
+    computed in the background, :mod:`reports.background`, as the wait for them at the end)."""
+    later = background.SECTIONS if background.available() else ()
+    stages = [(m.TITLE, EXPECTED_S[m]) for m in section_modules() if m is not summary_section and m not in later]
+    if later:
+        stages.append((background.waiting_stage(), _WAIT_S))
     stages += [(summary_section.TITLE, EXPECTED_S[summary_section]), (DRAW_STAGE, _DRAW_S), (WRITE_STAGE, _WRITE_S)]
     return Progress("report", stages, enabled=enabled)
 
@@ -157,22 +164,26 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Prog
                    quick: bool = False) -> ReportResults:
     """Every section's result, computed now from ``robot`` (the dynamics derived once); a section
     that raises has result None and its error in ``failures``. ``quick``: the sections' coarser
-    grids, fewer seeds and trials (each section's text quotes what it used)."""
+    grids, fewer seeds and trials (each section's text quotes what it used). The sections that
+    need only the robot run beside the others where two cores allow (:mod:`reports.background`)."""
     tm = _Runner(progress)
+    started = background.start(robot, quick, _Runner)
     params = tm.run(robot_section, robot_section.compute, robot, robot_source)
     dyn = tm.run(dynamics_section, linmodel.derive, robot)
     dynamics = tm.run(dynamics_section, dynamics_section.compute, robot, dyn)
     linear = tm.run(linear_section, linear_section.compute, robot, quick=quick)
     table2 = tm.run(table2_section, table2_section.compute, robot, quick=quick)
-    certify = tm.run(certify_section, certify_section.compute, robot, quick=quick)
     zmp = tm.run(zmp_section, zmp_section.compute, robot, dyn)
     contact = tm.run(contact_section, contact_section.compute, robot, quick=quick)
     coop = tm.run(cooperative_section, cooperative_section.compute, robot)
-    summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
-                     zmp=zmp, contact=contact, cooperative=coop)
     tuning = tm.run(tuning_section, tuning_section.compute, robot, table2=not quick,
                     own_table2=None if table2 is None else table2.table2)
-    mpc = tm.run(mpc_section, mpc_section.compute, robot, table2=table2, zmp=zmp, dynamics=dyn, quick=quick)
+    later = background.finish(started, robot, quick, tm)
+    certify = later[certify_section.__name__]
+    mpc = tm.run(mpc_section, mpc_section.compute, robot, table2=table2, zmp=zmp, dynamics=dyn, quick=quick,
+                 runs=later[mpc_section.__name__])
+    summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
+                     zmp=zmp, contact=contact, cooperative=coop)
     return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,
                          coop, tm.seconds, tm.failures, quick=quick, tuning=tuning, mpc=mpc)
 
@@ -246,8 +257,19 @@ def build_page(results: ReportResults, stamp: _dt.datetime | None = None, timing
     not be computed or drawn, first. ``stamp``: the time it names (None: none); ``timings``: each
     section's seconds (clock time: two pages of one robot then differ)."""
     errors = _section_errors(results)
-    drawn = {mod: _draw(mod, result, results, timings, errors)
-             for mod, result in results.by_section() if mod is not summary_section}
+    pairs = [(mod, result) for mod, result in results.by_section() if mod is not summary_section]
+
+    def draw(which: list) -> tuple[dict, dict]:
+        errs = dict(errors)
+        return {mod.__name__: _draw(mod, result, results, timings, errs) for mod, result in which}, errs
+
+    far = [p for p in pairs if p[0] in background.DRAWN_BESIDE]
+    (drawn_far, errors_far), (drawn_here, errors_here) = background.beside(
+        lambda: draw(far), lambda: draw([p for p in pairs if p[0] not in background.DRAWN_BESIDE]))
+    errors.update(errors_far)
+    errors.update(errors_here)
+    by_name = {**drawn_far, **drawn_here}
+    drawn = {mod: by_name[mod.__name__] for mod, _ in pairs}
     checks = required_checks(results)
     failed = tuple((m.TITLE, errors[m.__name__]) for m in section_modules() if m.__name__ in errors
                    and m is not summary_section)

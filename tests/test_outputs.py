@@ -183,7 +183,8 @@ def test_every_command_that_writes_states_the_rule_in_its_help():
 @pytest.fixture(scope="module")
 def failing_robot_reports(tmp_path_factory):
     """A robot that does not certify (kp = 1 N m/rad on every joint), its report written twice
-    (``--quick`` and the certificate on the smallest grid: every section, in seconds)."""
+    (``--quick`` and the certificate on the smallest grid: every section, in seconds): the
+    second time with every section in this process (:mod:`reports.background` off)."""
     tmp = tmp_path_factory.mktemp("kp1")
     robot = tmp / "kp1.toml"
     text = linmodel.example_toml()
@@ -195,6 +196,8 @@ def failing_robot_reports(tmp_path_factory):
         mp.setattr(report.certify_section, "QUICK_GRID", 2)
         mp.delenv("SOURCE_DATE_EPOCH", raising=False)
         for k in range(2):
+            if k == 1:
+                mp.setattr(report.background, "available", lambda: False)
             out = tmp / f"rep{k}"
             rc = main(["report", "--quiet", "--quick", "--robot", str(robot), "--out", str(out)])
             runs.append((rc, (out / "index.html").read_bytes()))

@@ -276,3 +276,61 @@ def test_a_certify_analysis_over_the_limits_is_refused_before_any_work(tmp_path,
     assert certify_cost(robot, 4, information=False).seconds <= DEFAULT_MAX_SECONDS
     path.write_text(text.format(n=4))
     assert len(load_sweep(path).variants) == 2
+
+
+CERTIFY = """
+name = "certify-geometry"
+batch = 2
+[[parameters]]
+key = "vehicle.mount[1]"
+values = [0.05, 0.25]
+[[parameters]]
+key = "links[0].length"
+values = [0.7, 0.9]
+[[parameters]]
+key = "vehicle.stiffness[1]"
+values = [{k}]
+[analyses.certify]
+n_per_axis = 2
+"""
+
+
+def _certify_spec(tmp_path, k="2e5", extra=""):
+    base = linmodel.paper_robot()
+    v = base.vehicle
+    vehicle = dataclasses.replace(v, wheels=(), stiffness=(3e5, 2e5, 4e4), damping=(3e3, 2.5e3, 400.0))
+    (tmp_path / "base.toml").write_text(linmodel.robot_to_toml(dataclasses.replace(base, vehicle=vehicle)))
+    return _spec(tmp_path, 'robot = "base.toml"\n' + CERTIFY.format(k=k) + extra, "c.toml")
+
+
+def test_certify_variants_of_other_geometry_share_one_build_of_the_loops(tmp_path):
+    """Mount, link length and suspension stiffness differ between the four variants: the
+    certified loops are built once (one prescribed and one free simulator), and each variant's
+    row is the certificate of its own robot file."""
+    from design.stability import certify
+    from design.stability.period_loop import _loop_simulator
+    spec = _certify_spec(tmp_path)
+    assert spec.analyses.certify.compiled is False          # 4 x 16 points: the virtual machine
+    before = _loop_simulator.cache_info()
+    table, _ = _table(spec, tmp_path / "out", jobs=1)
+    after = _loop_simulator.cache_info()
+    assert table.num_rows == 4 and table.column("error").null_count == 4
+    assert after.currsize - before.currsize <= 2 and after.hits - before.hits >= 6
+    rows = table.to_pylist()
+    for v, row in zip(spec.variants, rows):
+        cert = certify(spec.robot(v), 2, simulations=1, ddc_torque=False, robust=False, information=False)
+        assert row["certified"] == cert.passed
+        for c in cert.checks:
+            if c.required and np.isfinite(c.margin):
+                assert row[f"margin_{c.name}"] == pytest.approx(c.margin, rel=1e-9, abs=1e-12), c.name
+
+
+def test_certify_sweep_goes_through_c_when_its_points_together_are_many(tmp_path):
+    """``compiled`` is decided from the sweep file alone (so a resumed or a Dask run computes the
+    same way): 4 x 16 points stay in the virtual machine, 64 variants x 16 points reach 1,000;
+    a value in the file is kept."""
+    many = ", ".join(f"{2e5 + 1e3 * i:g}" for i in range(16))
+    for name in ("many", "kept"):
+        (tmp_path / name).mkdir()
+    assert _certify_spec(tmp_path / "many", many).analyses.certify.compiled is True
+    assert _certify_spec(tmp_path / "kept", extra="compiled = true\n").analyses.certify.compiled is True

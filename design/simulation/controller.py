@@ -97,12 +97,18 @@ class ControllerModel:
         where the plant takes the payload as a parameter (``G`` is affine in the point mass)."""
         if not self.payload_parameter:
             return self.dyn.G_fn(q)
-        G0 = self.dyn0.G_fn(q)
-        return G0 + p["payload"] * (self.dyn1.G_fn(q) - G0)
+        G0 = self.bound(self.dyn0, p).G_fn(q)
+        return G0 + p["payload"] * (self.bound(self.dyn1, p).G_fn(q) - G0)
+
+    @staticmethod
+    def bound(d, p: dict):
+        """``d`` at the run-time geometry ``p["geometry"]`` where the robot's numbers are
+        parameters (:class:`linmodel.parametric_dynamics.ParametricDynamics`), else ``d``."""
+        return d.bind(p.get("geometry"))
 
     @property
     def n(self) -> int:
-        return self.dyn.robot.n
+        return self.dyn.n
 
     @property
     def coords(self) -> Layout:
@@ -221,12 +227,13 @@ def measured_pose(p: dict, theta_m, pitch_m) -> ca.SX:
     return ca.vertcat(0.0, 0.0, p["gatt"] * pitch_m, theta_m)
 
 
-def model_terms(cm: ControllerModel, qhat, qdhat, m) -> tuple:
+def model_terms(cm: ControllerModel, p: dict, qhat, qdhat) -> tuple:
     """``F_v``, ``f_v`` and (free vehicle) the reaction matrix ``B`` of the DDC's model with
-    payload ``m`` [kg] at ``qhat``, ``qdhat`` (``B`` None on a prescribed vehicle)."""
-    n0, arm = N_VEHICLE, cm.coords.slices["arm"]
-    H0, H1 = cm.dyn0.H_fn(qhat), cm.dyn1.H_fn(qhat)
-    C0, C1 = cm.dyn0.C_fn(qhat, qdhat), cm.dyn1.C_fn(qhat, qdhat)
+    payload ``p["m_model"]`` [kg] at ``qhat``, ``qdhat`` (``B`` None on a prescribed vehicle)."""
+    n0, arm, m = N_VEHICLE, cm.coords.slices["arm"], p["m_model"]
+    d0, d1 = cm.bound(cm.dyn0, p), cm.bound(cm.dyn1, p)
+    H0, H1 = d0.H_fn(qhat), d1.H_fn(qhat)
+    C0, C1 = d0.C_fn(qhat, qdhat), d1.C_fn(qhat, qdhat)
     Hm, Cm = H0 + m * (H1 - H0), C0 + m * (C1 - C0)
     B = reaction_matrix(Hm) if cm.free else None
     return Hm[arm, :n0], Cm[arm, :n0], B
@@ -272,7 +279,7 @@ def control_torque(cm: ControllerModel, p: dict, meas: Measurements, e, z, w, pr
     s_hat = gatt * ca.cos(meas.roll) + (1 - gatt)
     Gc = s_hat * cm.coords.split(cm.gravity(p, qhat))["arm"]
     qdhat = ca.vertcat(meas.velocity, meas.rate, w)
-    Fv, fv, B = model_terms(cm, qhat, qdhat, p["m_model"])
+    Fv, fv, B = model_terms(cm, p, qhat, qdhat)
     tau_rest = p["kp"] * e + p["ki"] * z - p["kd"] * w + Gc
     if tau_ff is not None:
         tau_rest = tau_rest + tau_ff
@@ -372,7 +379,7 @@ def sampled_rest_state(cm: ControllerModel, p: dict, c: dict, sig: VehicleSignal
     nq, ne, D = cm.n + N_VEHICLE, cm.estimator_size, cm.delay
     est0 = ca.SX.zeros(ne)
     if cm.free:
-        ut0 = model_terms(cm, measured_pose(p, quant, sig.pitch), ca.SX.zeros(nq), p["m_model"])[2] @ tau0
+        ut0 = model_terms(cm, p, measured_pose(p, quant, sig.pitch), ca.SX.zeros(nq))[2] @ tau0
     else:
         ut0 = ca.SX.zeros(N_VEHICLE)
     if cm.free and ne:

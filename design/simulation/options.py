@@ -9,7 +9,7 @@ import numpy as np
 from ..blocks import ddc_mode
 from .motion import BaseMotion
 
-__all__ = ["SimulationOptions", "SimulationResult"]
+__all__ = ["SimulationOptions", "SimulationResult", "tip_force_samples"]
 
 
 @dataclass(frozen=True)
@@ -81,3 +81,17 @@ class SimulationResult:
     def relative_energy_residual(self) -> float:
         """max |E - E0 - W| / (integral of |power| + max |E - E0|): a dimensionless integrator check."""
         return float(np.max(np.abs(self.energy_residual)) / max(self.energy_scale, 1e-300))
+
+
+def tip_force_samples(tip_force, t: np.ndarray, N: int) -> np.ndarray:
+    """The tip force per control step (3, N) [N, N, N m] from a constant, an array or a callable."""
+    F = np.zeros((3, N))
+    if tip_force is not None:
+        f = tip_force(t) if callable(tip_force) else np.asarray(tip_force, dtype=float)
+        f = np.atleast_2d(f)
+        if f.shape[0] == 1:
+            f = np.repeat(f, N, axis=0)
+        if f.shape[0] != N or f.shape[1] not in (2, 3):
+            raise ValueError(f"tip_force must be [F_x, F_y(, M_z)] or one row per step ({N}) (got {f.shape})")
+        F[:f.shape[1]] = f.T
+    return F

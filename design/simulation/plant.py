@@ -23,6 +23,7 @@ import linmodel
 from linmodel import N_VEHICLE, Layout
 from linmodel.discrete import rk4_step, rk4_weighted
 from linmodel.frames import rotation
+from linmodel.parametric_dynamics import ParametricDynamics
 
 #: The vehicle's coordinates (and their rates, accelerations, generalised forces): planar
 #: position of the CG [m] and rotation [rad].
@@ -31,8 +32,10 @@ VEHICLE = Layout([("xy", 2), ("theta", 1)])
 
 def plant_parameters(p: dict) -> ca.SX:
     """The plant's run-time parameters ``pm`` from the split parameter vector ``p``: the base
-    motion's (:data:`design.simulation.motion.MOTION`), then the payload mass [kg]."""
-    return ca.vertcat(p["motion"], p["payload"])
+    motion's (:data:`design.simulation.motion.MOTION`), the payload mass [kg], then the robot's
+    physical numbers where they are parameters too (``p["geometry"]``,
+    :func:`linmodel.parametric_dynamics.geometry_names`)."""
+    return ca.vertcat(p["motion"], p["payload"], *([p["geometry"]] if "geometry" in p else []))
 
 
 @dataclass
@@ -63,17 +66,23 @@ class Plant:
     the payload mass ``m`` a run-time parameter: the payload is a point mass at the tip, so ``H``,
     ``C qd``, ``G`` and the energies are exactly ``X0 + m (X1 - X0)`` (one compiled loop for every
     payload of a certificate's grid). Otherwise ``dyn`` (the robot's own payload) is used and the
-    payload parameter is ignored.
+    payload parameter is ignored. Where those two are :class:`linmodel.parametric_dynamics.
+    ParametricDynamics`, the robot's physical numbers (masses, lengths, mount, gravity, suspension)
+    are the run-time ``pm["geometry"]`` as well: one build for every robot with ``n`` links.
     """
 
     def __init__(self, robot: linmodel.Robot, dyn: linmodel.Dynamics, free: bool, motion_fn: ca.Function,
                  payload_affine: tuple[linmodel.Dynamics, linmodel.Dynamics] | None = None):
-        self.dyn, self.free, self.motion_fn, self.affine = dyn, free, motion_fn, payload_affine
+        self.free, self.motion_fn, self.affine = free, motion_fn, payload_affine
         n, nq = robot.n, robot.n + N_VEHICLE
         self.n, self.nq = n, nq
         self.state = Layout([("q", nq), ("qd", nq)])
         self.coords = Layout([("vehicle", N_VEHICLE), ("arm", n)])
-        self.parameters = Layout([("motion", motion_fn.numel_in(1)), ("payload", 1)])
+        self.geometric = payload_affine is not None and isinstance(payload_affine[0], ParametricDynamics)
+        geometry = [("geometry", len(payload_affine[0].names))] if self.geometric else []
+        self.parameters = Layout([("motion", motion_fn.numel_in(1)), ("payload", 1), *geometry])
+        # the tip's kinematics do not depend on the payload: the 0 kg model where numbers are parameters
+        self.dyn = payload_affine[0] if self.geometric else dyn
         self.g = robot.world.gravity
         self.M_without_payload = robot.total_mass - robot.payload.mass
         self.Mg = robot.total_mass * robot.world.gravity
@@ -82,11 +91,26 @@ class Plant:
     def _motion(self, t, pm) -> list:
         return self.motion_fn(t, self.parameters.split(pm)["motion"])
 
+    def _bound(self, d, pm):
+        """``d`` at the run-time geometry in ``pm`` (a numeric model: itself)."""
+        return d.bind(self.parameters.split(pm)["geometry"]) if self.geometric else d
+
+    def _suspension(self, pm) -> tuple:
+        """``(K, D)`` the planar suspension stiffness and damping (Eq. 1)."""
+        if not self.geometric:
+            return self.K, self.Dm
+        b = self._bound(self.affine[0], pm)
+        return b.K, b.D
+
     def _weight(self, pm):
         """``M g`` [N], the whole robot's weight."""
         if self.affine is None:
             return self.Mg
-        return (self.M_without_payload + self.parameters.split(pm)["payload"]) * self.g
+        m = self.parameters.split(pm)["payload"]
+        if not self.geometric:
+            return (self.M_without_payload + m) * self.g
+        b = self._bound(self.affine[0], pm)
+        return (b.mass_without_payload + m) * b.gravity
 
     def _hcg(self, q, qd, pm) -> tuple:
         """``(H, C qd, G)`` of Eq. 2 at the plant's payload."""
@@ -102,7 +126,7 @@ class Plant:
         if self.affine is None:
             return getattr(self.dyn, name)(q, qd)
         m = self.parameters.split(pm)["payload"]
-        a, b = (getattr(d, name)(q, qd) for d in self.affine)
+        a, b = (getattr(self._bound(d, pm), name)(q, qd) for d in self.affine)
         return tuple(x0 + m * (x1 - x0) for x0, x1 in zip(a, b))
 
     def split(self, x) -> tuple:
@@ -133,24 +157,24 @@ class Plant:
         q, qd = self.coordinates(t, x, pm)
         return self.state.join(q=q, qd=qd)
 
-    def _gravity_potential(self, q, V, Mg):
-        """``V_g`` [J]: the potential ``V`` without the suspension spring, plus ``M g y_v`` (zero at rest)."""
+    def _gravity_potential(self, q, V, Mg, K):
+        """``V_g`` [J]: the potential ``V`` without the suspension spring ``K``, plus ``M g y_v`` (zero at rest)."""
         qv = self.coords.split(q)["vehicle"]
-        spring = 0.5 * ca.dot(qv, self.K @ qv)
+        spring = 0.5 * ca.dot(qv, K @ qv)
         return V - spring + Mg * VEHICLE.split(qv)["xy"][1], spring
 
     def rhs(self, t, x, tau, F3, pm) -> tuple[ca.SX, ca.SX, ca.SX]:
         """``(xdot, power, qdd)``: Eq. 2 under the joint torque ``tau`` [N m] and the tip force
         ``F3`` (world, on the robot) [N, N m]; ``power`` [W] enters ``E`` (module docstring)."""
-        dyn, K, Dm, Mg = self.dyn, self.K, self.Dm, self._weight(pm)
+        (K, Dm), Mg = self._suspension(pm), self._weight(pm)
         arm = self.coords.slices["arm"]
         motion = self._motion(t, pm)
         q, qd = self._coordinates(x, motion)
         _, qdv, qddv, r, rd = motion
         s, sdot = ca.cos(r), -ca.sin(r) * rd
         H, Cqd, G = self._hcg(q, qd, pm)
-        JF = dyn.J_fn(q).T @ F3
-        Vg, _ = self._gravity_potential(q, self._energies(q, qd, pm)[1], Mg)
+        JF = self._bound(self.dyn, pm).J_fn(q).T @ F3
+        Vg, _ = self._gravity_potential(q, self._energies(q, qd, pm)[1], Mg, K)
         if not self.free:
             rhs = tau - H[arm, :N_VEHICLE] @ qddv - Cqd[arm] - s * G[arm] + JF[arm]
             qdd = ca.vertcat(qddv, ca.solve(H[arm, arm], rhs))
@@ -174,7 +198,7 @@ class Plant:
         s = ca.cos(self._motion(t, pm)[3])
         T_kin, V = self._energies(q, qd, pm)
         Mg = self._weight(pm)
-        Vg, spring = self._gravity_potential(q, V, Mg)
+        Vg, spring = self._gravity_potential(q, V, Mg, self._suspension(pm)[0])
         if not self.free:
             return T_kin + s * Vg
         y_v = VEHICLE.split(self.coords.split(q)["vehicle"])["xy"][1]
@@ -232,7 +256,7 @@ class Plant:
         """One column of the run's outputs (:meth:`output_layout`)."""
         q, qd = self.coordinates(t, x, pm)
         qs = VEHICLE.split(self.coords.split(q)["vehicle"])
-        tip = self.dyn.tip_fn(q)
+        tip = self._bound(self.dyn, pm).tip_fn(q)
         rel_v = rotation(qs["theta"]).T @ (tip - qs["xy"])
         return self.output_layout().join(t=t, q=q, qd=qd, tau=tau, tip=tip, tip_rel=rel_v, tip_world=tip,
                                          saturated=sat, dE=dE, W=W)

@@ -29,6 +29,7 @@ import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
 from linmodel.discrete import rk4_step
 from linmodel.latency import estimator_latency_s
+from linmodel.parametric_dynamics import parametric_dynamics
 from linmodel.step_limit import check_rk4_step
 
 from ..blocks import thv_ddot_filter, tracking_filter
@@ -37,7 +38,7 @@ from .equilibrium import Equilibrium, newton_fixed_point
 from .continuous import continuous_controller, continuous_layout, continuous_rest_state
 from .controller import ControllerModel, sampled_layout, sampled_rest_state
 from .motion import BaseMotion, motion_function
-from .options import SimulationOptions, SimulationResult
+from .options import SimulationOptions, SimulationResult, tip_force_samples
 from .parameters import parameter_layout, parameter_vector
 from .period_map import LastJacobians, PeriodMap
 from .plant import Plant, plant_parameters, work_integrals
@@ -89,6 +90,10 @@ class Simulator:
     ``payload_parameter``: the plant's payload mass (and the gravity compensation's, the robot's
     own model) is the run-time ``P["payload"]`` instead of ``robot.payload.mass`` (``H``, ``C``,
     ``G`` and the energies are affine in it), so one build covers every payload of a certificate.
+    ``geometry_parameter`` (implies ``payload_parameter``): the physical numbers too (``P["geometry"]``,
+    :func:`linmodel.parametric_dynamics.geometry_names`), one build for every robot of a structure;
+    it linearises, it does not :meth:`run` (its ``robot`` is the structure), and its caller checks
+    each robot's RK4 step.
 
     On a free vehicle the RK4 step ``dt / substeps`` must resolve the suspension's fastest mode
     (:func:`linmodel.step_limit.check_rk4_step`, at the nominal pose, with no payload where the
@@ -103,7 +108,8 @@ class Simulator:
     def __init__(self, robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True,
                  substeps: int = 2, chunk: int = 2000, jit: bool | None = None,
                  dynamics: linmodel.Dynamics | None = None, payload_parameter: bool = False,
-                 substeps_key: str | None = "substeps", substeps_fixed: bool = False):
+                 substeps_key: str | None = "substeps", substeps_fixed: bool = False,
+                 geometry_parameter: bool = False):
         if vehicle not in ("prescribed", "free"):
             raise ValueError(f"vehicle must be 'prescribed' or 'free' (got {vehicle!r})")
         if substeps < 1:
@@ -115,16 +121,20 @@ class Simulator:
         self.dt = 1.0 / robot.controller.sample_rate_hz
         self.delay_samples = int(round(robot.sensors.delay_s / self.dt)) if sampled else 0
         self.jit = jit_available() if jit is None else jit
-        dyn0, dyn1 = linmodel.derive(robot.with_payload(0.0)), linmodel.derive(robot.with_payload(1.0))
+        if geometry_parameter:
+            payload_parameter, substeps_key = True, None    # the caller checks each robot's step
+            dyn0, dyn1 = parametric_dynamics(n, 0.0), parametric_dynamics(n, 1.0)
+        else:
+            dyn0, dyn1 = linmodel.derive(robot.with_payload(0.0)), linmodel.derive(robot.with_payload(1.0))
         if vehicle == "free" and substeps_key is not None:
             check_rk4_step(dyn0 if payload_parameter else self.dyn, substeps, substeps_key, substeps_fixed)
-        self.payload_parameter = payload_parameter
+        self.payload_parameter, self.geometry_parameter = payload_parameter, geometry_parameter
         self.plant = Plant(robot, self.dyn, vehicle == "free", motion_function(),
                            (dyn0, dyn1) if payload_parameter else None)
-        self.model = ControllerModel(dyn=self.dyn, dyn0=dyn0, dyn1=dyn1, free=vehicle == "free",
+        self.model = ControllerModel(dyn=dyn0 if geometry_parameter else self.dyn, dyn0=dyn0, dyn1=dyn1, free=vehicle == "free",
                                      estimator=self._estimator(), T=self.dt, delay=self.delay_samples,
                                      payload_parameter=payload_parameter)
-        self.parameters = parameter_layout(n)
+        self.parameters = parameter_layout(n, geometry_parameter)
         self.controller_state = (sampled_layout(self.model) if sampled
                                  else continuous_layout(self.model, robot.sensors.delay_s))
         self.state = Layout([("x", self.plant.state.size), ("c", self.controller_state.size),
@@ -141,7 +151,8 @@ class Simulator:
 
     def params(self, motion: BaseMotion, options: SimulationOptions) -> np.ndarray:
         """The run-time parameter vector (:attr:`parameters`) for ``motion`` and ``options``."""
-        return parameter_vector(self.robot, self.vehicle, self.sampled, self.dt, motion, options)
+        return parameter_vector(self.robot, self.vehicle, self.sampled, self.dt, motion, options,
+                                self.geometry_parameter)
 
     # -- building the period function ---------------------------------------------------------
     def _estimator(self) -> tuple | None:
@@ -404,7 +415,7 @@ class Simulator:
         noise = self.draw_noise(options, rng, N) if noise is None else np.asarray(noise, float)[:, :N]
         if noise.shape != (3, N):
             raise ValueError(f"noise must be (3, >= {N}) for {duration_s} s (got {noise.shape})")
-        F = _tip_force_samples(tip_force, t, N)
+        F = tip_force_samples(tip_force, t, N)
         Ys = []
         C = self.chunk
         fmap = self._map(C)
@@ -429,6 +440,8 @@ class Simulator:
         return rng.standard_normal((3, N)) * sig[:, None] if (self.sampled and sig.any()) else np.zeros((3, N))
 
     def _result(self, Y: np.ndarray, X: np.ndarray, options, motion) -> SimulationResult:
+        if self.geometry_parameter:
+            raise ValueError("a simulator with the geometry as a parameter does not run: simulate the robot's own")
         y = {k: v.T for k, v in self.outputs.split(Y).items()}
         dE, W = y["dE"][:, 0], y["W"][:, 0]
         res, scale = energy_residual(dE, W, float(self.state.split(X)["absP"][0]))
@@ -445,20 +458,6 @@ class Simulator:
         return self.robot.nominal_joints if options.setpoint is None else np.asarray(options.setpoint)
 
 
-def _tip_force_samples(tip_force, t: np.ndarray, N: int) -> np.ndarray:
-    """The tip force per control step (3, N) [N, N, N m] from a constant, an array or a callable."""
-    F = np.zeros((3, N))
-    if tip_force is not None:
-        f = tip_force(t) if callable(tip_force) else np.asarray(tip_force, dtype=float)
-        f = np.atleast_2d(f)
-        if f.shape[0] == 1:
-            f = np.repeat(f, N, axis=0)
-        if f.shape[0] != N or f.shape[1] not in (2, 3):
-            raise ValueError(f"tip_force must be [F_x, F_y(, M_z)] or one row per step ({N}) (got {f.shape})")
-        F[:f.shape[1]] = f.T
-    return F
-
-
 _CACHE: dict[tuple, Simulator] = {}
 _LOCK = threading.Lock()
 _CLEANUP: list[bool] = []
@@ -466,15 +465,16 @@ _CLEANUP: list[bool] = []
 
 def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True, substeps: int = 2,
               chunk: int = 2000, jit: bool | None = None, payload_parameter: bool = False,
-              substeps_key: str = "substeps", substeps_fixed: bool = False) -> Simulator:
+              substeps_key: str = "substeps", substeps_fixed: bool = False,
+              geometry_parameter: bool = False) -> Simulator:
     """The compiled :class:`Simulator` for this robot and structure (built once per process;
     ``substeps_key``, ``substeps_fixed``: how the step check's message names ``substeps``)."""
-    key = (robot, vehicle, sampled, substeps, chunk, jit, payload_parameter)
+    key = (robot, vehicle, sampled, substeps, chunk, jit, payload_parameter, geometry_parameter)
     with _LOCK:
         if key not in _CACHE:
             _CACHE[key] = Simulator(robot, vehicle, sampled, substeps, chunk, jit,
                                     payload_parameter=payload_parameter, substeps_key=substeps_key,
-                                    substeps_fixed=substeps_fixed)
+                                    substeps_fixed=substeps_fixed, geometry_parameter=geometry_parameter)
             if not _CLEANUP:
                 # registered after the compiler's temp-dir removal, so it runs first: the compiled
                 # functions release their files before the directory goes

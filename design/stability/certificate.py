@@ -44,14 +44,13 @@ import control as ct
 import numpy as np
 
 import linmodel
-from linmodel.step_limit import check_rk4_step
 
 from ..blocks.ddc import ddc_mode
 from .checks import Certificate, Check, _check, _point
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .statics import ddc_torque_check, statics_checks
-from .period_loop import (EQUILIBRIUM_STEP_TOL, SUBSTEPS, LoopOptions, PeriodLoop, broken_loop, coupled_blocks,
+from .period_loop import (EQUILIBRIUM_STEP_TOL, SUBSTEPS, LoopOptions, PeriodLoop, broken_loop, check_loop_step, coupled_blocks,
                           ddc_loop_gain, period_loop)
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
@@ -246,10 +245,11 @@ def _pose_dependent(A: np.ndarray) -> np.ndarray:
 
 
 def _sampled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
-                    robust: bool, require_robust: bool, information: bool, extras: dict) -> list[Check]:
+                    robust: bool, require_robust: bool, information: bool, extras: dict,
+                    compiled: bool | None = None) -> list[Check]:
     """The simulator's sampled loop with the vehicle prescribed at rest: equilibrium, eigenvalues,
     dlyap, margins, robust LMI (``robust``), disk margins (``information``)."""
-    loop = period_loop(robot, data, "prescribed", options)
+    loop = period_loop(robot, data, "prescribed", options, compiled)
     A = loop.A
     idx = _pose_dependent(A)
     extras["sampled_loop"], extras["sampled_A"] = loop, A
@@ -303,11 +303,11 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, A: np.ndarray,
 
 
 def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData, options: LoopOptions,
-                    extras: dict, information: bool = True) -> list[Check]:
+                    extras: dict, information: bool = True, compiled: bool | None = None) -> list[Check]:
     """The free vehicle with sensors and the package's DDC (required), and for information the
     naive DDC's self-loop gain and the loops with the naive and the lagged reaction-aware laws."""
     mode = ddc_mode(options.ddc)
-    cl = period_loop(robot, data, "free", options)
+    cl = period_loop(robot, data, "free", options, compiled)
     Ac = cl.A
     extras["coupled_loop"] = cl
     c = _eig_check("coupled_eigenvalues", "coupled", Ac, grid, cl.Ts, extras, "coupled_eigs")
@@ -331,7 +331,7 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
     for variant, key in (("naive", "coupled_naive_eigs"), ("reaction_lagged", "coupled_lagged_eigs")):
         if variant == mode:
             continue
-        alt = period_loop(robot, data, "free", replace(options, ddc=variant))
+        alt = period_loop(robot, data, "free", replace(options, ddc=variant), compiled)
         ci = _eig_check(f"coupled_eigenvalues_{variant}_ddc", "coupled", alt.A, grid, alt.Ts, extras, key)
         ci.required = False
         ci.numbers["ddc"] = variant
@@ -353,7 +353,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
             options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
             require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True,
-            robust: bool = True, information: bool = True) -> Certificate:
+            robust: bool = True, information: bool = True, compiled: bool | None = None) -> Certificate:
     """Certify the stability of ``robot``'s joint controller over a pose x payload box.
 
     Parameters
@@ -372,6 +372,9 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
         time of a small grid): ``False`` leaves that check out.
     information : run the coupled part's information checks (the naive and lagged DDC laws);
         ``False`` leaves them out (the verdict does not read them).
+    compiled : evaluate the loops through C; None: where the grid is large
+        (:func:`design.stability.cost.compile_worth_it`). A sweep passes True when its variants'
+        points together are (one build serves them all).
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
@@ -384,7 +387,7 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     if bad:
         raise ValueError(f"scope entries must be among {SCOPES} (got {bad})")
     if "coupled" in scope:   # the loop simulator's own check, before the other parts' minutes
-        check_rk4_step(linmodel.derive(robot.with_payload(0.0)), SUBSTEPS, "the certificate's RK4 substeps", True)
+        check_loop_step(robot)
     rng = np.random.default_rng(seed)
     grid = certification_grid(robot, n_per_axis, payload_range, pose_halfwidth)
     data = evaluate_grid(robot, grid)
@@ -406,9 +409,10 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     if "paper" in scope:
         checks += _paper_checks(robot, grid, data, rng, kp, kd, simulations, extras)
     if "sampled" in scope:
-        checks += _sampled_checks(robot, grid, data, options, require_robust or robust, require_robust, information, extras)
+        checks += _sampled_checks(robot, grid, data, options, require_robust or robust, require_robust, information,
+                                  extras, compiled)
     if "coupled" in scope:
-        checks += _coupled_checks(robot, grid, data, options, extras, information)
+        checks += _coupled_checks(robot, grid, data, options, extras, information, compiled)
     opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
     opts.update({"seed": seed, "simulations": simulations, "require_robust": require_robust,
                  "sample_rate_hz": robot.controller.sample_rate_hz})

@@ -231,7 +231,7 @@ def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
     iterations = 0
     for j, m in enumerate(grid.payloads):
         sl = slice(j * P, (j + 1) * P)
-        dyn = linmodel.derive(robot.with_payload(float(m)))
+        dyn = linmodel.derived(robot.with_payload(float(m)))
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
         rest = _pieces(dyn, q)

@@ -113,7 +113,7 @@ def check_premises(robot: linmodel.Robot, data: GridData, rng: np.random.Generat
     P = grid.poses.shape[0]
     worst, scale = 0.0, 0.0
     for j, m in enumerate(grid.payloads):
-        dyn = linmodel.derive(robot.with_payload(float(m)))
+        dyn = linmodel.derived(robot.with_payload(float(m)))
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
         qd = rng.uniform(-velocity_scale, velocity_scale, size=(P, nq))
@@ -211,7 +211,7 @@ def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence
     linearised decay rate (capped at ``max_duration`` s).
     """
     n, nv = robot.n, N_VEHICLE
-    dyn = linmodel.derive(robot.with_payload(float(payload)))
+    dyn = linmodel.derived(robot.with_payload(float(payload)))
     kp = np.asarray(robot.controller.kp if kp is None else kp, float)
     kd = np.asarray(robot.controller.kd if kd is None else kd, float)
     theta_d = np.asarray(theta_d, float)

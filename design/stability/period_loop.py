@@ -16,8 +16,11 @@ compensation, the DDC and the torque limits are the simulator's own, and so is i
   Newton's method on ``d = F(d)`` (:meth:`design.simulation.Simulator.equilibrium`) from the
   static equilibrium of :func:`design.stability.grid.evaluate_grid`; its residual is a check.
 
-One compiled loop per robot and vehicle mode serves every payload of the grid: the plant takes the
-payload mass as a run-time parameter (``H``, ``C``, ``G`` are affine in the tip's point mass). The
+One loop per structure and vehicle mode serves every payload of the grid and every robot of that
+structure: the plant takes the payload mass as a run-time parameter (``H``, ``C``, ``G`` are affine
+in the tip's point mass), and the robot's physical numbers (masses, inertias, lengths, mount,
+gravity, suspension) as another (:mod:`linmodel.parametric_dynamics`), so that a sweep's variants
+share one derivation. The
 encoder's quantiser is off (``floor`` has derivative zero); inside the torque limits the torque
 passes through.
 
@@ -42,7 +45,8 @@ from ..simulation.parameters import parameter_vector
 from ..simulation.simulator import Simulator
 from .grid import GridData
 
-__all__ = ["LoopOptions", "PeriodLoop", "period_loop", "broken_loop", "holding_beyond_limits", "loop_simulator", "SUBSTEPS",
+__all__ = ["LoopOptions", "PeriodLoop", "period_loop", "broken_loop", "holding_beyond_limits", "loop_simulator",
+           "check_loop_step", "prepare_loops", "SUBSTEPS",
            "EQUILIBRIUM_STEP_TOL", "coupled_blocks",
            "ddc_loop_gain"]
 
@@ -122,31 +126,66 @@ class PeriodLoop:
 
 
 def loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
-    """The simulator whose period map a certificate linearises: payload and gains as run-time
-    parameters, so that robots differing only in those share one build (:func:`_structure`); no
-    JIT for the step (its Jacobian Functions are compiled where a grid is large)."""
+    """The simulator whose period map a certificate linearises: payload, gains and the robot's
+    physical numbers as run-time parameters, so that robots differing only in those share one
+    build (:func:`_structure`); no JIT for the step (its Jacobian Functions are compiled where a
+    grid is large). On a free vehicle ``robot``'s own RK4 step is checked
+    (:func:`linmodel.check_rk4_step`, without payload: the fastest modes)."""
+    if vehicle == "free":
+        check_loop_step(robot)
     return _loop_simulator(_structure(robot), vehicle)
+
+
+def prepare_loops(robot: linmodel.Robot, compiled: bool = False) -> None:
+    """Build now the certified loops' Functions of ``robot``'s structure (both vehicle modes: the
+    plain Jacobian, or with ``compiled`` the C code of the Jacobian and of the step): a process
+    that forks workers builds them once for all of them."""
+    for vehicle in ("prescribed", "free"):
+        sim = loop_simulator(robot, vehicle)
+        period = sim._period_map()
+        if compiled:
+            period._batch(1, True)
+            sim._batch_of("step_c", 1)
+        else:
+            period._jacobian_parts(store=False)
+
+
+def check_loop_step(robot: linmodel.Robot) -> None:
+    """:class:`linmodel.RobotConfigError` where the certified loop's :data:`SUBSTEPS` RK4 steps a
+    period cannot resolve ``robot``'s suspension on a free vehicle (without payload: the fastest
+    modes; :func:`linmodel.check_rk4_step`)."""
+    _check_step(robot.with_payload(0.0))
+
+
+@lru_cache(maxsize=64)
+def _check_step(robot: linmodel.Robot) -> None:
+    linmodel.check_rk4_step(linmodel.derived(robot), SUBSTEPS, "the certificate's RK4 substeps", True)
 
 
 @lru_cache(maxsize=16)
 def _loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
-    return simulator(robot, vehicle, True, SUBSTEPS, jit=False, payload_parameter=True,
-                     substeps_key="the certificate's RK4 substeps", substeps_fixed=True)
+    return simulator(robot, vehicle, True, SUBSTEPS, jit=False, geometry_parameter=True)
 
 
 def _structure(robot: linmodel.Robot) -> linmodel.Robot:
     """``robot`` with what the loop takes as run-time parameters (payload mass, PID gains, the
-    derivative filter) set to fixed values: the key of one build."""
+    derivative filter, the physical numbers of :func:`linmodel.parametric_dynamics.
+    geometry_names`) and what it does not use (the vehicle's CG height and footprint) set to fixed
+    values: the key of one build."""
     n = robot.n
     c = replace(robot.controller, kp=(1.0,) * n, kd=(1.0,) * n, ki=(1.0,) * n, derivative_filter_s=1e-3)
-    return replace(robot.with_payload(1.0), controller=c)
+    v = replace(robot.vehicle, mass=1.0, inertia=1.0, mount=(0.0, 0.0), stiffness=(1.0,) * 3,
+                damping=(1.0,) * 3, wheels=(), cg_height=1.0, footprint=(-1.0, 1.0))
+    links = tuple(replace(link, length=1.0, mass=1.0, inertia=1.0, com=0.5) for link in robot.links)
+    world = replace(robot.world, gravity=1.0)
+    return replace(robot.with_payload(1.0), controller=c, vehicle=v, links=links, world=world)
 
 
 def _parameters(sim: Simulator, robot: linmodel.Robot, data: GridData, opts: LoopOptions) -> np.ndarray:
     """The run-time parameters (nP, K) of ``robot``'s loop at every grid point: set-point = the
     pose, the plant's (and the exact model's) payload = the point's, gain overrides."""
     grid = data.grid
-    P0 = parameter_vector(robot, sim.vehicle, True, sim.dt, BaseMotion(), opts.simulation_options())
+    P0 = parameter_vector(robot, sim.vehicle, True, sim.dt, BaseMotion(), opts.simulation_options(), geometric=True)
     P = np.repeat(P0[:, None], grid.size, axis=1)
     sl = sim.parameters.slices
     P[sl["thd"]] = grid.joints.T

@@ -25,7 +25,7 @@ def certify_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     """``certified``, ``certify_verdict``, ``certify_failed`` and ``margin_<check>`` per required check."""
     from ..stability.certificate import certify
     cert = certify(robot, cfg.n_per_axis, simulations=cfg.simulations, ddc_torque=False,
-                   robust=cfg.robust, information=False, seed=0)
+                   robust=cfg.robust, information=False, seed=0, compiled=cfg.compiled)
     row: dict[str, Any] = {"certified": bool(cert.passed), "certify_verdict": cert.verdict,
                            "certify_failed": cert.failed()[0].name if cert.failed() else None}
     for c in cert.checks:

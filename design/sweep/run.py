@@ -156,6 +156,21 @@ def _forks() -> bool:
     return sys.platform == "linux"
 
 
+def _prepare(spec: SweepSpec) -> None:
+    """Build here, before the workers fork, what every variant's analyses share: the certified
+    loops of the variants' structure (:func:`design.stability.prepare_loops`; compiled where the
+    sweep says so), once instead of once per worker."""
+    cfg = spec.analyses.certify
+    if cfg is not None:
+        from ..stability.period_loop import check_loop_step, prepare_loops
+        robot = spec.robot(spec.variants[0])
+        try:
+            check_loop_step(robot)
+        except linmodel.RobotConfigError:
+            return                      # that variant's row says so; the workers build what they need
+        prepare_loops(robot, bool(cfg.compiled))
+
+
 def _forked(tasks, jobs: int, store: SweepStore) -> Iterator[list[dict]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -212,6 +227,8 @@ def run_sweep(spec: SweepSpec, store: SweepStore, *, jobs: int = 1, scheduler: A
                disable=not progress, desc="ddc sweep", smoothing=0.1, dynamic_ncols=True)
     wanted = set().union(*(w for _, w in todo)) if todo else set()
     computed, kept = 0, {}
+    if todo and scheduler is None and jobs > 1 and _forks():
+        _prepare(spec)
     source = _dask([t for t, _ in todo], scheduler) if scheduler is not None else _local(todo, jobs, store)
     try:
         for records in source:

@@ -40,7 +40,7 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -140,6 +140,9 @@ class CertifyAnalysis:
     n_per_axis: int = spec(3, rule=in_range(2, 12, "grid points per axis"))
     simulations: int = spec(1, rule=in_range(1, 100, "nonlinear Lyapunov simulations"))
     robust: bool = spec(False, doc="also the common-Lyapunov LMI (information; most of the time)")
+    compiled: bool | None = spec(None, doc="evaluate the loops through C, one build for every variant; default: "
+                                           "where the variants' grid points together reach 1,000 and the loop "
+                                           "compiles in seconds")
 
 
 @dataclass(frozen=True)
@@ -342,11 +345,24 @@ def sweep_from_dict(data: dict, source: str = "", folder: Path | None = None) ->
             shown = ", ".join(f"{k} = {v:g}" for k, v in zip(keys, values))
             raise RobotConfigError([f"variant {i} ({shown}): {line}" for line in e.errors]) from None
         variants.append(Variant(i, variant_hash(prefix, keys, values), values))
+    resolved = sp.analyses
     if sp.analyses.certify is not None and robots:
         _check_certify_cost(robots[0], sp.analyses.certify.n_per_axis)
+        resolved = replace(resolved, certify=_certify_compiled(sp.analyses.certify, robots[0], len(robots)))
     return SweepSpec(source=source, name=sp.name, base=base, base_name=base_name, parameters=sp.parameters,
-                     analyses=sp.analyses, sampling=sp.sampling, batch=sp.batch, points=points,
+                     analyses=resolved, sampling=sp.sampling, batch=sp.batch, points=points,
                      variants=tuple(variants), robots=tuple(robots))
+
+
+def _certify_compiled(cfg: CertifyAnalysis, robot: linmodel.Robot, count: int) -> CertifyAnalysis:
+    """``cfg`` with ``compiled`` decided (:func:`design.stability.cost.compile_worth_it` on the grid
+    points of all ``count`` variants: they share one build of the loops), from the spec alone, so
+    every run and resumption of a sweep computes the same way."""
+    if cfg.compiled is not None:
+        return cfg
+    from ..stability.cost import compile_worth_it
+    from ..stability.grid import grid_points
+    return replace(cfg, compiled=compile_worth_it(robot, count * grid_points(robot.n, cfg.n_per_axis)))
 
 
 def _check_certify_cost(robot: linmodel.Robot, n: int) -> None:

@@ -69,6 +69,52 @@ class MpcSection:
     iterations: dict | None = None              # {run: the QP's iterations per sample}
 
 
+@dataclass(frozen=True)
+class MpcRuns:
+    """What the section simulates (:func:`run_mpc`): the MPC's Table 2 cases by frequency, its
+    ZMP swing (None: not run, ``not_run`` says why), its margins, the QP's solve times and
+    iteration counts by run, the settle and window times used, the seconds it took."""
+
+    cases: tuple[tuple[float, Amplitude, dict], ...]
+    zmp: ZmpMpcRun | None
+    not_run: str
+    margins: MpcMargins | None
+    solve_s: dict
+    iterations: dict
+    settle_s: float
+    window_s: float
+    seconds: float
+
+
+def run_mpc(robot: linmodel.Robot, sc: Table2Scenario, static_inside: bool, dynamics: linmodel.Dynamics | None = None,
+            quick: bool = False) -> MpcRuns:
+    """The MPC's runs on ``robot``: Table 2's ``sc`` at :data:`MPC_HZ` (``quick``:
+    :data:`QUICK_MPC_HZ`, shorter settle and window), the ZMP swing (not where the static ZMP at
+    rest is outside the footprint, ``static_inside`` False) and the margins. Needs no other
+    section's result (so it can run beside them)."""
+    t0 = time.perf_counter()
+    settings, zs = MpcSettings(), ZmpMpcSettings()
+    r = scenario_robot(robot, sc)
+    cases, solve, iters = [], {}, {}
+    run_sc = replace(sc, settle_s=QUICK_SETTLE_S, window_s=QUICK_WINDOW_S) if quick else sc
+    for f in (QUICK_MPC_HZ if quick else MPC_HZ):
+        case = run_mpc_case(r, run_sc, f, settings)
+        cases.append((f, case.amplitude, case.stats.summary()))
+        solve[f"Table 2, {f:g} Hz"] = case.stats.solve_s
+        iters[f"Table 2, {f:g} Hz"] = case.stats.iterations
+    zrun, why = None, ""
+    if not static_inside:
+        why = ("The ZMP swing with the MPC is not run: the static ZMP at the nominal pose is outside the "
+               "footprint, so no torque keeps it inside.")
+    else:
+        zrun = simulate_zmp_mpc(dynamics or linmodel.derive(robot), settings=zs)
+        solve["ZMP swing"] = zrun.solve_s
+        iters["ZMP swing"] = zrun.iterations
+    margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
+    return MpcRuns(cases=tuple(cases), zmp=zrun, not_run=why, margins=margins, solve_s=solve, iterations=iters,
+                   settle_s=run_sc.settle_s, window_s=run_sc.window_s, seconds=time.perf_counter() - t0)
+
+
 def _margins(robot: linmodel.Robot, sc: Table2Scenario, settings: MpcSettings, points: int) -> MpcMargins:
     """The unconstrained MPC's margins on the Table 2 prediction model (the robot at rest)."""
     r = scenario_robot(robot, sc)
@@ -91,42 +137,30 @@ def _zmp_row(label: str, run: ZmpRun, fallbacks: int) -> dict:
 
 
 def compute(robot: linmodel.Robot, table2=None, zmp=None, dynamics: linmodel.Dynamics | None = None,
-            quick: bool = False) -> MpcSection:
+            quick: bool = False, runs: MpcRuns | None = None) -> MpcSection:
     """``table2``, ``zmp``: the Table 2 and ZMP sections' results (their DDC rows and filter run
-    reused; None: the scenario's defaults, no DDC beside); ``quick``: :data:`QUICK_MPC_HZ` and a
-    coarser margin grid."""
-    t0 = time.perf_counter()
+    shown beside; None: the scenario's defaults, no DDC beside); ``quick``: :data:`QUICK_MPC_HZ`
+    and a coarser margin grid; ``runs``: :func:`run_mpc` already run (on that scenario)."""
     settings, zs = MpcSettings(), ZmpMpcSettings()
     sc = table2.table2.scenario if table2 is not None else Table2Scenario(payload_kg=robot.payload.mass)
+    if runs is None:
+        runs = run_mpc(robot, sc, zmp is None or zmp.static_inside, dynamics, quick)
     ddc_rows = {row.frequency_hz: row.with_ddc for row in table2.table2.rows} if table2 is not None else {}
-    r = scenario_robot(robot, sc)
-    rows, solve, iters = [], {}, {}
-    run_sc = replace(sc, settle_s=QUICK_SETTLE_S, window_s=QUICK_WINDOW_S) if quick else sc
-    for f in (QUICK_MPC_HZ if quick else MPC_HZ):
-        case = run_mpc_case(r, run_sc, f, settings)
-        rows.append(MpcRow(f, ddc_rows.get(f), case.amplitude, case.stats.summary()))
-        solve[f"Table 2, {f:g} Hz"] = case.stats.solve_s
-        iters[f"Table 2, {f:g} Hz"] = case.stats.iterations
-    dyn = dynamics or linmodel.derive(robot)
-    zrun, zrows, why = None, [], ""
-    rear, front = footprint_world(robot)
-    if zmp is not None and not zmp.static_inside:
-        why = ("The ZMP swing with the MPC is not run: the static ZMP at the nominal pose is outside the "
-               "footprint, so no torque keeps it inside.")
-    else:
-        zrun = simulate_zmp_mpc(dyn, settings=zs)
-        solve["ZMP swing"] = zrun.solve_s
-        iters["ZMP swing"] = zrun.iterations
+    rows = tuple(MpcRow(f, ddc_rows.get(f), amplitude, stats) for f, amplitude, stats in runs.cases)
+    zrows = []
+    if runs.zmp is not None:
         if zmp is not None:
             zrows.append(_zmp_row("one-step QP filter", zmp.scenario.with_filter, int(np.sum(
                 zmp.scenario.with_filter.infeasible))))
-        zrows.append(_zmp_row("MPC", zrun.run, zrun.fallbacks))
-    fixes = (int(zrun.resolves.sum()), int(np.count_nonzero(zrun.resolves))) if zrun is not None else (0, 0)
-    margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
-    return MpcSection(rows=tuple(rows), zmp=zrun, zmp_rows=tuple(zrows), zmp_bounds=(rear + zs.margin, front - zs.margin),
-                      margins=margins, settings=settings, zmp_settings=zs, quick=quick,
-                      settle_s=run_sc.settle_s, window_s=run_sc.window_s, solve_s=solve,
-                      not_run=why, seconds=time.perf_counter() - t0, zmp_corrections=fixes, iterations=iters)
+        zrows.append(_zmp_row("MPC", runs.zmp.run, runs.zmp.fallbacks))
+    z = runs.zmp
+    fixes = (int(z.resolves.sum()), int(np.count_nonzero(z.resolves))) if z is not None else (0, 0)
+    rear, front = footprint_world(robot)
+    return MpcSection(rows=rows, zmp=z, zmp_rows=tuple(zrows), zmp_bounds=(rear + zs.margin, front - zs.margin),
+                      margins=runs.margins, settings=settings, zmp_settings=zs, quick=quick,
+                      settle_s=runs.settle_s, window_s=runs.window_s, solve_s=runs.solve_s,
+                      not_run=runs.not_run, seconds=runs.seconds, zmp_corrections=fixes,
+                      iterations=runs.iterations)
 
 
 def without_clock(result: MpcSection) -> MpcSection:

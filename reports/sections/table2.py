@@ -57,6 +57,14 @@ class Table2Section:
     accept_reduction: float = ACCEPT_REDUCTION
 
 
+def scenario(quick: bool = False) -> Table2Scenario:
+    """The section's Table 2 scenario (``quick``: ``QUICK_FREQUENCIES_HZ``, ``QUICK_SEEDS`` seeds,
+    a ``QUICK_FIT_WINDOW_S`` fit window)."""
+    if quick:
+        return Table2Scenario(frequencies_hz=QUICK_FREQUENCIES_HZ, seeds=QUICK_SEEDS, fit_window_s=QUICK_FIT_WINDOW_S)
+    return Table2Scenario()
+
+
 def compute(robot: linmodel.Robot, table2: Table2Result | None = None, quick: bool = False) -> Table2Section:
     """``table2``: a sweep already run (its 0.5 and 0.06 Hz rows keeping their time series);
     ``quick``: ``QUICK_FREQUENCIES_HZ``, ``QUICK_SEEDS`` seeds, a ``QUICK_FIT_WINDOW_S`` fit window
@@ -64,9 +72,7 @@ def compute(robot: linmodel.Robot, table2: Table2Result | None = None, quick: bo
     seconds = float("nan")
     if table2 is None:
         t0 = time.perf_counter()
-        sc = (Table2Scenario(frequencies_hz=QUICK_FREQUENCIES_HZ, seeds=QUICK_SEEDS, fit_window_s=QUICK_FIT_WINDOW_S)
-              if quick else Table2Scenario())
-        table2 = run_table2(robot, sc, keep={0.5, 0.06}, forced=True, n_jobs=REPORT_JOBS)
+        table2 = run_table2(robot, scenario(quick), keep={0.5, 0.06}, forced=True, n_jobs=REPORT_JOBS)
         seconds = time.perf_counter() - t0
     noise, mass = (QUICK_NOISE_SCALES, QUICK_MASS_ERRORS) if quick else (NOISE_SCALES, MASS_ERRORS)
     r, sc = table2.robot, table2.scenario

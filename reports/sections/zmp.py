@@ -38,11 +38,22 @@ class ZmpSection:
         return bool(z == z and lo <= z <= hi)
 
 
+def static_zmp(robot: linmodel.Robot, dyn: linmodel.Dynamics) -> float:
+    """The ZMP [m, world x] at rest at the nominal pose, suspension undeflected."""
+    q0 = [0.0, 0.0, 0.0, *robot.nominal_joints]
+    return zero_moment_point(dyn, q0, [0.0] * dyn.nq, [0.0] * dyn.nq)
+
+
+def static_inside(robot: linmodel.Robot, dyn: linmodel.Dynamics) -> bool:
+    """:meth:`ZmpSection.static_inside` computed alone: the static ZMP inside the footprint."""
+    z, (lo, hi) = static_zmp(robot, dyn), footprint_world(robot)
+    return bool(z == z and lo <= z <= hi)
+
+
 def compute(robot: linmodel.Robot, dynamics: linmodel.Dynamics | None = None) -> ZmpSection:
     dyn = dynamics or linmodel.derive(robot)
     res = run_zmp_scenario(dyn)
-    q0 = [0.0, 0.0, 0.0, *robot.nominal_joints]
-    static = zero_moment_point(dyn, q0, [0.0] * dyn.nq, [0.0] * dyn.nq)
+    static = static_zmp(robot, dyn)
     ref = res.without_filter.ref
     return ZmpSection(scenario=res, summary=res.summary(), start_rad=tuple(float(x) for x in ref[0]),
                       goal_rad=tuple(float(x) for x in ref[-1]), payload_kg=robot.payload.mass,

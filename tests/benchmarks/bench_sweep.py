@@ -115,15 +115,26 @@ def test_linear_through_dask_against_joblib(tmp_path):
 
 
 def test_certify_per_variant():
+    """Variants that differ in payload, mount and link length (one build of the loops serves
+    them all: the geometry is a run-time parameter), evaluated through C as a 1,000-variant
+    sweep resolves it (``compiled``: 81,000 points together); the first call builds (or loads the
+    machine's compiled copy)."""
+    from dataclasses import replace
     robot = linmodel.paper_robot()
-    cfg = CertifyAnalysis(n_per_axis=3)
-    certify_row(robot, cfg)                     # warm
+    cfg = CertifyAnalysis(n_per_axis=3, compiled=True)
+    t0 = time.perf_counter()
+    certify_row(robot, cfg)
+    first = time.perf_counter() - t0
     times = []
-    for m in (0.0, 4.0, 8.0):
+    for m, h, length in ((0.0, 0.1, 0.75), (4.0, 0.25, 0.8), (8.0, 0.4, 0.85), (2.0, 0.05, 0.9)):
+        v = replace(robot.vehicle, mount=(robot.vehicle.mount[0], h))
+        links = (replace(robot.links[0], length=length),) + robot.links[1:]
         t0 = time.perf_counter()
-        row = certify_row(robot.with_payload(m), cfg)
+        row = certify_row(replace(robot, vehicle=v, links=links).with_payload(m), cfg)
         times.append(time.perf_counter() - t0)
         assert "certified" in row
     per = float(np.median(times))
-    print(f"\ncertify, 3 per axis (27 poses x 3 payloads), no LMI, 1 simulation: {per:.2f} s per variant; "
-          f"1,000 variants on 2 processes: {per * 1000 / 2 / 60:.1f} min; load {os.getloadavg()}")
+    print(f"\ncertify, 3 per axis (27 poses x 3 payloads), no LMI, 1 simulation, compiled: first {first:.1f} s, "
+          f"then {per:.2f} s per variant (payload, mount, link length varied); 1,000 variants on 2 processes: "
+          f"{per * 1000 / 2 / 60:.1f} min; load {os.getloadavg()}")
+    assert per * 1000 / 2 <= 600.0

@@ -1,0 +1,129 @@
+"""The report's work that needs nothing but the robot, computed beside the rest, and the
+figures drawn in two processes.
+
+The certificate and the MPC's simulations (:func:`reports.sections.mpc.run_mpc`: its Table 2
+cases, ZMP swing and margins) take the robot file alone, and together about half of a full
+report. On Linux with two or more cores they run in one process forked from the report's
+(``concurrent.futures`` with the fork context: the child inherits the imported package) while
+the report computes the rest; their results come back pickled. Elsewhere, on one core, or if that process fails, they are computed in the report's own
+process, one after the other: the page is the same either way. Drawing the figures is split the
+same way (:func:`beside`, :data:`DRAWN_BESIDE`).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+from concurrent.futures import Future, ProcessPoolExecutor
+from types import ModuleType
+from typing import Any, Callable
+
+import linmodel
+
+from .sections import certify as certify_section
+from .sections import cooperative as cooperative_section
+from .sections import mpc as mpc_section
+from .sections import table2 as table2_section
+from .sections import zmp as zmp_section
+
+__all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "beside"]
+
+#: The sections computed in the background (the MPC's: its simulations), in the page's order.
+SECTIONS: tuple[ModuleType, ...] = (certify_section, mpc_section)
+
+
+#: The sections whose figures are drawn in a forked process while the report draws the others
+#: (the two groups take about the same time on the paper's robot).
+DRAWN_BESIDE: tuple[ModuleType, ...] = (cooperative_section, certify_section)
+
+_PENDING: list[Callable[[], Any]] = []
+
+
+def _run_pending() -> Any:
+    return _PENDING[-1]()
+
+
+def beside(fn: Callable[[], Any], here: Callable[[], Any]) -> tuple[Any, Any]:
+    """``(fn(), here())``: ``fn`` in a process forked now (it inherits everything ``fn`` reads,
+    nothing is pickled but its result) while this process runs ``here``; both here, one after
+    the other, where :func:`available` is not or the process fails."""
+    if not available():
+        return fn(), here()
+    _PENDING.append(fn)
+    try:
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
+        future = pool.submit(_run_pending)      # the worker is forked here, after _PENDING is set
+    except OSError:
+        _PENDING.pop()
+        return fn(), here()
+    try:
+        mine = here()
+        try:
+            return future.result(), mine
+        except Exception:  # noqa: BLE001  the process died or the result did not pickle: draw here
+            return fn(), mine
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _PENDING.pop()
+
+
+def available() -> bool:
+    """Whether the background process is used: Linux (fork) and at least two cores."""
+    return sys.platform == "linux" and (os.cpu_count() or 1) >= 2
+
+
+def _mpc_runs(robot: linmodel.Robot, quick: bool) -> mpc_section.MpcRuns:
+    """The MPC section's simulations on the Table 2 section's scenario, gated as the ZMP section
+    would gate them (the static ZMP inside the footprint)."""
+    dyn = linmodel.derive(robot)
+    return mpc_section.run_mpc(robot, table2_section.scenario(quick), zmp_section.static_inside(robot, dyn), dyn,
+                               quick)
+
+
+def _jobs(robot: linmodel.Robot, quick: bool) -> list[tuple[ModuleType, Callable[..., Any], tuple, dict]]:
+    return [(certify_section, certify_section.compute, (robot,), {"quick": quick}),
+            (mpc_section, _mpc_runs, (robot, quick), {})]
+
+
+def _compute_all(robot: linmodel.Robot, quick: bool, runner_type: type) -> tuple[dict, dict, dict]:
+    runner = runner_type(None)
+    results = {mod.__name__: runner.run(mod, fn, *args, **kwargs) for mod, fn, args, kwargs in _jobs(robot, quick)}
+    return results, runner.seconds, runner.failures
+
+
+def start(robot: linmodel.Robot, quick: bool, runner_type: type) -> tuple[ProcessPoolExecutor, Future] | None:
+    """The background sections started in a forked process (None where :func:`available` is
+    not, or the process cannot start)."""
+    if not available():
+        return None
+    try:
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
+        return pool, pool.submit(_compute_all, robot, quick, runner_type)
+    except OSError:
+        return None
+
+
+def finish(started: tuple[ProcessPoolExecutor, Future] | None, robot: linmodel.Robot, quick: bool,
+           runner) -> dict[str, Any]:
+    """The background sections' results by module name, their seconds and failures merged into
+    ``runner`` (:class:`reports.report._Runner`); computed here, in order, where the background
+    process was not used or did not return."""
+    if started is not None:
+        pool, future = started
+        try:
+            with runner.progress.stage(waiting_stage()):
+                results, seconds, failures = future.result()
+            runner.seconds.update(seconds)
+            runner.failures.update(failures)
+            return results
+        except Exception:  # noqa: BLE001  the process died or a result did not pickle: compute here
+            pass
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return {mod.__name__: runner.run(mod, fn, *args, **kwargs) for mod, fn, args, kwargs in _jobs(robot, quick)}
+
+
+def waiting_stage() -> str:
+    """The progress bar's label while the report waits for the background sections."""
+    return ", ".join(m.TITLE for m in SECTIONS) + " (in parallel)"
