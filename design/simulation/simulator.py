@@ -129,6 +129,7 @@ class Simulator:
         if vehicle == "free" and substeps_key is not None:
             check_rk4_step(dyn0 if payload_parameter else self.dyn, substeps, substeps_key, substeps_fixed)
         self.payload_parameter, self.geometry_parameter = payload_parameter, geometry_parameter
+        self.runs = not geometry_parameter      # the structure's build: its robot's numbers are not a robot's
         self.plant = Plant(robot, self.dyn, vehicle == "free", motion_function(),
                            (dyn0, dyn1) if payload_parameter else None)
         self.model = ControllerModel(dyn=dyn0 if geometry_parameter else self.dyn, dyn0=dyn0, dyn1=dyn1, free=vehicle == "free",
@@ -440,8 +441,8 @@ class Simulator:
         return rng.standard_normal((3, N)) * sig[:, None] if (self.sampled and sig.any()) else np.zeros((3, N))
 
     def _result(self, Y: np.ndarray, X: np.ndarray, options, motion) -> SimulationResult:
-        if self.geometry_parameter:
-            raise ValueError("a simulator with the geometry as a parameter does not run: simulate the robot's own")
+        if not self.runs:
+            raise ValueError("a simulator with the geometry as a parameter runs through shared_simulator(robot)")
         y = {k: v.T for k, v in self.outputs.split(Y).items()}
         dE, W = y["dE"][:, 0], y["W"][:, 0]
         res, scale = energy_residual(dE, W, float(self.state.split(X)["absP"][0]))

@@ -52,6 +52,7 @@ from .accuracy import steady_amplitude
 from .forced_response import ForcedResponse, forced_responses
 from .motion import BaseMotion
 from .options import SimulationOptions, SimulationResult
+from .shared import shared_simulator
 from .simulator import simulator
 
 __all__ = ["Table2Scenario", "Amplitude", "Table2Row", "Table2Result", "load_table2_scenario",
@@ -216,11 +217,12 @@ def _windows(frequency_hz: float, scenario: Table2Scenario) -> tuple[float, int,
 
 def run_case(robot: linmodel.Robot, scenario: Table2Scenario, frequency_hz: float, ddc: bool,
              options: SimulationOptions | None = None, keep: bool = False,
-             rng: np.random.Generator | None = None, controller=None) -> Amplitude:
+             rng: np.random.Generator | None = None, controller=None, shared: bool = False) -> Amplitude:
     """One Table 2 run (``robot`` already carrying the scenario's payload and pose). ``controller``:
     None (the CasADi controller) or a compiled export (:class:`design.export.CompiledController`,
-    run in the loop by :func:`design.export.run_in_loop`)."""
-    sim = simulator(robot, "prescribed", True, scenario.substeps)
+    run in the loop by :func:`design.export.run_in_loop`). ``shared``: through the one build of
+    the robot's structure (:func:`design.simulation.shared.shared_simulator`: a sweep's variants)."""
+    sim = (shared_simulator if shared else simulator)(robot, "prescribed", True, scenario.substeps)
     base = options or SimulationOptions()
     opts = dataclasses.replace(base, ddc=ddc, gravity_attitude=scenario.gravity_attitude)
     motion = scenario.motion(frequency_hz)
@@ -288,7 +290,7 @@ def _forced(r: linmodel.Robot, scenario: Table2Scenario, options: SimulationOpti
 
 def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
                options: SimulationOptions | None = None, keep: bool | set[float] = False,
-               controller=None, forced: bool = False, n_jobs: int = 1) -> Table2Result:
+               controller=None, forced: bool = False, n_jobs: int = 1, shared: bool = False) -> Table2Result:
     """Table 2 by nonlinear simulation: every frequency with and without DDC.
 
     ``robot``: the robot file's description (the scenario sets payload and nominal pose).
@@ -299,7 +301,7 @@ def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
     seeds (:func:`design.simulation.forced_response.forced_responses`, in :attr:`Table2Row.forced`).
     ``n_jobs``: processes for the forced response (2: without and with DDC at once, forked from
     this one on Linux, else joblib's loky workers; the same numbers as one process, each series
-    keeps its seeds).
+    keeps its seeds). ``shared``: as :func:`run_case`.
     """
     scenario = scenario or Table2Scenario()
     r = scenario_robot(robot, scenario)
@@ -307,8 +309,8 @@ def run_table2(robot: linmodel.Robot, scenario: Table2Scenario | None = None,
     fr = _forced(r, scenario, options, n_jobs) if forced else None
     for i, f in enumerate(scenario.frequencies_hz):
         k = keep if isinstance(keep, bool) else (f in keep)
-        rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k, controller=controller),
-                              run_case(r, scenario, f, True, options, k, controller=controller),
+        rows.append(Table2Row(f, run_case(r, scenario, f, False, options, k, controller=controller, shared=shared),
+                              run_case(r, scenario, f, True, options, k, controller=controller, shared=shared),
                               None if fr is None else {key: v[i] for key, v in fr.items()}))
     notes = {"reading": _READING,
              "error": f"end-effector error in the {scenario.error_frame} frame "

@@ -42,6 +42,7 @@ from linmodel import N_VEHICLE, Layout
 
 from ..simulation import BaseMotion, SimulationOptions, simulator
 from ..simulation.parameters import parameter_vector
+from ..simulation.shared import structure_of
 from ..simulation.simulator import Simulator
 from .grid import GridData
 
@@ -128,12 +129,12 @@ class PeriodLoop:
 def loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
     """The simulator whose period map a certificate linearises: payload, gains and the robot's
     physical numbers as run-time parameters, so that robots differing only in those share one
-    build (:func:`_structure`); no JIT for the step (its Jacobian Functions are compiled where a
+    build (:func:`design.simulation.shared.structure_of`); no JIT for the step (its Jacobian Functions are compiled where a
     grid is large). On a free vehicle ``robot``'s own RK4 step is checked
     (:func:`linmodel.check_rk4_step`, without payload: the fastest modes)."""
     if vehicle == "free":
         check_loop_step(robot)
-    return _loop_simulator(_structure(robot), vehicle)
+    return _loop_simulator(structure_of(robot), vehicle)
 
 
 def prepare_loops(robot: linmodel.Robot, compiled: bool = False) -> None:
@@ -165,20 +166,6 @@ def _check_step(robot: linmodel.Robot) -> None:
 @lru_cache(maxsize=16)
 def _loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
     return simulator(robot, vehicle, True, SUBSTEPS, jit=False, geometry_parameter=True)
-
-
-def _structure(robot: linmodel.Robot) -> linmodel.Robot:
-    """``robot`` with what the loop takes as run-time parameters (payload mass, PID gains, the
-    derivative filter, the physical numbers of :func:`linmodel.parametric_dynamics.
-    geometry_names`) and what it does not use (the vehicle's CG height and footprint) set to fixed
-    values: the key of one build."""
-    n = robot.n
-    c = replace(robot.controller, kp=(1.0,) * n, kd=(1.0,) * n, ki=(1.0,) * n, derivative_filter_s=1e-3)
-    v = replace(robot.vehicle, mass=1.0, inertia=1.0, mount=(0.0, 0.0), stiffness=(1.0,) * 3,
-                damping=(1.0,) * 3, wheels=(), cg_height=1.0, footprint=(-1.0, 1.0))
-    links = tuple(replace(link, length=1.0, mass=1.0, inertia=1.0, com=0.5) for link in robot.links)
-    world = replace(robot.world, gravity=1.0)
-    return replace(robot.with_payload(1.0), controller=c, vehicle=v, links=links, world=world)
 
 
 def _parameters(sim: Simulator, robot: linmodel.Robot, data: GridData, opts: LoopOptions) -> np.ndarray:

@@ -39,7 +39,7 @@ def table2_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     from ..simulation.table2 import Table2Scenario, run_table2
     scenario = Table2Scenario(frequencies_hz=tuple(cfg.frequencies_hz), payload_kg=robot.payload.mass,
                               settle_s=cfg.settle_s, window_s=cfg.window_s)
-    result = run_table2(robot, scenario)
+    result = run_table2(robot, scenario, shared=True)     # one build for every variant of the structure
     row: dict[str, Any] = {}
     worst = 0.0
     for r in result.rows:

@@ -157,9 +157,16 @@ def _forks() -> bool:
 
 
 def _prepare(spec: SweepSpec) -> None:
-    """Build here, before the workers fork, what every variant's analyses share: the certified
-    loops of the variants' structure (:func:`design.stability.prepare_loops`; compiled where the
-    sweep says so), once instead of once per worker."""
+    """Build here, before the workers fork, what every variant's analyses share: Table 2's
+    simulator of the variants' structure (:func:`design.simulation.shared_simulator`, compiled)
+    and the certified loops (:func:`design.stability.prepare_loops`; compiled where the sweep says
+    so), once instead of once per worker."""
+    if spec.analyses.table2 is not None:
+        from ..simulation.shared import shared_simulator
+        from ..simulation.table2 import Table2Scenario, scenario_robot
+        robot = spec.robot(spec.variants[0])
+        sc = Table2Scenario(payload_kg=robot.payload.mass)
+        shared_simulator(scenario_robot(robot, sc), "prescribed", True, sc.substeps)
     cfg = spec.analyses.certify
     if cfg is not None:
         from ..stability.period_loop import check_loop_step, prepare_loops
