@@ -5,9 +5,10 @@ The certificate and the MPC's simulations (:func:`reports.sections.mpc.run_mpc`:
 cases, ZMP swing and margins) take the robot file alone, and together about half of a full
 report. On Linux with two or more cores they run in one process forked from the report's
 (``concurrent.futures`` with the fork context: the child inherits the imported package) while
-the report computes the rest; their results come back pickled. Elsewhere, on one core, or if that process fails, they are computed in the report's own
-process, one after the other: the page is the same either way. Drawing the figures is split the
-same way (:func:`beside`, :data:`DRAWN_BESIDE`).
+the report computes the rest; their results come back pickled. Elsewhere, on one core, or if
+that process fails, they are computed in the report's own process, one after the other: the
+page is the same either way. Drawing the figures is split the same way (:func:`beside`,
+:data:`DRAWN_BESIDE`).
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ __all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "beside"]
 
 #: The sections computed in the background (the MPC's: its simulations), in the page's order.
 SECTIONS: tuple[ModuleType, ...] = (certify_section, mpc_section)
-
 
 #: The sections whose figures are drawn in a forked process while the report draws the others
 #: (the two groups take about the same time on the paper's robot).

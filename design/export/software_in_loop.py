@@ -21,6 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from linmodel.buffered import BufferedFunction
 from linmodel.compile import NativeCall, build_library, cache_dir, find_compiler
 
 from ..simulation.motion import BaseMotion
@@ -204,22 +205,6 @@ def _plant_side(sim: Simulator) -> ca.Function:
     return ca.Function("sil_plant_side", [x, e, tau, sat, t, F, P], [xs, ENERGY.join(W=W, absP=absP, E0=es["E0"]), y])
 
 
-class _Buffered:
-    """``fn`` evaluated by CasADi's virtual machine on fixed NumPy buffers (no conversions per
-    call): the uncompiled twin of :class:`linmodel.compile.NativeCall`."""
-
-    def __init__(self, fn: ca.Function, inputs: list[np.ndarray], outputs: list[np.ndarray]):
-        self._buf, self._run = fn.buffer()
-        self._keep = (inputs, outputs)
-        for i, a in enumerate(inputs):
-            self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(outputs):
-            self._buf.set_res(i, memoryview(a))
-
-    def __call__(self) -> None:
-        self._run()
-
-
 class _LoopIO:
     """The simulator's ``measure`` and plant side on shared NumPy buffers: compiled when the
     simulator is (``sim.jit``), CasADi's virtual machine otherwise (no build time: short runs)."""
@@ -236,7 +221,7 @@ class _LoopIO:
         for fn, ins, outs in ((sim.measure, [self.x, self.taup, self.t, self.noise, self.F, self.P], [self.m]),
                               (side, [self.x, self.e, self.tau, self.sat, self.t, self.F, self.P],
                                [self.x_next, self.e_next, self.y])):
-            calls.append(NativeCall(lib, fn.name(), ins, outs) if lib is not None else _Buffered(fn, ins, outs))
+            calls.append(NativeCall(lib, fn.name(), ins, outs) if lib is not None else BufferedFunction(fn, ins, outs).run)
         self.measure, self.plant = calls
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -39,6 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from linmodel import N_VEHICLE
+from linmodel.buffered import buffered
 from linmodel.discrete import backward_euler_integral, tustin_derivative, tustin_lowpass
 
 from ..simulation.controller import (CHANNELS, channel_time_constants, encoder, estimate, gravity_torque,
@@ -158,7 +160,7 @@ class MpcController:
         self.tlim = np.asarray(p["tlim"], dtype=float).ravel()
         self.ref = np.asarray(p["thd"], dtype=float).ravel()
         self.theta_op = self.ref.copy() if theta_op is None else np.asarray(theta_op, dtype=float)
-        self.frontend = _frontend(sim)
+        self.frontend = _shared_frontend(sim)
         self.refresh(self.theta_op)
         lead = int(sim.delay_samples)
         self.preview = predictor(s.preview, s.horizon, N_VEHICLE, self.T, lead)
@@ -310,6 +312,18 @@ class MpcController:
 
 
 _FRONT_OUT = ("c_next", "theta", "w", "dd", "Gc", "Fv", "fvd")
+
+
+_FRONTENDS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _shared_frontend(sim):
+    """:func:`_frontend` of ``sim``, built once per simulator and called without DM conversions
+    (:func:`linmodel.buffered.buffered`, the same numbers): the controller calls it every sample."""
+    fn = _FRONTENDS.get(sim)
+    if fn is None:
+        fn = _FRONTENDS[sim] = buffered(_frontend(sim))
+    return fn
 
 
 def _frontend(sim) -> ca.Function:

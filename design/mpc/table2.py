@@ -16,12 +16,14 @@ controller: the PID alone loses it too.)
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 import linmodel
+from linmodel.buffered import buffered
 
 from ..simulation.options import SimulationOptions, SimulationResult
 from ..simulation.plant import plant_parameters
@@ -77,6 +79,19 @@ def _output_function(sim) -> ca.Function:
     return ca.Function("mpc_outputs", [x, tau, t, P], [sim.plant.outputs(t, x, pm, tau, sat, 0.0, 0.0)])
 
 
+_LOOP: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def loop_functions(sim) -> tuple:
+    """``(measure, plant_step, outputs)`` of ``sim`` for a loop that calls them once a sample from
+    Python, evaluated without DM conversions (:func:`linmodel.buffered.buffered`: the same
+    numbers, 6 us a call of ``measure`` against 124 us); built once per simulator."""
+    fns = _LOOP.get(sim)
+    if fns is None:
+        fns = _LOOP[sim] = tuple(buffered(f) for f in (sim.measure, sim.plant_step, _output_function(sim)))
+    return fns
+
+
 def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: SimulationOptions,
                  rng: np.random.Generator, corrupt=None, X0: np.ndarray | None = None
                  ) -> tuple[SimulationResult, MpcRunStats]:
@@ -95,14 +110,14 @@ def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: S
     ctrl.preview.reset_error()
     noise = sim.draw_noise(options, rng, N)
     F0 = np.zeros(3)
-    out = _output_function(sim)
+    measure, plant_step, out = loop_functions(sim)
     Y = np.zeros((sim.nY, N))
     solve, status, iters = np.zeros(N), np.zeros(N, dtype=int), np.zeros(N, dtype=int)
     fallbacks = bad = 0
     tau = np.asarray(ctrl.c[sim.controller_state.slices["taup"]]).copy()
     for k in range(N):
         t = k * sim.dt
-        m = np.asarray(sim.measure(x, tau, t, noise[:, k], F0, P)).ravel()
+        m = measure(x, tau, t, noise[:, k], F0, P)[0]
         if corrupt is not None:
             m = corrupt(k, m)
         r = ctrl.step(m)
@@ -110,8 +125,8 @@ def simulate_mpc(sim, ctrl: MpcController, duration_s: float, motion, options: S
         solve[k], status[k], iters[k] = r.solve_s, r.status, r.iterations
         fallbacks += r.fallback
         bad += r.bad_measurement
-        Y[:, k] = np.asarray(out(x, tau, t, P)).ravel()
-        x = np.asarray(sim.plant_step(x, tau, t, F0, P)[0]).ravel()
+        Y[:, k] = out(x, tau, t, P)[0]
+        x = plant_step(x, tau, t, F0, P)[0]
     Xf = sim.state.join(x=x, c=ctrl.c)
     res = sim._result(Y, Xf, options, motion)
     err = ctrl.preview.relative_error() if ctrl.settings.preview != "none" else float("nan")

@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 import linmodel
+from linmodel.buffered import buffered
 from linmodel.discrete import rk4_step
 from linmodel.step_limit import check_rk4_step
 
@@ -178,10 +179,11 @@ class _Plant:
         zx, _, den = zmp_functions(dyn).zmp_fn(x[:nq], x[nq:], qdd, F)
         zx = ca.if_else(den > 0, zx, np.nan)
         self.fn = ca.Function("zmp_plant_step", [x, tau], [xn, qdd, zx])
+        self._step = buffered(self.fn)      # called once a sample: no DM conversions, the same numbers
 
     def __call__(self, x: np.ndarray, tau: np.ndarray):
-        xn, qdd, z = self.fn(x, tau)
-        return xn.full().ravel(), qdd.full().ravel(), float(z)
+        xn, qdd, z = self._step(x, tau)
+        return xn, qdd, float(z[0])
 
 
 _PLANTS: "weakref.WeakKeyDictionary[linmodel.Dynamics, dict]" = weakref.WeakKeyDictionary()
