@@ -245,6 +245,7 @@ def test_a_section_that_raises_does_not_stop_the_report(tmp_path, capsys, monkey
                report.tuning_section)                  # the slow ones too: seconds, not minutes
     for mod in failing:
         monkeypatch.setattr(mod, "compute", boom)
+    monkeypatch.setattr(report.mpc_section, "run_mpc", boom)   # the MPC's runs (computed in the background)
     out = tmp_path / "rep"
     assert main(["report", "--quiet", "--out", str(out)]) == 3
     captured = capsys.readouterr()
