@@ -3,8 +3,9 @@ the figures, the write), on the paper's robot and on a 5-link arm made from ``dd
 (targets: 15 s and 60 s), full and ``--quick``.
 
 Run: ``pytest tests/benchmarks/bench_report.py -s``. The peer in the same run is the same full
-report with Table 2's forced response in one process instead of two (``REPORT_JOBS = 1``); the
-machine's load average is printed with each time, since the machine may be shared.
+report in one process: Table 2's forced response in one process instead of two
+(``REPORT_JOBS = 1``) and nothing computed or drawn beside the rest (``reports.background``
+off); the machine's load average is printed with each time, since the machine may be shared.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: ``ddc report`` with Table 2's processes set first (argv[1]); the rest of argv is the command line.
 _SCRIPT = ("import sys; from reports.sections import table2 as t; t.REPORT_JOBS = int(sys.argv[1]); "
+           "from reports import background as b; b.available = b.available if t.REPORT_JOBS > 1 else (lambda: False); "
            "from reports.cli import main; sys.exit(main(sys.argv[2:]))")
 
 _TIMES: dict[str, tuple[float, str]] = {}
