@@ -161,21 +161,20 @@ def _prepare(spec: SweepSpec) -> None:
     simulator of the variants' structure (:func:`design.simulation.shared_simulator`, compiled)
     and the certified loops (:func:`design.stability.prepare_loops`; compiled where the sweep says
     so), once instead of once per worker."""
-    if spec.analyses.table2 is not None:
-        from ..simulation.shared import shared_simulator
-        from ..simulation.table2 import Table2Scenario, scenario_robot
-        robot = spec.robot(spec.variants[0])
-        sc = Table2Scenario(payload_kg=robot.payload.mass)
-        shared_simulator(scenario_robot(robot, sc), "prescribed", True, sc.substeps)
-    cfg = spec.analyses.certify
-    if cfg is not None:
-        from ..stability.period_loop import check_loop_step, prepare_loops
-        robot = spec.robot(spec.variants[0])
-        try:
+    robot = spec.robot(spec.variants[0])
+    try:
+        if spec.analyses.table2 is not None:
+            from ..simulation.shared import shared_simulator
+            from ..simulation.table2 import Table2Scenario, scenario_robot
+            sc = Table2Scenario(payload_kg=robot.payload.mass)
+            shared_simulator(scenario_robot(robot, sc), "prescribed", True, sc.substeps)
+        cfg = spec.analyses.certify
+        if cfg is not None:
+            from ..stability.period_loop import check_loop_step, prepare_loops
             check_loop_step(robot)
-        except linmodel.RobotConfigError:
-            return                      # that variant's row says so; the workers build what they need
-        prepare_loops(robot, bool(cfg.compiled))
+            prepare_loops(robot, bool(cfg.compiled))
+    except Exception:  # noqa: BLE001  that variant's row says what; the workers build what they need
+        return
 
 
 def _forked(tasks, jobs: int, store: SweepStore) -> Iterator[list[dict]]:
