@@ -104,11 +104,18 @@ def test_disk_margins_within_classical_and_python_control(case):
     m = loop_at_a_time_disk_margins(loop)[0]
     gmin, gmax = m.gain_margin
     gm, pm, _, wpc, wgc, _ = ct.stability_margins(L, returnall=True)
+
+    def response(w):
+        return complex(np.squeeze(L(np.exp(1j * w * L.dt) if discrete else 1j * w)))
+
+    # python-control's crossovers are checked before use: on some discrete loops (its 'frd'
+    # fallback) it reports gain crossovers where |L| is 0.38, phase crossovers where Im L / |L| is
+    # 0.3-0.8; those within 0.1 % (its interpolation) bound the disk margin
     for g, w in zip(np.atleast_1d(gm), np.atleast_1d(wpc)):
-        if np.isfinite(g) and g > 0 and w > 0:
+        if np.isfinite(g) and g > 0 and w > 0 and abs(response(w).imag) <= 1e-3 * abs(response(w)):
             assert not (gmin * (1 + 1e-6) < g < gmax * (1 - 1e-6)), (g, gmin, gmax)
-    for p in np.atleast_1d(pm):
-        if np.isfinite(p):
+    for p, w in zip(np.atleast_1d(pm), np.atleast_1d(wgc)):
+        if np.isfinite(p) and abs(abs(response(w)) - 1) <= 1e-3:
             assert abs(p) >= m.phase_margin_deg * (1 - 1e-6) - 1e-9
     top = math.pi / L.dt if discrete else 1e4 * max(1.0, np.abs(loop.closed_loop_A()).max())
     grid = np.concatenate([[0.0], np.geomspace(1e-4, top, 8000)])
