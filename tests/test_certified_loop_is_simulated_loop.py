@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import linmodel
-from design.simulation import BaseMotion, SimulationOptions, simulator
+from design.simulation import BaseMotion, simulator
 from design.stability.grid import certification_grid, evaluate_grid
 from design.stability.period_loop import LoopOptions, period_loop
 

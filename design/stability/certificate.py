@@ -50,7 +50,7 @@ from .checks import Certificate, Check, _check, _point
 from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, GridData,
                              certification_grid, evaluate_grid)
 from .statics import ddc_torque_check, statics_checks
-from .period_loop import (EQUILIBRIUM_STEP_TOL, SUBSTEPS, LoopOptions, PeriodLoop, broken_loop, check_loop_step, coupled_blocks,
+from .period_loop import (EQUILIBRIUM_STEP_TOL, LoopOptions, PeriodLoop, broken_loop, check_loop_step, coupled_blocks,
                           ddc_loop_gain, period_loop)
 from .lmi import LMIResult, check_common_lyapunov, robust_lmi
 from .lyapunov import check_premises, lyapunov_runs
@@ -378,9 +378,9 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
-    The coupled part simulates the free vehicle with :data:`SUBSTEPS` RK4 steps a period: a
-    suspension they cannot resolve is refused before anything runs
-    (:func:`linmodel.step_limit.check_rk4_step`, RobotConfigError), not certified as unstable.
+    The coupled part simulates the free vehicle with :data:`design.stability.period_loop.SUBSTEPS`
+    RK4 steps a period: a suspension they cannot resolve is refused before anything runs
+    (:func:`design.stability.check_loop_step`, RobotConfigError), not certified as unstable.
     """
     t0 = time.perf_counter()
     bad = [s for s in scope if s not in SCOPES]
