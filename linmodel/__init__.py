@@ -7,7 +7,7 @@ from .config import RobotConfigError, RobotConfigWarning
 from .description import (Actuators, Controller, Link, Nominal, Payload, Robot, Sensors, Vehicle,
                           Wheel, World, example_toml, load_robot, paper_robot, robot_from_dict,
                           robot_to_toml)
-from .dynamics import N_VEHICLE, Body, Dynamics, derive, derived
+from .dynamics import N_VEHICLE, Body, Dynamics, derive, derived, robot_value
 from .compiled import BatchHCG, FastHCG, batch_hcg, fast_hcg
 from .suspension import cg_matrices, planar_suspension, series_element
 from .linearise import Linearisation, linearise
@@ -16,8 +16,8 @@ from .reaction import reaction_matrix
 from .compile import CompileError, compile_function, compiler_available
 from .layout import Layout
 from .parametric import ParametricModel, parametric_model
-from .parametric_dynamics import (BoundDynamics, ParametricDynamics, geometry_names, geometry_vector,
-                                  parametric_dynamics)
+from .parametric_dynamics import (BoundDynamics, ParametricDynamics, SymbolicDynamics, VariantDynamics,
+                                  geometry_names, geometry_vector, parametric_dynamics, symbolic_dynamics)
 from .step_limit import RK4_SAFETY, StepLimit, check_rk4_step, rk4_step_limit, suspension_modes
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "compile", "discrete", "frames", "latency", "layout", "reaction", "reaction_matrix", "compile_function", "compiler_available", "CompileError", "Layout",
     "ParametricModel", "parametric_model",
     "ParametricDynamics", "BoundDynamics", "parametric_dynamics", "geometry_names", "geometry_vector",
+    "SymbolicDynamics", "VariantDynamics", "symbolic_dynamics", "robot_value",
     "step_limit", "strict_json", "RK4_SAFETY", "StepLimit", "check_rk4_step", "rk4_step_limit", "suspension_modes",
 ]
 

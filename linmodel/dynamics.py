@@ -28,6 +28,7 @@ all numeric work in the package evaluates these (no second copy of the dynamics)
 from __future__ import annotations
 
 from dataclasses import dataclass
+import re
 from functools import cached_property, lru_cache
 from typing import Sequence
 
@@ -36,7 +37,7 @@ import numpy as np
 
 from .description import Robot
 
-__all__ = ["Body", "Dynamics", "derive", "derived", "tip_wrench", "suspension_terms", "velocity_term", "N_VEHICLE"]
+__all__ = ["Body", "Dynamics", "derive", "derived", "robot_value", "tip_wrench", "suspension_terms", "velocity_term", "N_VEHICLE"]
 
 #: Number of vehicle coordinates at the front of q.
 N_VEHICLE = 3
@@ -180,8 +181,49 @@ class Dynamics:
 
     def rest_state(self, joints: Sequence[float] | None = None) -> np.ndarray:
         """q with the vehicle at its rest position and the arm at ``joints`` (default: nominal)."""
-        joints = self.robot.nominal_joints if joints is None else np.asarray(joints, dtype=float)
-        return np.concatenate([np.zeros(N_VEHICLE), joints])
+        return rest_state(self.robot, joints)
+
+    # -- the interface shared with linmodel.parametric_dynamics.SymbolicDynamics ----------
+    #: The run-time parameters of the Functions built on this model: none, the numbers are built in.
+    parameters = ca.SX(0, 1)
+
+    def value(self, key: str) -> float:
+        """The robot's number at a robot-file key path (``"vehicle.cg_height"``,
+        ``"actuators.torque_limit[0]"``); the symbolic form returns its symbol."""
+        return robot_value(self.robot, key)
+
+    def function(self, name: str, inputs: list, outputs: list, names_in: list[str] | None = None,
+                 names_out: list[str] | None = None) -> ca.Function:
+        """``casadi.Function(name, inputs, outputs)`` of expressions built on this model (the symbolic
+        form adds its parameters as a last input and binds them)."""
+        if names_in is None:
+            return ca.Function(name, inputs, outputs)
+        return ca.Function(name, inputs, outputs, names_in, names_out)
+
+
+def rest_state(robot: Robot, joints: Sequence[float] | None = None) -> np.ndarray:
+    """q of ``robot`` with the vehicle at its rest position and the arm at ``joints`` [rad]
+    (default: its nominal pose)."""
+    joints = robot.nominal_joints if joints is None else np.asarray(joints, dtype=float)
+    return np.concatenate([np.zeros(N_VEHICLE), joints])
+
+
+_KEY = re.compile(r"^([A-Za-z_][\w.]*?)(?:\[(\d+)\])?$")
+
+
+def robot_value(robot: Robot, key: str) -> float:
+    """The number of ``robot`` at a robot-file key path: attribute names joined by dots, an optional
+    index (``"vehicle.footprint[1]"``); KeyError naming the key where there is none."""
+    m = _KEY.match(key)
+    try:
+        obj = robot
+        for part in m.group(1).split("."):
+            obj = getattr(obj, part)
+        if m.group(2) is not None:
+            obj = obj[int(m.group(2))]
+        return float(obj)
+    except (AttributeError, IndexError, TypeError, ValueError):
+        raise KeyError(f"{key}: not a number of the robot description") from None
 
 
 def lagrangian_terms(q: ca.SX, qd: ca.SX, vehicle: tuple, links: Sequence[tuple], payload_mass,

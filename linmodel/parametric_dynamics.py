@@ -23,10 +23,11 @@ import casadi as ca
 import numpy as np
 
 from .description import Robot
-from .dynamics import N_VEHICLE, lagrangian_terms, suspension_terms, velocity_term
+from .dynamics import N_VEHICLE, lagrangian_terms, rest_state, robot_value, suspension_terms, velocity_term
 
 __all__ = ["geometry_names", "geometry_vector", "ParametricDynamics", "BoundDynamics", "parametric_dynamics",
-           "symbolic_bodies"]
+           "symbolic_bodies", "SymbolicDynamics", "VariantDynamics", "symbolic_dynamics", "BoundFunction",
+           "shared_parts", "parameter_inputs"]
 
 _MATRIX = [(i, j) for j in range(3) for i in range(3)]   # column-major, as CasADi reshapes
 
@@ -150,3 +151,135 @@ def parametric_dynamics(n: int, payload_mass: float) -> ParametricDynamics:
         HCG_fn=fn("HCG_g", [q, qd, g], [H, velocity_term(q, qd, Hqd), G]),
         energy_fn=fn("energy_g", [q, qd, g], [T, V]),
         constants_fn=fn("constants_g", [g], [mass, at["world.gravity"], K, D]))
+
+
+class BoundFunction:
+    """A Function whose last input is the parameter vector, called with the others only (symbolic:
+    the result is an expression in the parameters)."""
+
+    def __init__(self, fn: ca.Function, parameters):
+        self.fn, self.parameters = fn, parameters
+
+    def __call__(self, *args):
+        return self.fn(*args, self.parameters)
+
+
+class SymbolicDynamics:
+    """Eq. 2 of every ``n``-link robot with its numbers as one symbol vector ``parameters``: the
+    geometry of :func:`geometry_names`, the payload's mass, and the robot-file key paths ``extra``
+    (numbers that analyses built on the model use: ``"vehicle.cg_height"``, ...).
+
+    It has :class:`linmodel.Dynamics`' symbolic interface: ``q``, ``qd``, ``bodies``, ``H_fn``,
+    ``C_fn``, ``G_fn``, ``S_fn``, ``tip_fn``, ``J_fn``, ``HCG_fn``, ``fd_fn`` called with the same
+    arguments (their results are expressions in ``parameters``), ``value(key)`` (the symbol of a
+    key) and ``function(...)`` (a Function of expressions built on it, the parameters bound). A
+    Function built on it and evaluated numerically takes ``values(robot)`` as its last input;
+    :meth:`at` is the numeric view of one robot. One build serves every robot of the structure.
+    """
+
+    robot = None
+
+    def __init__(self, n: int, extra: tuple[str, ...] = ()):
+        self.n, self.nq = n, n + N_VEHICLE
+        self.names = geometry_names(n) + ("payload.mass",) + tuple(extra)
+        self._geometry = len(geometry_names(n))
+        p = self.parameters = ca.SX.sym("p", len(self.names))
+        self._at = at = {name: p[k] for k, name in enumerate(self.names)}
+        q, qd = self.q, self.qd = ca.SX.sym("q", self.nq), ca.SX.sym("qd", self.nq)
+        vehicle, links = symbolic_bodies(at, n)
+        g = at["world.gravity"]
+        # The payload's mass is a symbol: its body is always there (a 0 kg value leaves it inert).
+        bodies, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(q, qd, vehicle, links, at["payload.mass"], g)
+        self.bodies = tuple(bodies)
+        K = ca.reshape(ca.vertcat(*[at[f"suspension.K[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
+        D = ca.reshape(ca.vertcat(*[at[f"suspension.D[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
+        self.total_mass = at["vehicle.mass"] + sum(link[1] for link in links) + at["payload.mass"]
+        S, J, _, _ = suspension_terms(q, qd, Hqd, Vg, tip, phi, K, D, self.total_mass * g)
+        Q, F = ca.SX.sym("Q", self.nq), ca.SX.sym("F", 3)
+        Cqd = velocity_term(q, qd, Hqd)
+        qdd = ca.solve(H, Q + S + J.T @ F - Cqd - G)
+        f = self.function
+        self.H_fn, self.C_fn, self.G_fn = f("H_p", [q], [H]), f("C_p", [q, qd], [C]), f("G_p", [q], [G])
+        self.S_fn, self.tip_fn, self.J_fn = f("S_p", [q, qd], [S]), f("tip_p", [q], [tip]), f("J_p", [q], [J])
+        self.HCG_fn = f("HCG_p", [q, qd], [H, Cqd, G])
+        self.fd_fn = f("forward_dynamics_p", [q, qd, Q, F], [qdd])
+
+    def value(self, key: str) -> ca.SX:
+        """The symbol of a robot-file key path among ``names``."""
+        try:
+            return self._at[key]
+        except KeyError:
+            raise KeyError(f"{key}: not a parameter of this symbolic model (it has {', '.join(self.names)})") \
+                from None
+
+    def function(self, name: str, inputs: list, outputs: list, names_in: list[str] | None = None,
+                 names_out: list[str] | None = None) -> BoundFunction:
+        """A Function of expressions built on this model, ``parameters`` its last input, called with
+        the others only (it adds the symbols)."""
+        inputs = list(inputs) + [self.parameters]
+        fn = (ca.Function(name, inputs, outputs) if names_in is None
+              else ca.Function(name, inputs, outputs, list(names_in) + ["p"], names_out))
+        return BoundFunction(fn, self.parameters)
+
+    def values(self, robot: Robot) -> np.ndarray:
+        """The numbers of ``robot`` in the order of ``names`` (SI units)."""
+        if robot.n != self.n:
+            raise ValueError(f"the symbolic model has {self.n} links; the robot has {robot.n}")
+        extra = [robot_value(robot, key) for key in self.names[self._geometry:]]
+        return np.concatenate([geometry_vector(robot), extra])
+
+    def at(self, robot: Robot) -> "VariantDynamics":
+        """The numeric view of ``robot`` (no derivation of its own)."""
+        return VariantDynamics(self, robot)
+
+
+class VariantDynamics:
+    """One robot through a :class:`SymbolicDynamics`: the numeric interface of :class:`linmodel.
+    Dynamics` (``H``, ``G``, ``tip``, ``rest_state``, ``K_suspension``, ``D_suspension``, ``H_fn``,
+    ``G_fn``, ``tip_fn``, ``S_fn``, ``J_fn``, ``fd_fn`` evaluated at the robot's numbers), and
+    ``symbolic`` and ``values`` for the Functions built on the shared model."""
+
+    def __init__(self, symbolic: SymbolicDynamics, robot: Robot):
+        self.symbolic, self.robot = symbolic, robot
+        self.n, self.nq = symbolic.n, symbolic.nq
+        self.values = symbolic.values(robot)
+        self.K_suspension, self.D_suspension = robot.vehicle.planar_matrices()
+        for name in ("H_fn", "C_fn", "G_fn", "S_fn", "tip_fn", "J_fn", "HCG_fn", "fd_fn"):
+            setattr(self, name, BoundFunction(getattr(symbolic, name).fn, self.values))
+
+    def H(self, q) -> np.ndarray:
+        return self.H_fn(q).full()
+
+    def G(self, q) -> np.ndarray:
+        return self.G_fn(q).full().ravel()
+
+    def tip(self, q) -> np.ndarray:
+        return self.tip_fn(q).full().ravel()
+
+    def value(self, key: str) -> float:
+        return robot_value(self.robot, key)
+
+    def rest_state(self, joints=None) -> np.ndarray:
+        """q with the vehicle at rest and the arm at ``joints`` (default: nominal)."""
+        return rest_state(self.robot, joints)
+
+
+@lru_cache(maxsize=16)
+def symbolic_dynamics(n: int, extra: tuple[str, ...] = ()) -> SymbolicDynamics:
+    """The :class:`SymbolicDynamics` of ``n`` links with the key paths ``extra``, built once per
+    process (cached)."""
+    return SymbolicDynamics(n, tuple(extra))
+
+
+def shared_parts(dyn) -> tuple:
+    """``(model, values)`` for Functions built once per model: a :class:`linmodel.Dynamics` gives
+    ``(dyn, ())``; a :class:`VariantDynamics` its symbolic model and ``(the robot's values,)`` (the
+    last arguments of a call of a Function built with :func:`parameter_inputs`)."""
+    model = getattr(dyn, "symbolic", None)
+    return (dyn, ()) if model is None else (model, (dyn.values,))
+
+
+def parameter_inputs(model) -> list:
+    """The last inputs of a Function built on ``model``: ``[model.parameters]`` for a symbolic model,
+    none for a :class:`linmodel.Dynamics` (its numbers are built in)."""
+    return [model.parameters] if model.parameters.numel() else []

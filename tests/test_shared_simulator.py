@@ -24,9 +24,16 @@ def _variant(h: float, length: float, k_y: float) -> linmodel.Robot:
     return dataclasses.replace(PAPER, vehicle=v, links=links).with_payload(3.0)
 
 
-def test_variants_share_the_structures_functions_and_keep_their_own_numbers():
+def test_variants_share_the_structures_functions_and_keep_their_own_numbers(monkeypatch):
     a, b = _variant(0.05, 0.75, 2e5), _variant(0.3, 0.9, 8e5)
+    shared_simulator(_variant(0.1, 0.8, 3e5))           # the structure built
+    built, real_init = [], linmodel.Dynamics.__init__
+    monkeypatch.setattr(linmodel.Dynamics, "__init__", lambda self, r: (built.append(r), real_init(self, r))[1])
     sa, sb = shared_simulator(a), shared_simulator(b)
+    assert built == []                                  # a variant derives nothing of its own
+    monkeypatch.setattr(linmodel.Dynamics, "__init__", real_init)
+    np.testing.assert_allclose(sa.dyn.tip(sa.dyn.rest_state()), linmodel.derive(a).tip(sa.dyn.rest_state()),
+                               rtol=1e-12)
     assert sa.step_fn is sb.step_fn and sa.robot is a and sb.robot is b
     assert not np.array_equal(sa.dyn.tip(sa.dyn.rest_state()), sb.dyn.tip(sb.dyn.rest_state()))
     with pytest.raises(ValueError, match="shared_simulator"):

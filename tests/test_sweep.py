@@ -318,11 +318,45 @@ def test_certify_variants_of_other_geometry_share_one_build_of_the_loops(tmp_pat
     assert after.currsize - before.currsize <= 2 and after.hits - before.hits >= 6
     rows = table.to_pylist()
     for v, row in zip(spec.variants, rows):
-        cert = certify(spec.robot(v), 2, simulations=1, ddc_torque=False, robust=False, information=False)
+        cert = certify(spec.robot(v), 2, simulations=1, ddc_torque=False, robust=False, information=False,
+                       shared=True)
         assert row["certified"] == cert.passed
         for c in cert.checks:
             if c.required and np.isfinite(c.margin):
                 assert row[f"margin_{c.name}"] == pytest.approx(c.margin, rel=1e-9, abs=1e-12), c.name
+
+
+#: The checks whose margin is the Lyapunov simulation's own integration error (CVODES at reltol
+#: 1e-10), and the tolerance each is held to: any rounding of the right-hand side moves them.
+_INTEGRATION_ERRORS = {"energy_balance": "BALANCE_TOL", "lyapunov_nonincreasing": "INCREASE_TOL",
+                       "lasalle_convergence": "CONVERGENCE_RATIO"}
+
+
+def test_a_certificate_through_the_shared_model_is_the_robots_own(tmp_path, monkeypatch):
+    """``certify(shared=True)``, the sweep's path, derives nothing of its own and gives the robot's
+    own certificate: the same verdict and checks, margins to 1e-9 (those that measure the
+    Lyapunov simulation's integration error to 1 % of the tolerance they are held to)."""
+    from design.stability import certificate, certify
+    spec = _certify_spec(tmp_path)
+    robot = spec.robot(spec.variants[1])
+    kw = dict(simulations=2, ddc_torque=False, robust=False, information=False)
+    own = certify(robot, 2, **kw)
+    certify(spec.robot(spec.variants[0]), 2, shared=True, **kw)       # the structure built
+    built, real_init = [], linmodel.Dynamics.__init__
+    monkeypatch.setattr(linmodel.Dynamics, "__init__", lambda self, r: (built.append(r), real_init(self, r))[1])
+    shared = certify(robot, 2, shared=True, **kw)
+    assert built == []
+    monkeypatch.setattr(linmodel.Dynamics, "__init__", real_init)
+    assert shared.verdict == own.verdict and [c.name for c in shared.checks] == [c.name for c in own.checks]
+    for a, b in zip(own.checks, shared.checks):
+        assert a.verdict == b.verdict, a.name
+        if not np.isfinite(a.margin):
+            assert not np.isfinite(b.margin), a.name
+        elif a.name in _INTEGRATION_ERRORS:
+            tol = getattr(certificate, _INTEGRATION_ERRORS[a.name])
+            assert abs(b.margin - a.margin) <= 0.01 * tol, a.name
+        else:
+            assert b.margin == pytest.approx(a.margin, rel=1e-9, abs=1e-12), a.name
 
 
 def test_certify_sweep_goes_through_c_when_its_points_together_are_many(tmp_path):

@@ -5,9 +5,11 @@ structure (:func:`structure_of`: the robot with the numbers the loop takes at ru
 fixed values) with the robot's masses, inertias, lengths, mount, gravity and suspension in the
 parameter vector (``geometry_parameter``, :mod:`linmodel.parametric_dynamics`). Its Functions
 (and their compiled code) are the structure's, shared by every view; its parameters, rest pose,
-tip and RK4 step check are the robot's own. A sweep's variants that differ in those numbers so
-build once per process instead of once per variant; the results agree with the robot's own
-simulator to rounding (a different expression graph of the same equations).
+tip and RK4 step check are the robot's own, evaluated on the one symbolic model of its number of
+links (:func:`linmodel.parametric_dynamics.symbolic_dynamics`: no derivation per robot). A
+sweep's variants that differ in those numbers so build once per process instead of once per
+variant; the results agree with the robot's own simulator to rounding (a different expression
+graph of the same equations).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import copy
 from dataclasses import replace
 
 import linmodel
+from linmodel.parametric_dynamics import symbolic_dynamics
 from linmodel.step_limit import check_rk4_step
 
 from .simulator import Simulator, simulator
@@ -42,10 +45,11 @@ def shared_simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled
     """The simulator of ``robot`` (as :func:`design.simulation.simulator` builds it) through the one
     build of its structure (module docstring). On a free vehicle ``robot``'s own suspension is
     checked against the RK4 step (:func:`linmodel.check_rk4_step`)."""
+    own = symbolic_dynamics(robot.n).at(robot)    # the robot's numbers on one model: no derivation of its own
     if vehicle == "free":
-        check_rk4_step(linmodel.derived(robot), substeps)
+        check_rk4_step(own, substeps)
     base = simulator(structure_of(robot), vehicle, sampled, substeps, jit=jit, geometry_parameter=True)
     base._period_jacobian()                 # built on the base, so that every view shares it
     view = copy.copy(base)
-    view.robot, view.dyn, view.runs = robot, linmodel.derived(robot), True
+    view.robot, view.dyn, view.runs = robot, own, True
     return view

@@ -199,7 +199,7 @@ def _paper_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridData
                          {"relative_residual": pr.skew_residual, "tolerance": SKEW_TOL,
                           "max_abs_Hdot_M": pr.skew_scale, "margin_unit": "relative"},
                          note="Hdot_M - 2 h_M with h_M = C[3:, 3:](q, qd), full qd"))
-    runs = lyapunov_runs(robot, grid, rng, count=simulations, kp=kp, kd=kd)
+    runs = lyapunov_runs(robot, grid, rng, count=simulations, kp=kp, kd=kd, shared=data.shared)
     extras["lyapunov_runs"] = runs
     return checks + _simulation_checks(runs)
 
@@ -345,7 +345,7 @@ def _coupled_checks(robot: linmodel.Robot, grid: CertificationGrid, data: GridDa
 def _model_inertia(robot: linmodel.Robot, data: GridData, payload: float) -> np.ndarray:
     """``H`` (K, nq, nq) of the DDC's model with ``payload`` [kg] at the free vehicle's equilibria."""
     from .grid import _pieces
-    return _pieces(linmodel.derive(robot.with_payload(payload)), data.q_eq)[0]
+    return _pieces(data.dynamics(robot, payload), data.q_eq)[0]
 
 
 def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
@@ -353,7 +353,8 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
             pose_halfwidth: float = DEFAULT_POSE_HALFWIDTH, *, scope: Sequence[str] = SCOPES,
             options: LoopOptions = LoopOptions(), seed: int = 0, simulations: int = 4,
             require_robust: bool = False, lmi_points: str = "vertices", ddc_torque: bool = True,
-            robust: bool = True, information: bool = True, compiled: bool | None = None) -> Certificate:
+            robust: bool = True, information: bool = True, compiled: bool | None = None,
+            shared: bool = False) -> Certificate:
     """Certify the stability of ``robot``'s joint controller over a pose x payload box.
 
     Parameters
@@ -375,6 +376,9 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     compiled : evaluate the loops through C; None: where the grid is large
         (:func:`design.stability.cost.compile_worth_it`). A sweep passes True when its variants'
         points together are (one build serves them all).
+    shared : evaluate the robot's dynamics (grid, premises, Lyapunov runs, statics, step check)
+        through its view of its structure's symbolic model (:func:`design.zmp.dynamics_of`): a
+        sweep's variants then derive nothing of their own. Same checks, same numbers to rounding.
 
     The static checks (equilibrium, tip-over, holding torque) run whatever the scope; a scope
     that leaves out a check of :data:`REQUIRED_CHECKS` gives "not certified: <check> not run".
@@ -387,10 +391,10 @@ def certify(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
     if bad:
         raise ValueError(f"scope entries must be among {SCOPES} (got {bad})")
     if "coupled" in scope:   # the loop simulator's own check, before the other parts' minutes
-        check_loop_step(robot)
+        check_loop_step(robot, shared)
     rng = np.random.default_rng(seed)
     grid = certification_grid(robot, n_per_axis, payload_range, pose_halfwidth)
-    data = evaluate_grid(robot, grid)
+    data = evaluate_grid(robot, grid, shared)
     extras: dict = {"grid_data": data}
     kp = np.asarray(options.kp if options.kp is not None else robot.controller.kp, float)
     kd = np.asarray(options.kd if options.kd is not None else robot.controller.kd, float)

@@ -35,6 +35,9 @@ import numpy as np
 
 import linmodel
 from linmodel.dynamics import N_VEHICLE
+from linmodel.parametric_dynamics import parameter_inputs, shared_parts
+
+from ..zmp.shared import dynamics_of
 
 __all__ = ["CertificationGrid", "certification_grid", "GridData", "evaluate_grid", "grid_points",
            "default_points_per_axis", "DEFAULT_GRID", "DEFAULT_MAX_POINTS", "MAX_GRID_POINTS", "DEFAULT_POSE_HALFWIDTH", "EQUILIBRIUM_TOL", "NEWTON_ITERATIONS"]
@@ -158,18 +161,21 @@ def certification_grid(robot: linmodel.Robot, n_per_axis: int = DEFAULT_GRID,
 
 
 @lru_cache(maxsize=64)
-def _batch_functions(dyn: linmodel.Dynamics, N: int) -> ca.Function:
-    q = ca.SX.sym("q", dyn.nq)
-    H = dyn.H_fn(q)
-    G = dyn.G_fn(q)
-    f = ca.Function("lin_pieces", [q], [ca.densify(H), ca.densify(ca.jacobian(G, q)), ca.densify(G)])
+def _batch_functions(model, N: int) -> ca.Function:
+    q = ca.SX.sym("q", model.nq)
+    H = model.H_fn(q)
+    G = model.G_fn(q)
+    f = ca.Function("lin_pieces", [q] + parameter_inputs(model),
+                    [ca.densify(H), ca.densify(ca.jacobian(G, q)), ca.densify(G)])
     return f.map(N)
 
 
-def _pieces(dyn: linmodel.Dynamics, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """H, dG/dq, G at the rows of q (N x nq), batched."""
+def _pieces(dyn, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """H, dG/dq, G at the rows of q (N x nq), batched. ``dyn``: a :class:`linmodel.Dynamics`, or a
+    robot's view of a shared model (the batch Function is then the model's)."""
     N, nq = q.shape
-    H, dG, G = _batch_functions(dyn, N)(q.T)
+    model, values = shared_parts(dyn)
+    H, dG, G = _batch_functions(model, N)(q.T, *values)
     H = np.asarray(H.full()).reshape(nq, N, nq).transpose(1, 0, 2)      # [k, i, j]
     dG = np.asarray(dG.full()).reshape(nq, N, nq).transpose(1, 0, 2)
     return H, dG, np.asarray(G.full()).T
@@ -191,6 +197,8 @@ class GridData:
     eq_iterations : Newton iterations taken (the most over the grid).
     G_rest : (N, nq) gravity at ``q = [0, 0, 0, theta]`` [N, N m].
     K, D : suspension stiffness and damping on the vehicle coordinates (3 x 3).
+    shared : evaluated on the robot's view of its structure's symbolic model
+        (:func:`design.zmp.dynamics_of`); the checks built on these data do the same.
     """
 
     grid: CertificationGrid
@@ -206,6 +214,11 @@ class GridData:
     eq_residuals: np.ndarray
     eq_iterations: int
     G_rest: np.ndarray
+    shared: bool = False
+
+    def dynamics(self, robot: linmodel.Robot, payload: float):
+        """``robot``'s dynamics with ``payload`` [kg], the way these data were evaluated."""
+        return dynamics_of(robot.with_payload(float(payload)), self.shared)
 
     @property
     def eq_converged(self) -> np.ndarray:
@@ -213,8 +226,10 @@ class GridData:
         return self.eq_residuals <= EQUILIBRIUM_TOL
 
 
-def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
+def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid, shared: bool = False) -> GridData:
     """Evaluate H and dG/dq at rest and at the free vehicle's equilibrium on every grid point.
+    ``shared``: through the robot's view of its structure's symbolic model (:func:`design.zmp.
+    dynamics_of`: no derivation of its own, for a sweep's many robots).
 
     One :func:`linmodel.derive` per payload value of the grid; the poses are evaluated in
     one batched call (``Function.map``) per payload and Newton iteration.
@@ -231,7 +246,7 @@ def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
     iterations = 0
     for j, m in enumerate(grid.payloads):
         sl = slice(j * P, (j + 1) * P)
-        dyn = linmodel.derived(robot.with_payload(float(m)))
+        dyn = dynamics_of(robot.with_payload(float(m)), shared)
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
         rest = _pieces(dyn, q)
@@ -242,7 +257,8 @@ def evaluate_grid(robot: linmodel.Robot, grid: CertificationGrid) -> GridData:
         q_eq[sl] = q
         iterations = max(iterations, its)
     residual = float(np.max(rel * robot.total_mass * robot.world.gravity)) if N else 0.0
-    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D, G_eq, rel, iterations, G_rest)
+    return GridData(grid, H_rest, dG_rest, q_eq, H_eq, dG_eq, residual, K, D, G_eq, rel, iterations, G_rest,
+                    shared)
 
 
 def _vehicle_equilibrium(dyn: linmodel.Dynamics, q: np.ndarray, K: np.ndarray, weight: float, pieces):

@@ -33,6 +33,7 @@ balance ``V(t) - V(0) = -int e_dot^T K_D e_dot`` (Eq. 18 integrated), and conver
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import casadi as ca
@@ -40,7 +41,9 @@ import numpy as np
 
 import linmodel
 from linmodel.dynamics import N_VEHICLE
+from linmodel.parametric_dynamics import parameter_inputs, shared_parts
 
+from ..zmp.shared import dynamics_of
 from .grid import CertificationGrid, GridData
 
 __all__ = ["PremiseResults", "check_premises", "LyapunovRun", "lyapunov_simulation",
@@ -84,12 +87,13 @@ class PremiseResults:
     skew_scale: float
 
 
-def _hdot_c_fn(dyn: linmodel.Dynamics, N: int) -> ca.Function:
-    q, qd = ca.SX.sym("q", dyn.nq), ca.SX.sym("qd", dyn.nq)
-    H = dyn.H_fn(q)
-    Hdot = ca.reshape(ca.jtimes(ca.vec(H), q, qd), dyn.nq, dyn.nq)
-    C = dyn.C_fn(q, qd)
-    return ca.Function("hdot_c", [q, qd], [ca.densify(Hdot), ca.densify(C)]).map(N)
+@lru_cache(maxsize=32)
+def _hdot_c_fn(model, N: int) -> ca.Function:
+    q, qd = ca.SX.sym("q", model.nq), ca.SX.sym("qd", model.nq)
+    H = model.H_fn(q)
+    Hdot = ca.reshape(ca.jtimes(ca.vec(H), q, qd), model.nq, model.nq)
+    C = model.C_fn(q, qd)
+    return ca.Function("hdot_c", [q, qd] + parameter_inputs(model), [ca.densify(Hdot), ca.densify(C)]).map(N)
 
 
 def check_premises(robot: linmodel.Robot, data: GridData, rng: np.random.Generator,
@@ -113,11 +117,11 @@ def check_premises(robot: linmodel.Robot, data: GridData, rng: np.random.Generat
     P = grid.poses.shape[0]
     worst, scale = 0.0, 0.0
     for j, m in enumerate(grid.payloads):
-        dyn = linmodel.derived(robot.with_payload(float(m)))
+        model, values = shared_parts(data.dynamics(robot, m))
         q = np.zeros((P, nq))
         q[:, nv:] = grid.poses
         qd = rng.uniform(-velocity_scale, velocity_scale, size=(P, nq))
-        Hd, C = _hdot_c_fn(dyn, P)(q.T, qd.T)
+        Hd, C = _hdot_c_fn(model, P)(q.T, qd.T, *values)
         Hd = np.asarray(Hd.full()).reshape(nq, P, nq).transpose(1, 0, 2)[:, nv:, nv:]
         C = np.asarray(C.full()).reshape(nq, P, nq).transpose(1, 0, 2)[:, nv:, nv:]
         Nk = Hd - 2 * C
@@ -167,20 +171,25 @@ class LyapunovRun:
     message: str = ""
 
 
-def _integrator(dyn: linmodel.Dynamics, tgrid: np.ndarray, motion: LyapunovMotion) -> ca.Function:
-    n, nv = dyn.n, N_VEHICLE
+@lru_cache(maxsize=32)
+def _integrator(model, samples: int, motion: LyapunovMotion) -> ca.Function:
+    """CVODES over ``samples`` points of normalised time ``s = t / T`` in [0, 1]; its parameter is
+    ``[theta_d, kp, kd, T]`` and, on a shared model, the robot's numbers: one build serves every
+    run's duration and every robot of the model."""
+    n, nv = model.n, N_VEHICLE
     th, thd, w = ca.SX.sym("th", n), ca.SX.sym("thd", n), ca.SX.sym("w")
-    t = ca.SX.sym("t")
-    p = ca.SX.sym("p", 3 * n)            # theta_d, kp, kd
-    thr, kp, kd = p[:n], p[n:2 * n], p[2 * n:]
+    s = ca.SX.sym("s")
+    p = ca.SX.sym("p", 3 * n + 1)        # theta_d, kp, kd, duration T [s]
+    thr, kp, kd, T = p[:n], p[n:2 * n], p[2 * n:3 * n], p[3 * n]
+    t = T * s
     amp = ca.DM(motion.amplitude)
     om = 2 * np.pi * motion.frequency_hz
     d = amp * ca.sin(om * t)
     dd = amp * om * ca.cos(om * t)
     ddd = -amp * om ** 2 * ca.sin(om * t)
     q, qd = ca.vertcat(d, th), ca.vertcat(dd, thd)
-    H, Cqd, G = dyn.HCG_fn(q, qd)
-    C = dyn.C_fn(q, qd)
+    H, Cqd, G = model.HCG_fn(q, qd)
+    C = model.C_fn(q, qd)
     F_v, H_M = H[nv:, :nv], H[nv:, nv:]
     e = th - thr
     # Eq. 16: PD + gravity compensation + exact DDC (F_v d_dd + f_v d_dot, f_v = C[3:, :3]).
@@ -188,9 +197,16 @@ def _integrator(dyn: linmodel.Dynamics, tgrid: np.ndarray, motion: LyapunovMotio
     # The plant: arm rows of Eq. 2 with the vehicle motion prescribed.
     thdd = ca.solve(H_M, tau - F_v @ ddd - Cqd[nv:] - G[nv:])
     x = ca.vertcat(th, thd, w)
-    ode = ca.vertcat(thd, thdd, ca.dot(thd, kd * thd))
+    ode = T * ca.vertcat(thd, thdd, ca.dot(thd, kd * thd))
     opts = {"abstol": 1e-11, "reltol": 1e-10, "max_num_steps": 50000}
-    return ca.integrator("lyap_sim", "cvodes", {"x": x, "p": p, "t": t, "ode": ode}, 0.0, tgrid, opts)
+    return ca.integrator("lyap_sim", "cvodes", {"x": x, "p": ca.vertcat(p, *parameter_inputs(model)), "t": s,
+                                                "ode": ode}, 0.0, np.linspace(0.0, 1.0, samples), opts)
+
+
+@lru_cache(maxsize=32)
+def _inertia_map(model, samples: int) -> ca.Function:
+    q = ca.SX.sym("q", model.nq)
+    return ca.Function("H", [q] + parameter_inputs(model), [model.H_fn(q)]).map(samples)
 
 
 def _decay_rate(HM: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> float:
@@ -204,14 +220,17 @@ def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence
                         e0: Sequence[float], ed0: Sequence[float], *, kp: Sequence[float] | None = None,
                         kd: Sequence[float] | None = None, motion: LyapunovMotion = LyapunovMotion(),
                         duration: float | None = None, samples: int = 4001,
-                        target_ratio: float = 1e-4, max_duration: float = 120.0) -> LyapunovRun:
+                        target_ratio: float = 1e-4, max_duration: float = 120.0,
+                        shared: bool = False) -> LyapunovRun:
     """Simulate Eq. 16's loop on the nonlinear arm (prescribed base motion) and evaluate V (Eq. 17).
 
     ``duration`` default: long enough for ``V`` to fall to ``target_ratio`` at the slowest
-    linearised decay rate (capped at ``max_duration`` s).
+    linearised decay rate (capped at ``max_duration`` s). ``shared``: through the robot's view of
+    its structure's symbolic model (:func:`design.zmp.dynamics_of`).
     """
     n, nv = robot.n, N_VEHICLE
-    dyn = linmodel.derived(robot.with_payload(float(payload)))
+    dyn = dynamics_of(robot.with_payload(float(payload)), shared)
+    model, values = shared_parts(dyn)
     kp = np.asarray(robot.controller.kp if kp is None else kp, float)
     kd = np.asarray(robot.controller.kd if kd is None else kd, float)
     theta_d = np.asarray(theta_d, float)
@@ -224,9 +243,9 @@ def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence
         growth = min(10.0, np.log(1e4) / (-2.0 * sigma)) if sigma < 0 else 10.0
         duration = min(max_duration, growth) if sigma <= 0 else min(max_duration, np.log(1 / target_ratio) / sigma)
     tgrid = np.linspace(0.0, duration, samples)
-    F = _integrator(dyn, tgrid, motion)
+    F = _integrator(model, samples, motion)
     x0 = np.concatenate([theta_d + e0, ed0, [0.0]])
-    p = np.concatenate([theta_d, kp, kd])
+    p = np.concatenate([theta_d, kp, kd, [duration], *values])
     diverged, msg = False, ""
     try:
         X = np.asarray(F(x0=x0, p=p)["xf"].full())
@@ -240,7 +259,7 @@ def lyapunov_simulation(robot: linmodel.Robot, payload: float, theta_d: Sequence
     if not diverged:
         q = np.zeros((samples, dyn.nq))
         q[:, nv:] = th
-        Hs = np.asarray(dyn.H_fn.map(samples)(q.T).full()).reshape(dyn.nq, samples, dyn.nq)
+        Hs = np.asarray(_inertia_map(model, samples)(q.T, *values).full()).reshape(dyn.nq, samples, dyn.nq)
         HM = Hs.transpose(1, 0, 2)[:, nv:, nv:]
         V = 0.5 * np.einsum("ki,i,ki->k", e, kp, e) + 0.5 * np.einsum("ki,kij,kj->k", thd, HM, thd)
         V0 = V[0]

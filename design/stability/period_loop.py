@@ -44,6 +44,7 @@ from ..simulation import BaseMotion, SimulationOptions, simulator
 from ..simulation.parameters import parameter_vector
 from ..simulation.shared import structure_of
 from ..simulation.simulator import Simulator
+from ..zmp.shared import dynamics_of
 from .grid import GridData
 
 __all__ = ["LoopOptions", "PeriodLoop", "period_loop", "broken_loop", "holding_beyond_limits", "loop_simulator",
@@ -126,14 +127,15 @@ class PeriodLoop:
         return tuple(f"{name}[{i}]" for name, size in self.layout.parts for i in range(size))
 
 
-def loop_simulator(robot: linmodel.Robot, vehicle: str) -> Simulator:
+def loop_simulator(robot: linmodel.Robot, vehicle: str, shared: bool = False) -> Simulator:
     """The simulator whose period map a certificate linearises: payload, gains and the robot's
     physical numbers as run-time parameters, so that robots differing only in those share one
     build (:func:`design.simulation.shared.structure_of`); no JIT for the step (its Jacobian Functions are compiled where a
     grid is large). On a free vehicle ``robot``'s own RK4 step is checked
-    (:func:`linmodel.check_rk4_step`, without payload: the fastest modes)."""
+    (:func:`linmodel.check_rk4_step`, without payload: the fastest modes; ``shared``: on the
+    robot's view of the structure's symbolic model)."""
     if vehicle == "free":
-        check_loop_step(robot)
+        check_loop_step(robot, shared)
     return _loop_simulator(structure_of(robot), vehicle)
 
 
@@ -151,16 +153,17 @@ def prepare_loops(robot: linmodel.Robot, compiled: bool = False) -> None:
             period._jacobian_parts(store=False)
 
 
-def check_loop_step(robot: linmodel.Robot) -> None:
+def check_loop_step(robot: linmodel.Robot, shared: bool = False) -> None:
     """:class:`linmodel.RobotConfigError` where the certified loop's :data:`SUBSTEPS` RK4 steps a
     period cannot resolve ``robot``'s suspension on a free vehicle (without payload: the fastest
-    modes; :func:`linmodel.check_rk4_step`)."""
-    _check_step(robot.with_payload(0.0))
+    modes; :func:`linmodel.check_rk4_step`). ``shared``: on the robot's view of its structure's
+    symbolic model (:func:`design.zmp.dynamics_of`)."""
+    _check_step(robot.with_payload(0.0), shared)
 
 
 @lru_cache(maxsize=64)
-def _check_step(robot: linmodel.Robot) -> None:
-    linmodel.check_rk4_step(linmodel.derived(robot), SUBSTEPS, "the certificate's RK4 substeps", True)
+def _check_step(robot: linmodel.Robot, shared: bool) -> None:
+    linmodel.check_rk4_step(dynamics_of(robot, shared), SUBSTEPS, "the certificate's RK4 substeps", True)
 
 
 @lru_cache(maxsize=16)
@@ -197,7 +200,7 @@ def period_loop(robot: linmodel.Robot, data: GridData, vehicle: str = "prescribe
     ``compiled``: evaluate the Jacobians through C (None: where
     :func:`design.stability.cost.compile_worth_it`, a large grid of a robot whose Jacobian
     compiles in seconds)."""
-    sim = loop_simulator(robot, vehicle)
+    sim = loop_simulator(robot, vehicle, data.shared)
     if compiled is None:
         from .cost import compile_worth_it
         compiled = compile_worth_it(robot, data.grid.size)

@@ -54,7 +54,7 @@ def static_zmp(robot: linmodel.Robot, data: GridData) -> np.ndarray:
     zero = np.zeros(robot.n + N_VEHICLE)
     P = grid.poses.shape[0]
     for j, m in enumerate(grid.payloads):
-        dyn = linmodel.derived(robot.with_payload(float(m)))
+        dyn = data.dynamics(robot, m)
         for i in range(j * P, (j + 1) * P):
             out[i] = zero_moment_point(dyn, data.q_eq[i], zero, zero)
     return out

@@ -25,7 +25,7 @@ def certify_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     """``certified``, ``certify_verdict``, ``certify_failed`` and ``margin_<check>`` per required check."""
     from ..stability.certificate import certify
     cert = certify(robot, cfg.n_per_axis, simulations=cfg.simulations, ddc_torque=False,
-                   robust=cfg.robust, information=False, seed=0, compiled=cfg.compiled)
+                   robust=cfg.robust, information=False, seed=0, compiled=cfg.compiled, shared=True)
     row: dict[str, Any] = {"certified": bool(cert.passed), "certify_verdict": cert.verdict,
                            "certify_failed": cert.failed()[0].name if cert.failed() else None}
     for c in cert.checks:
@@ -53,16 +53,34 @@ def table2_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     return row
 
 
+def _zmp_scenario(cfg):
+    from ..zmp.filter import ZmpFilterSettings
+    from ..zmp.scenario import ZmpScenario
+    return ZmpScenario(move_s=cfg.move_s, hold_s=cfg.hold_s, filter=ZmpFilterSettings(backend="auto"))
+
+
+def prepare_zmp(robot: linmodel.Robot, cfg) -> None:
+    """Build (and compile) the ZMP plant and filters that :func:`zmp_row` shares among the variants
+    of ``robot``'s structure, so that workers forked afterwards inherit them."""
+    from ..zmp import shared_zmp_dynamics, zmp_filter
+    from ..zmp.filter import ZmpFilterSettings
+    from ..zmp.scenario import _plant_of
+    dyn, scenario = shared_zmp_dynamics(robot), _zmp_scenario(cfg)
+    _plant_of(dyn, 1.0 / robot.controller.sample_rate_hz, scenario.substeps)
+    zmp_filter(dyn, ZmpFilterSettings(margin=0.0, backend=scenario.filter.backend))
+    if cfg.filter:
+        zmp_filter(dyn, scenario.filter)
+
+
 def zmp_row(robot: linmodel.Robot, cfg) -> dict[str, Any]:
     """``zmp_min``, ``zmp_max`` [m, world x] without the filter, ``zmp_margin`` to the footprint
-    (negative: the robot tips), ``zmp_inside``; with ``filter``: the filtered run's extremes too."""
-    from ..zmp.filter import ZmpFilterSettings, zmp_filter
+    (negative: the robot tips), ``zmp_inside``; with ``filter``: the filtered run's extremes too.
+    The plant and the filter are the structure's (:func:`design.zmp.shared_zmp_dynamics`: built and
+    compiled once per process), run with the variant's numbers."""
+    from ..zmp import shared_zmp_dynamics, zmp_filter
     from ..zmp.point import footprint_world
-    from ..zmp.scenario import ZmpScenario, simulate_zmp
-    dyn = linmodel.derive(robot)
-    # The CasADi virtual machine, not compiled C: a variant's functions are used once, and a
-    # compile per variant (0.3-0.7 s of gcc) would cost more than the run.
-    scenario = ZmpScenario(move_s=cfg.move_s, hold_s=cfg.hold_s, filter=ZmpFilterSettings(backend="casadi"))
+    from ..zmp.scenario import simulate_zmp
+    dyn, scenario = shared_zmp_dynamics(robot), _zmp_scenario(cfg)
     lo, hi = footprint_world(robot)
     run = simulate_zmp(dyn, scenario, None)
     z = np.asarray(run.zmp, float)

@@ -159,22 +159,37 @@ def _forks() -> bool:
 def _prepare(spec: SweepSpec) -> None:
     """Build here, before the workers fork, what every variant's analyses share: Table 2's
     simulator of the variants' structure (:func:`design.simulation.shared_simulator`, compiled)
-    and the certified loops (:func:`design.stability.prepare_loops`; compiled where the sweep says
-    so), once instead of once per worker."""
+    the certified loops (:func:`design.stability.prepare_loops`; compiled where the sweep says
+    so) and the ZMP's plant and filters (:func:`design.sweep.analyses.prepare_zmp`), once instead
+    of once per worker."""
     robot = spec.robot(spec.variants[0])
-    try:
-        if spec.analyses.table2 is not None:
-            from ..simulation.shared import shared_simulator
-            from ..simulation.table2 import Table2Scenario, scenario_robot
-            sc = Table2Scenario(payload_kg=robot.payload.mass)
-            shared_simulator(scenario_robot(robot, sc), "prescribed", True, sc.substeps)
-        cfg = spec.analyses.certify
-        if cfg is not None:
-            from ..stability.period_loop import check_loop_step, prepare_loops
-            check_loop_step(robot)
-            prepare_loops(robot, bool(cfg.compiled))
-    except Exception:  # noqa: BLE001  that variant's row says what; the workers build what they need
-        return
+    cfg = spec.analyses.certify
+    for wanted, build in ((spec.analyses.table2 is not None, _prepare_table2),
+                          (cfg is not None, lambda r: _prepare_certify(r, cfg)),
+                          (spec.analyses.zmp is not None, lambda r: _prepare_zmp(r, spec.analyses.zmp))):
+        if wanted:
+            try:
+                build(robot)
+            except Exception:  # noqa: BLE001  that variant's row says what; the workers build what they need
+                pass
+
+
+def _prepare_zmp(robot, cfg) -> None:
+    from .analyses import prepare_zmp
+    prepare_zmp(robot, cfg)
+
+
+def _prepare_table2(robot) -> None:
+    from ..simulation.shared import shared_simulator
+    from ..simulation.table2 import Table2Scenario, scenario_robot
+    sc = Table2Scenario(payload_kg=robot.payload.mass)
+    shared_simulator(scenario_robot(robot, sc), "prescribed", True, sc.substeps)
+
+
+def _prepare_certify(robot, cfg) -> None:
+    from ..stability.period_loop import check_loop_step, prepare_loops
+    check_loop_step(robot, True)
+    prepare_loops(robot, bool(cfg.compiled))
 
 
 def _forked(tasks, jobs: int, store: SweepStore) -> Iterator[list[dict]]:

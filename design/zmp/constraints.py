@@ -186,7 +186,7 @@ def _limit_rows(spec: RowSpec, red: _Reduced, n: int):
     """(rows, lower, upper) of the torque rows (if limited) and the acceleration rows."""
     rows, lo, hi = [], [], []
     if spec.torque_limit is not None:
-        tm = ca.DM(spec.torque_limit)
+        tm = spec.torque_limit if isinstance(spec.torque_limit, ca.SX) else ca.DM(spec.torque_limit)
         rows.append(red.T / ca.repmat(tm, 1, n))
         lo.append((-tm - red.t0) / tm)
         hi.append((tm - red.t0) / tm)
@@ -203,13 +203,19 @@ def data_layout(n: int, nq: int, m: int) -> linmodel.Layout:
                             ("tau", n), ("qdd", nq), ("T", n * n), ("t0", n)])
 
 
-def input_layout(n: int, nq: int) -> linmodel.Layout:
-    """The input vector of :func:`data_function`: state, tip wrench, vehicle accelerations, a."""
-    return linmodel.Layout([("q", nq), ("qd", nq), ("F", 3), ("av", 3), ("a", n)])
+def input_layout(n: int, nq: int, parameters: int = 0) -> linmodel.Layout:
+    """The input vector of :func:`data_function`: state, tip wrench, vehicle accelerations, a, and
+    (built on a symbolic model) its ``parameters`` entries, the robot's numbers."""
+    extra = [("p", parameters)] if parameters else []
+    return linmodel.Layout([("q", nq), ("qd", nq), ("F", 3), ("av", 3), ("a", n)] + extra)
 
 
-def data_function(d: linmodel.Dynamics, spec: RowSpec) -> ca.Function:
-    """``[q, qd, F, av, a] -> out`` (one dense vector each; layouts :func:`input_layout`, :func:`data_layout`)."""
+def data_function(d, spec: RowSpec) -> ca.Function:
+    """``[q, qd, F, av, a(, p)] -> out`` (one dense vector each; layouts :func:`input_layout`,
+    :func:`data_layout`). ``d``: a :class:`linmodel.Dynamics` (the robot's numbers built in), or a
+    :class:`linmodel.parametric_dynamics.SymbolicDynamics` whose parameters end the input, with
+    ``spec``'s robot numbers (bounds, torque limits, weight) symbols of it: one Function for every
+    robot of the structure."""
     n = d.n
     F = ca.SX.sym("F", 3)
     a = ca.SX.sym("a", n)
@@ -225,7 +231,7 @@ def data_function(d: linmodel.Dynamics, spec: RowSpec) -> ca.Function:
     tau = red.T @ a + red.t0
     qdd = red.E @ a + red.e
     out = ca.vertcat(ca.vec(A), l, u, viol, zmp_a, den, tau, qdd, ca.vec(red.T), red.t0)
-    inp = ca.vertcat(d.q, d.qd, F, av, a)
+    inp = ca.vertcat(d.q, d.qd, F, av, a, d.parameters)
     # Dense output: generated C writes only structural nonzeros, so fill the pattern.
     return ca.Function("ddc_zmp_filter_data", [inp], [ca.densify(out)])
 
@@ -234,10 +240,12 @@ class _CompiledData:
     """``fn`` (one dense input, one dense output) compiled to C (cached shared library,
     :func:`linmodel.compile.build_library`) and called via ctypes on fixed buffers."""
 
-    def __init__(self, fn: ca.Function):
-        lib, reason = build_library([fn], ("-O2",))
+    def __init__(self, fn: ca.Function, lib=None):
         if lib is None:
-            raise RuntimeError(reason)
+            lib, reason = build_library([fn], ("-O2",))
+            if lib is None:
+                raise RuntimeError(reason)
+        self.lib = lib
         self.inp = np.zeros(fn.size1_in(0))
         self.out = np.zeros(fn.size1_out(0))
         self._call = NativeCall(lib, fn.name(), [self.inp], [self.out])
@@ -260,18 +268,19 @@ class _VirtualData:
         return self.out
 
 
-def data_evaluator(fn: ca.Function, backend: str):
+def data_evaluator(fn: ca.Function, backend: str, lib=None):
     """(evaluator, backend name): ``evaluator()`` reads ``.inp`` and returns ``.out``.
 
     ``backend`` ``"auto"``: compiled C when a compiler works, else the CasADi virtual machine;
-    ``"c"``: compiled or RuntimeError; ``"casadi"``: the virtual machine.
+    ``"c"``: compiled or RuntimeError; ``"casadi"``: the virtual machine. ``lib``: ``fn``'s library
+    already loaded (a compiled evaluator's ``.lib``: the buffers are new, the code is shared).
     """
     if backend not in ("auto", "c", "casadi"):
         raise ValueError(f"backend must be 'auto', 'c' or 'casadi' (got {backend!r})")
     if backend == "casadi":
         return _VirtualData(fn), "casadi"
     try:
-        return _CompiledData(fn), "c"
+        return _CompiledData(fn, lib), "c"
     except Exception as exc:  # no compiler, or it failed: the CasADi virtual machine
         if backend == "c":
             raise RuntimeError(f"backend 'c' requested but compiling failed: {exc}") from exc

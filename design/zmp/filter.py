@@ -82,9 +82,10 @@ reference of the tests and the benchmark's peer).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
+import casadi as ca
 import numpy as np
 
 import linmodel
@@ -214,7 +215,7 @@ def _per_joint(value, n: int, name: str) -> np.ndarray:
     return v
 
 
-def _row_spec(dynamics: linmodel.Dynamics, s: ZmpFilterSettings) -> tuple[RowSpec, tuple[float, float], np.ndarray]:
+def _row_spec(dynamics, s: ZmpFilterSettings) -> tuple[RowSpec, tuple[float, float], np.ndarray]:
     """(rows' spec, footprint [m], weights): the settings checked and resolved for the robot."""
     robot, n = dynamics.robot, dynamics.n
     rear, front = footprint_world(robot)
@@ -231,11 +232,40 @@ def _row_spec(dynamics: linmodel.Dynamics, s: ZmpFilterSettings) -> tuple[RowSpe
     return spec, (rear, front), weights
 
 
+def _symbolic_spec(model, s: ZmpFilterSettings, spec: RowSpec) -> RowSpec:
+    """``spec`` with the robot's numbers (footprint, torque limits unless the settings give them, weight)
+    as the symbols of the shared ``model`` (:func:`design.zmp.shared.shared_zmp_dynamics`)."""
+    v = model.value
+    bounds = (v("vehicle.footprint[0]") + s.margin, v("vehicle.footprint[1]") - s.margin)
+    tl = spec.torque_limit
+    if tl is not None and s.torque_limit is None:
+        tl = ca.vertcat(*[v(f"actuators.torque_limit[{i}]") for i in range(model.n)])
+    return replace(spec, bounds=bounds, torque_limit=tl, weight_N=model.total_mass * v("world.gravity"))
+
+
+def _shared_data(model, s: ZmpFilterSettings, spec: RowSpec, backend: str):
+    """(data Function, its compiled library or None) of ``model`` for these settings: built, and
+    compiled, once per process for every robot of the structure."""
+    per = model.__dict__.setdefault(_DATA_ATTR, {})
+    key = (repr(replace(s, backend="auto")), spec.torque_limit is None, backend)
+    if key not in per:
+        fn = data_function(model, _symbolic_spec(model, s, spec))
+        evaluator, _ = data_evaluator(fn, backend)
+        per[key] = (fn, getattr(evaluator, "lib", None))
+    return per[key]
+
+
+#: Where a shared symbolic model keeps its filters' data Functions.
+_DATA_ATTR = "_zmp_filter_data"
+
+
 class ZmpFilter:
     """The tip-over QP filter of one robot (see the module docstring for the problem).
 
     Build once (``ZmpFilter(dynamics, settings)`` or :func:`zmp_filter`, cached), then call
-    :meth:`step` every control period.
+    :meth:`step` every control period. ``dynamics``: a :class:`linmodel.Dynamics`, or a robot's
+    view of a shared symbolic model (:func:`design.zmp.shared.shared_zmp_dynamics`): the data
+    Function (and its compiled code) is then the structure's, its input the robot's numbers.
     """
 
     _F0 = np.zeros(3)
@@ -249,12 +279,21 @@ class ZmpFilter:
         self.bounds, self.accel_limit, self.torque_limit = spec.bounds, spec.accel_limit, spec.torque_limit
         self.weight_N = spec.weight_N
         self.m = m = spec.rows
-        self._fn = data_function(dynamics, spec)
+        model = getattr(dynamics, "symbolic", None)
+        if model is None:
+            self._fn, lib, values = data_function(dynamics, spec), None, np.zeros(0)
+            backend = s.backend
+        else:
+            self._fn, lib = _shared_data(model, s, spec, s.backend)
+            backend, values = ("c" if lib is not None else "casadi"), dynamics.values
         layout = data_layout(n, nq, m)
         self._sl = layout.slices
-        self._data, self.backend = data_evaluator(self._fn, s.backend)
-        self._in_sl = input_layout(n, nq).slices
-        inp = input_layout(n, nq).split(self._data.inp)          # views of the input buffer
+        self._data, self.backend = data_evaluator(self._fn, backend, lib)
+        inputs = input_layout(n, nq, values.size)
+        self._in_sl = inputs.slices
+        inp = inputs.split(self._data.inp)          # views of the input buffer
+        if values.size:
+            inp["p"][:] = values
         self._in_q, self._in_qd, self._in_F, self._in_av, self._in_a = (inp[k] for k in ("q", "qd", "F", "av", "a"))
         self._rest = self._evaluate(dynamics.rest_state(), np.zeros(nq), np.zeros(3), np.zeros(3), np.zeros(n)).copy()
         # A, l, u lead the output; the bounds of one-sided rows are OSQP's infinity, exempt from the limit.

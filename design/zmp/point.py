@@ -43,13 +43,16 @@ import numpy as np
 
 import linmodel
 from linmodel.dynamics import tip_wrench
+from linmodel.parametric_dynamics import BoundFunction
 
 __all__ = ["ZmpFunctions", "zero_moment_point", "zmp_affine", "zmp_functions", "footprint_world", "ground_height"]
 
 
 @dataclass(frozen=True)
 class ZmpFunctions:
-    """The CasADi functions of one Dynamics' zero-moment point (built once, cached).
+    """The CasADi functions of one Dynamics' zero-moment point (built once, cached). Built on a
+    :class:`linmodel.parametric_dynamics.SymbolicDynamics` they are its bound Functions (results
+    in its parameters) and ``y_ground`` is a symbol.
 
     Attributes
     ----------
@@ -84,8 +87,9 @@ def _build(dyn: linmodel.Dynamics) -> ZmpFunctions:
     nq = dyn.nq
     qdd = ca.SX.sym("qdd", nq)
     F = ca.SX.sym("F", 3)
-    g = dyn.robot.world.gravity
-    yg = ground_height(dyn.robot)
+    # Numbers, or symbols of a linmodel.SymbolicDynamics (its Functions then take its parameters).
+    g = dyn.value("world.gravity")
+    yg = -dyn.value("vehicle.cg_height")
     num = 0
     den = 0
     for b in dyn.bodies:
@@ -100,18 +104,26 @@ def _build(dyn: linmodel.Dynamics) -> ZmpFunctions:
     num += -tip[0] * F[1] + (tip[1] - yg) * F[0] - F[2]
     den += -F[1]
     x = num / den
-    zmp_fn = ca.Function("zero_moment_point", [q, qd, qdd, F], [x, num, den], ["q", "qd", "qdd", "F"], ["x", "num", "den"])
+    zmp_fn = dyn.function("zero_moment_point", [q, qd, qdd, F], [x, num, den], ["q", "qd", "qdd", "F"], ["x", "num", "den"])
     bn = ca.jacobian(num, qdd)
     bd = ca.jacobian(den, qdd)
     zero = ca.SX.zeros(nq)
     an = ca.substitute(num, qdd, zero)
     ad = ca.substitute(den, qdd, zero)
-    affine_fn = ca.Function("zmp_affine", [q, qd, F], [an, bn, ad, bd], ["q", "qd", "F"], ["a", "b", "c", "d"])
+    affine_fn = dyn.function("zmp_affine", [q, qd, F], [an, bn, ad, bd], ["q", "qd", "F"], ["a", "b", "c", "d"])
     return ZmpFunctions(zmp_fn, affine_fn, yg)
 
 
-def zmp_functions(dynamics: linmodel.Dynamics) -> ZmpFunctions:
-    """The ZMP's CasADi functions for ``dynamics``, built on first use and cached per Dynamics."""
+def zmp_functions(dynamics) -> ZmpFunctions:
+    """The ZMP's CasADi functions for ``dynamics`` (a :class:`linmodel.Dynamics` or a symbolic one,
+    the vehicle's ``cg_height`` among its parameters), built on first use and cached per model; for
+    a robot's view of a symbolic model (:func:`design.zmp.shared_zmp_dynamics`), the model's
+    Functions at the robot's numbers."""
+    model = getattr(dynamics, "symbolic", None)
+    if model is not None:    # a robot's view of a shared model: the model's Functions at its numbers
+        fns = zmp_functions(model)
+        return ZmpFunctions(BoundFunction(fns.zmp_fn.fn, dynamics.values), BoundFunction(fns.affine_fn.fn, dynamics.values),
+                            ground_height(dynamics.robot))
     fns = _CACHE.get(dynamics)
     if fns is None:
         fns = _CACHE[dynamics] = _build(dynamics)

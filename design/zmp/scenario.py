@@ -34,6 +34,8 @@ import numpy as np
 
 import linmodel
 from linmodel.buffered import buffered
+from linmodel.compile import compile_function
+from linmodel.parametric_dynamics import parameter_inputs
 from linmodel.discrete import rk4_step
 from linmodel.step_limit import check_rk4_step
 
@@ -156,13 +158,16 @@ def static_equilibrium(dynamics: linmodel.Dynamics, joints: Sequence[float], ite
 
 
 class _Plant:
-    """``step(x, tau) -> (x_next, qdd_k, zmp_k)``: RK4 over one period; qdd and true ZMP at the sample.
-    A suspension the sub-steps cannot resolve is refused (:func:`linmodel.step_limit.check_rk4_step`:
-    RobotConfigError naming ``ZmpScenario.substeps``)."""
+    """``step(x, tau[, p]) -> (x_next, qdd_k, zmp_k)``: RK4 over one period; qdd and true ZMP at the
+    sample. Built on a :class:`linmodel.Dynamics`, a suspension the sub-steps cannot resolve is
+    refused (:func:`linmodel.step_limit.check_rk4_step`: RobotConfigError naming
+    ``ZmpScenario.substeps``); built on a shared symbolic model (``compiled``: its step in C, built
+    once for the structure), ``p`` is the robot's numbers, and :func:`simulate_zmp` checks each robot."""
 
-    def __init__(self, dyn: linmodel.Dynamics, dt: float, substeps: int):
+    def __init__(self, dyn, dt: float, substeps: int, compiled: bool = False):
         nq, n = dyn.nq, dyn.n
-        check_rk4_step(dyn, substeps, "ZmpScenario.substeps")   # dt = 1 / controller.sample_rate_hz
+        if dyn.robot is not None:
+            check_rk4_step(dyn, substeps, "ZmpScenario.substeps")   # dt = 1 / controller.sample_rate_hz
         x = ca.SX.sym("x", 2 * nq)
         tau = ca.SX.sym("tau", n)
         F = ca.DM.zeros(3)
@@ -178,27 +183,45 @@ class _Plant:
         qdd = dyn.fd_fn(x[:nq], x[nq:], Q, F)
         zx, _, den = zmp_functions(dyn).zmp_fn(x[:nq], x[nq:], qdd, F)
         zx = ca.if_else(den > 0, zx, np.nan)
-        self.fn = ca.Function("zmp_plant_step", [x, tau], [xn, qdd, zx])
+        self.fn = ca.Function("zmp_plant_step", [x, tau] + parameter_inputs(dyn), [xn, qdd, zx])
+        if compiled:
+            self.fn = compile_function(self.fn)
         self._step = buffered(self.fn)      # called once a sample: no DM conversions, the same numbers
 
-    def __call__(self, x: np.ndarray, tau: np.ndarray):
-        xn, qdd, z = self._step(x, tau)
+    def __call__(self, x: np.ndarray, tau: np.ndarray, *p: np.ndarray):
+        xn, qdd, z = self._step(x, tau, *p)
         return xn, qdd, float(z[0])
 
 
 _PLANTS: "weakref.WeakKeyDictionary[linmodel.Dynamics, dict]" = weakref.WeakKeyDictionary()
 
 
+def _plant_of(dynamics, dt: float, substeps: int):
+    """``step(x, tau)`` of :class:`_Plant` for ``dynamics``: its own plant (cached per Dynamics), or
+    for a robot's view of a shared model (:func:`design.zmp.shared_zmp_dynamics`) the model's
+    compiled plant (cached per model) with the robot's numbers, its suspension checked here."""
+    model = getattr(dynamics, "symbolic", None)
+    per = _PLANTS.setdefault(model if model is not None else dynamics, {})
+    plant = per.get((dt, substeps))
+    if plant is None:
+        plant = per[(dt, substeps)] = _Plant(model if model is not None else dynamics, dt, substeps,
+                                             compiled=model is not None)
+    if model is None:
+        return plant
+    check_rk4_step(dynamics, substeps, "ZmpScenario.substeps")
+    values = dynamics.values
+    return lambda x, tau: plant(x, tau, values)
+
+
 def simulate_zmp(dynamics: linmodel.Dynamics, scenario: ZmpScenario, filt: ZmpFilter | None) -> ZmpRun:
-    """Run the scenario once, with the filter ``filt`` in the loop or (None) without."""
+    """Run the scenario once, with the filter ``filt`` in the loop or (None) without. ``dynamics``: a
+    :class:`linmodel.Dynamics` or a robot's view of the shared model of its structure
+    (:func:`design.zmp.shared_zmp_dynamics`: one build for every robot of the structure)."""
     robot = dynamics.robot
     n, nq = dynamics.n, dynamics.nq
     fs = robot.controller.sample_rate_hz
     dt = 1.0 / fs
-    per = _PLANTS.setdefault(dynamics, {})
-    plant = per.get((dt, scenario.substeps))
-    if plant is None:
-        plant = per[(dt, scenario.substeps)] = _Plant(dynamics, dt, scenario.substeps)
+    plant = _plant_of(dynamics, dt, scenario.substeps)
     q0, q1 = _endpoints(robot, scenario)
     kp, kd = scenario.omega ** 2, 2 * scenario.zeta * scenario.omega
     q = static_equilibrium(dynamics, q0)
