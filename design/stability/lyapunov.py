@@ -25,9 +25,11 @@ vehicle- and arm-velocity columns; the paper's "f_v" is this partition.)
 What is checked: the premises over a grid (``K_P``, ``K_D`` symmetric positive definite;
 ``H_M`` positive definite with its eigenvalue bounds; the skew symmetry at random
 velocities, vehicle velocities included), and the conclusion along nonlinear simulations
-(CasADi ``cvodes`` on the arm rows of Eq. 2 built from ``linmodel.derive``'s functions, with
-the vehicle oscillating as in Table 2's experiment): ``V`` non-increasing, the energy
-balance ``V(t) - V(0) = -int e_dot^T K_D e_dot`` (Eq. 18 integrated), and convergence.
+(CasADi ``cvodes`` on the arm rows of Eq. 2 built from ``linmodel.derive``'s functions, or a
+shared symbolic model's, with the vehicle oscillating as in Table 2's experiment; in normalised
+time ``s = t / T``, the duration ``T`` a parameter, so one build serves every run): ``V``
+non-increasing, the energy balance ``V(t) - V(0) = -int e_dot^T K_D e_dot`` (Eq. 18 integrated),
+and convergence.
 """
 
 from __future__ import annotations
