@@ -66,22 +66,36 @@ def test_fit_window_outside_the_run_is_refused():
         sinusoid_fit(t, np.zeros_like(t), 0.5, 0.5, 2)
 
 
-@pytest.mark.slow
-def test_forced_response_is_independent_of_settle_time_and_seed():
-    """Started on the periodic steady state, with the paired noise run removed, the forced response
-    at 0.5 and 1 Hz changes by at most 5 % between settle_s 2 s and 20 s and by at most 10 % between
-    seeds (without DDC both axes; with DDC y, and x at 1 Hz, the components above 0.1 mm)."""
-    freqs = (0.5, 1.0)
+def _holds_still(freqs, seeds, window_s, ddcs):
+    """The forced responses at ``settle_s`` 2 and 20 s: ``{(settle, ddc): [ForcedResponse]}``."""
     out = {}
     for settle in (2.0, 20.0):
-        sc = Table2Scenario(settle_s=settle, seeds=3, fit_window_s=10.0)
+        sc = Table2Scenario(settle_s=settle, seeds=seeds, fit_window_s=window_s)
         r = scenario_robot(ROBOT, sc)
-        for ddc in (False, True):
+        for ddc in ddcs:
             out[settle, ddc] = forced_responses(r, sc, ddc, frequencies_hz=freqs)
-    for ddc in (False, True):
+    return out
+
+
+def _assert_holds_still(out, ddcs):
+    for ddc in ddcs:
         for a, b in zip(out[2.0, ddc], out[20.0, ddc]):
             for i in (0, 1):
-                if ddc and a.forced[i].mean < 1e-4:
-                    continue
                 assert b.forced[i].mean == pytest.approx(a.forced[i].mean, rel=0.05), (a.frequency_hz, ddc, i)
                 assert a.forced[i].spread <= 0.10 and b.forced[i].spread <= 0.10, (a.frequency_hz, ddc, i)
+
+
+def test_forced_response_with_ddc_at_0_1_hz_holds_still():
+    """With DDC at 0.1 Hz the forced response (x 4 um, y 13 um: far below one encoder count at
+    the tip, about 0.17 mm, and below the 0.1 / 0.66 mm broadband residual) changes by at most
+    5 % between settle_s 2 s and 20 s and by at most 10 % between seeds. With one run and its
+    noise-only twin (the quantiser on) it spread 119-179 % over seeds; the antithetic pair with the
+    quantiser off, and the start refined by shooting, hold it to under 1 %."""
+    _assert_holds_still(_holds_still((0.1,), 3, 10.0, (True,)), (True,))
+
+
+@pytest.mark.slow
+def test_forced_response_is_independent_of_settle_time_and_seed():
+    """Every entry from 0.06 to 1 Hz, with and without DDC, both axes (the Table 2 scenario's
+    window and 5 seeds): at most 5 % between settle_s 2 s and 20 s, at most 10 % between seeds."""
+    _assert_holds_still(_holds_still((0.06, 0.1, 0.5, 1.0), 5, 20.0, (False, True)), (False, True))

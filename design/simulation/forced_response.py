@@ -5,21 +5,32 @@ with the sensor noise rung through the arm's lightly damped modes; with DDC the 
 the larger, and one window reads whatever that draw of the noise gives. Here, per frequency,
 with and without DDC and for each of ``scenario.seeds`` noise seeds:
 
-1. the run starts on the periodic steady state (:meth:`Simulator.periodic_start`) and lasts
-   ``settle_s`` plus a window of whole periods at least ``fit_window_s`` long (at least one);
-2. a second run with the *same* noise draw and no base motion (the noise alone) is subtracted:
-   to first order the noise response cancels exactly (common random numbers), leaving the
-   deterministic forced response and second-order cross terms;
+1. every run starts on the periodic steady state (:meth:`Simulator.periodic_start`, refined by
+   shooting on the nonlinear loop: from the linear start alone a slow mode's transient of second
+   order in the amplitude moved y with DDC at 0.1 Hz by 15 % between ``settle_s`` 2 and 20 s) and
+   lasts ``settle_s`` plus a window of whole periods at least ``fit_window_s`` long (at least one);
+2. **the forced response** is measured on the loop with the encoder's quantiser off and the
+   seed's noise draw ``n`` in an antithetic pair ``n``, ``-n``: each excited run minus a run with
+   the same noise and no base motion, the two differences averaged. The subtraction cancels the
+   noise's own response (common random numbers), the pair its cross term with the excitation
+   (odd in ``n``); what is left is the deterministic forced response, to second order in the
+   noise. With one run and its noise-only twin alone (the quantiser on) the cross term and the
+   quantiser's error, which follows each run differently, left the forced response with DDC at
+   0.06 and 0.1 Hz (2-15 um) spreading 57-179 % over seeds; the pair holds it to 1 %. The
+   quantiser is left out of this part because the sensor noise dithers it (tip noise RMS
+   0.1-0.8 mm against one count, about 0.17 mm): it passes the slow forced response and adds
+   noise, which the residual (4.) reports;
 3. :func:`design.simulation.accuracy.sinusoid_fit` fits the fundamental, the harmonics up to
    ``harmonics`` (the roll's ``cos`` is quadratic in the amplitude), an offset and a linear
-   trend over the window, to that difference (``forced``: the fundamental; ``periodic``: half
-   the peak-to-peak of every harmonic together) and to the excited run alone (``single_run``:
-   what one run's fit reads, noise leakage included);
-4. ``residual_rms`` is the RMS of the excited run minus its fitted periodic part, offset and
-   trend: the broadband (noise) part of the error.
+   trend over the window, to that average (``forced``: the fundamental; ``periodic``: half
+   the peak-to-peak of every harmonic together) and to the run with everything on, quantiser
+   included, and the draw ``n`` alone (``single_run``: what one run's fit reads, noise leakage
+   included);
+4. ``residual_rms`` is the RMS of that run minus its fitted periodic part, offset and trend:
+   the broadband (noise) part of the error.
 
 Each quantity is given as the mean over the seeds, its spread ``(max - min) / mean`` and the
-values. The noise-only run of a seed lasts as long as the longest window needs and serves every
+values. The noise-only runs of a seed last as long as the longest window needs and serve every
 frequency: each excited run reads the first samples of the same noise draw.
 """
 
@@ -114,24 +125,29 @@ def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: boo
         return res.error if frame == 0 else res.error_world
 
     still = dataclasses.replace(scenario.motion(freqs[0]), pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0)
-    X_still = sim.periodic_start(still, opts)
+    linear = dataclasses.replace(opts, quantise=False)     # the forced part's loop (module text, 2.)
+    X_still = sim.periodic_start(still, linear)
     seeds = [[scenario.seed, k, int(ddc), 15] for k in range(scenario.seeds)]
     # one draw per seed for the longest run; a shorter run reads its first samples, which is
     # exactly the longer run cut short (the loop is causal), so each frequency runs only as long
     # as its own window needs
     noises = [sim.draw_noise(opts, np.random.default_rng(s), int(round(duration / sim.dt))) for s in seeds]
-    noise_only = [error(sim.run(duration, still, opts, X0=X_still, noise=n)) for n in noises]
+    noise_only = [[error(sim.run(duration, still, linear, X0=X_still, noise=sign * n)) for sign in (1.0, -1.0)]
+                  for n in noises]
     out = []
     for f in freqs:
         motion = scenario.motion(f)
-        X0 = sim.periodic_start(motion, opts)
+        X0 = sim.periodic_start(motion, opts, refine=True)     # computed with the quantiser off either way
         run_f = scenario.settle_s + periods[f] / f + 2 * sim.dt
-        columns = []                     # per seed: the paired x, y, then the single-run x, y
-        for n, e0 in zip(noises, noise_only):
+        columns = []                     # per seed: the pair's forced x, y, then the single-run x, y
+        for n, (still_pos, still_neg) in zip(noises, noise_only):
             res = sim.run(run_f, motion, opts, X0=X0, noise=n)
             e = error(res)
             k = e.shape[0]
-            columns += [e[:, 0] - e0[:k, 0], e[:, 1] - e0[:k, 1], e[:, 0], e[:, 1]]
+            pos = error(sim.run(run_f, motion, linear, X0=X0, noise=n)) - still_pos[:k]
+            neg = error(sim.run(run_f, motion, linear, X0=X0, noise=-n)) - still_neg[:k]
+            forced = 0.5 * (pos + neg)
+            columns += [forced[:, 0], forced[:, 1], e[:, 0], e[:, 1]]
         fits = sinusoid_fits(res.t, np.column_stack(columns), f, scenario.settle_s, periods[f], scenario.harmonics)
         paired = [fits[4 * k:4 * k + 2] for k in range(len(seeds))]
         single = [fits[4 * k + 2:4 * k + 4] for k in range(len(seeds))]

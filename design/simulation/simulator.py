@@ -263,36 +263,11 @@ class Simulator:
         X = self.state.join(x=self.plant.state.join(q=q, qd=qd), c=c)
         return self.init_fn(X, t0, self.params(motion, options)).full().ravel()
 
-    def periodic_start(self, motion: BaseMotion, options: SimulationOptions) -> np.ndarray:
-        """Initial state on the periodic steady state of the closed loop linearised about rest.
-
-        The period map ``X_{k+1} = F(X_k, t_k)`` is linearised (CasADi AD, encoder quantisation and
-        noise off) about the equilibrium at zero amplitude: ``X_{k+1} = A X_k + Re(B e^{j w t_k})``.
-        Its periodic solution ``X_k = Re(X_hat e^{j w t_k})``, ``X_hat = (e^{j w T} I - A)^-1 B``,
-        started at ``t = 0`` removes the transients (the slow integral modes included) to first
-        order in the amplitude; what remains is second order (e.g. the roll's cos term).
-        """
-        lin_opts = dataclasses.replace(options, quantise=False)
-        rest = dataclasses.replace(motion, pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0)
-        X0 = self.initial_state(rest, lin_opts)
-        P0 = self.params(rest, lin_opts)
-        Pm = self.params(motion, lin_opts)
-        jac_x, jac_p = self._period_jacobian()
-        key = P0.tobytes()
-        if key not in self._A:
-            self._A[key] = jac_x(X0, 0.0, P0).full()
-        A = self._A[key]
-        dP = Pm - P0
-        w = 2 * np.pi * motion.frequency_hz
-
-        def b(tk):
-            return jac_p(X0, tk, P0, dP).full().ravel()
-
-        if w == 0:
-            return X0
-        B = b(0.0) - 1j * b(np.pi / (2 * w))
-        Xhat = np.linalg.solve(np.exp(1j * w * self.dt) * np.eye(self.nX) - A, B)
-        return self._reset_energy(X0 + Xhat.real, Pm)
+    def periodic_start(self, motion: BaseMotion, options: SimulationOptions, refine: bool = False) -> np.ndarray:
+        """Initial state on the periodic steady state of the closed loop linearised about rest;
+        ``refine``: then shooting on the nonlinear loop (:func:`design.simulation.periodic.periodic_start`)."""
+        from .periodic import periodic_start
+        return periodic_start(self, motion, options, refine)
 
     def _period_jacobian(self) -> tuple[ca.Function, ca.Function]:
         """dX_next/dX, and the directional derivative dX_next/dP . dP (one forward sweep)."""

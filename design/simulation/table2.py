@@ -263,9 +263,12 @@ _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotat
 #: How the forced response is measured (``ddc table2 --json``'s ``forced_response.method``).
 FORCED_METHOD = ("amplitude of the excitation-frequency component: least-squares fit of the fundamental, "
                  "its harmonics, an offset and a linear trend over whole periods after settle_s, each run "
-                 "started on the periodic steady state, minus a run with the same noise draw and no base "
-                 "motion (the noise response cancels to first order); residual_rms: RMS of one run minus "
-                 "its fitted periodic part; mean, spread (max - min)/mean and values over the seeds")
+                 "started on the periodic steady state (linear, refined by shooting on the nonlinear loop); "
+                 "forced: the quantiser off, the seed's noise n and -n (an antithetic pair), each run minus "
+                 "a run with the same noise and no base motion, the two averaged (the noise response and "
+                 "its cross term with the excitation cancel); single_run, residual_rms: the run with "
+                 "everything on (quantiser and noise n), its fit and the RMS of what the fit leaves; mean, "
+                 "spread (max - min)/mean and values over the seeds")
 
 
 def _forced(r: linmodel.Robot, scenario: Table2Scenario, options: SimulationOptions | None,

@@ -41,11 +41,11 @@ SIMULATED_PER_SECOND = 60.0
 
 
 def forced_seconds(scenario) -> float:
-    """Expected wall time of the forced-response runs: per DDC setting and seed, one run per
-    frequency and one noise-only run, each ``settle_s`` plus the longest fit window."""
+    """Expected wall time of the forced-response runs: per DDC setting and seed, three runs per
+    frequency and two noise-only runs, each ``settle_s`` plus the longest fit window."""
     from design.simulation.forced_response import fit_periods
     longest = max(fit_periods(f, scenario.fit_window_s) / f for f in scenario.frequencies_hz)
-    runs = 2 * scenario.seeds * (len(scenario.frequencies_hz) + 1)
+    runs = 2 * scenario.seeds * (3 * len(scenario.frequencies_hz) + 2)
     return runs * (scenario.settle_s + longest) / SIMULATED_PER_SECOND
 
 
