@@ -8,7 +8,10 @@ with and without DDC and for each of ``scenario.seeds`` noise seeds:
 1. every run starts on the periodic steady state (:meth:`Simulator.periodic_start`, refined by
    shooting on the nonlinear loop: from the linear start alone a slow mode's transient of second
    order in the amplitude moved y with DDC at 0.1 Hz by 15 % between ``settle_s`` 2 and 20 s) and
-   lasts ``settle_s`` plus a window of whole periods at least ``fit_window_s`` long (at least one);
+   lasts ``settle_s`` plus a window of whole periods at least ``forced_window_s`` (the forced
+   part, 2.) or ``fit_window_s`` (the run with everything on, 3. and 4.) long, at least one. The
+   pair cancels the noise, so a short window holds still: with DDC at 0.06 Hz one period (16.7 s)
+   reads within 0.8 % of two (33 s);
 2. **the forced response** is measured on the loop with the encoder's quantiser off and the
    seed's noise draw ``n`` in an antithetic pair ``n``, ``-n``: each excited run minus a run with
    the same noise and no base motion, the two differences averaged. The subtraction cancels the
@@ -88,10 +91,13 @@ class ForcedResponse:
     single_run: tuple[SeedStats, SeedStats]
     residual_rms: tuple[SeedStats, SeedStats]
     harmonics_mm: tuple[tuple[float, ...], tuple[float, ...]]   # mean amplitude of each harmonic
+    forced_periods: int             # the forced fit's window (``periods``, ``window_s``: the single run's)
+    forced_window_s: float
 
     def to_dict(self) -> dict[str, Any]:
         """Millimetres; ``forced_x_mm``, ``forced_x_spread``, ... for x and y."""
-        d: dict[str, Any] = {"periods": self.periods, "window_s": self.window_s}
+        d: dict[str, Any] = {"periods": self.periods, "window_s": self.window_s,
+                             "forced_periods": self.forced_periods, "forced_window_s": self.forced_window_s}
         for i, ax in enumerate("xy"):
             for key, st in (("forced", self.forced), ("periodic", self.periodic),
                             ("single_run", self.single_run), ("residual_rms", self.residual_rms)):
@@ -118,7 +124,9 @@ def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: boo
     sim = simulator(robot, "prescribed", True, scenario.substeps)
     opts = dataclasses.replace(options or SimulationOptions(), ddc=ddc, gravity_attitude=scenario.gravity_attitude)
     periods = {f: fit_periods(f, scenario.fit_window_s) for f in freqs}
+    forced_periods = {f: fit_periods(f, scenario.forced_window_s) for f in freqs}
     duration = scenario.settle_s + max(p / f for f, p in periods.items()) + 2 * sim.dt
+    still_s = scenario.settle_s + max(p / f for f, p in forced_periods.items()) + 2 * sim.dt
     frame = 0 if scenario.error_frame == "vehicle" else 1
 
     def error(res):
@@ -131,29 +139,34 @@ def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: boo
     # one draw per seed for the longest run; a shorter run reads its first samples, which is
     # exactly the longer run cut short (the loop is causal), so each frequency runs only as long
     # as its own window needs
-    noises = [sim.draw_noise(opts, np.random.default_rng(s), int(round(duration / sim.dt))) for s in seeds]
-    noise_only = [[error(sim.run(duration, still, linear, X0=X_still, noise=sign * n)) for sign in (1.0, -1.0)]
+    noises = [sim.draw_noise(opts, np.random.default_rng(s), int(round(max(duration, still_s) / sim.dt)))
+              for s in seeds]
+    noise_only = [[error(sim.run(still_s, still, linear, X0=X_still, noise=sign * n)) for sign in (1.0, -1.0)]
                   for n in noises]
     out = []
     for f in freqs:
         motion = scenario.motion(f)
         X0 = sim.periodic_start(motion, opts, refine=True)     # computed with the quantiser off either way
         run_f = scenario.settle_s + periods[f] / f + 2 * sim.dt
-        columns = []                     # per seed: the pair's forced x, y, then the single-run x, y
+        pair_f = scenario.settle_s + forced_periods[f] / f + 2 * sim.dt
+        pair, whole = [], []             # per seed: the pair's forced x, y; the single run's x, y
         for n, (still_pos, still_neg) in zip(noises, noise_only):
             res = sim.run(run_f, motion, opts, X0=X0, noise=n)
             e = error(res)
-            k = e.shape[0]
-            pos = error(sim.run(run_f, motion, linear, X0=X0, noise=n)) - still_pos[:k]
-            neg = error(sim.run(run_f, motion, linear, X0=X0, noise=-n)) - still_neg[:k]
-            forced = 0.5 * (pos + neg)
-            columns += [forced[:, 0], forced[:, 1], e[:, 0], e[:, 1]]
-        fits = sinusoid_fits(res.t, np.column_stack(columns), f, scenario.settle_s, periods[f], scenario.harmonics)
-        paired = [fits[4 * k:4 * k + 2] for k in range(len(seeds))]
-        single = [fits[4 * k + 2:4 * k + 4] for k in range(len(seeds))]
+            pos = sim.run(pair_f, motion, linear, X0=X0, noise=n)
+            k = pos.t.size
+            neg = error(sim.run(pair_f, motion, linear, X0=X0, noise=-n)) - still_neg[:k]
+            forced = 0.5 * (error(pos) - still_pos[:k] + neg)
+            pair += [forced[:, 0], forced[:, 1]]
+            whole += [e[:, 0], e[:, 1]]
+        pfits = sinusoid_fits(pos.t, np.column_stack(pair), f, scenario.settle_s, forced_periods[f], scenario.harmonics)
+        wfits = sinusoid_fits(res.t, np.column_stack(whole), f, scenario.settle_s, periods[f], scenario.harmonics)
+        paired = [pfits[2 * k:2 * k + 2] for k in range(len(seeds))]
+        single = [wfits[2 * k:2 * k + 2] for k in range(len(seeds))]
         harm = tuple(tuple(1e3 * float(np.mean([p[i].amplitudes[k] for p in paired]))
                            for k in range(len(paired[0][i].amplitudes))) for i in (0, 1))
         out.append(ForcedResponse(f, ddc, periods[f], periods[f] / f, _stats(paired, "amplitude"),
                                   _stats(paired, "periodic"), _stats(single, "amplitude"),
-                                  _stats(single, "residual_rms"), harm))  # type: ignore[arg-type]
+                                  _stats(single, "residual_rms"), harm,  # type: ignore[arg-type]
+                                  forced_periods[f], forced_periods[f] / f))
     return out

@@ -97,7 +97,11 @@ class Table2Scenario:
     seeds: int = spec(5, rule=in_range(1, 100, "runs per frequency: a bound on run time"),
                       doc="noise seeds of the forced-response measurement")
     fit_window_s: float = spec(20.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
-                               doc="minimum window of the forced-response fit (whole periods)", unit="s")
+                               doc="minimum window of the fit of the run with everything on (one run's fit, "
+                                   "the residual; whole periods)", unit="s")
+    forced_window_s: float = spec(2.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
+                                  doc="minimum window of the forced-response fit (whole periods; the "
+                                      "antithetic pair cancels the noise, so a short window holds still)", unit="s")
     harmonics: int = spec(3, rule=in_range(1, 20, "a bound on the fit's columns"),
                           doc="harmonics in the forced-response fit (1: the fundamental only)")
 
@@ -196,6 +200,7 @@ class Table2Result:
         if any(r.forced is not None for r in self.rows):
             out["forced_response"] = {"method": FORCED_METHOD, "seeds": self.scenario.seeds,
                                       "fit_window_s": self.scenario.fit_window_s,
+                                      "forced_window_s": self.scenario.forced_window_s,
                                       "harmonics": self.scenario.harmonics, "settle_s": self.scenario.settle_s}
         return out
 
@@ -262,7 +267,8 @@ _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotat
 
 #: How the forced response is measured (``ddc table2 --json``'s ``forced_response.method``).
 FORCED_METHOD = ("amplitude of the excitation-frequency component: least-squares fit of the fundamental, "
-                 "its harmonics, an offset and a linear trend over whole periods after settle_s, each run "
+                 "its harmonics, an offset and a linear trend over whole periods after settle_s (at least "
+                 "forced_window_s for the forced response, fit_window_s for the run with everything on), each run "
                  "started on the periodic steady state (linear, refined by shooting on the nonlinear loop); "
                  "forced: the quantiser off, the seed's noise n and -n (an antithetic pair), each run minus "
                  "a run with the same noise and no base motion, the two averaged (the noise response and "

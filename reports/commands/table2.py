@@ -41,12 +41,15 @@ SIMULATED_PER_SECOND = 60.0
 
 
 def forced_seconds(scenario) -> float:
-    """Expected wall time of the forced-response runs: per DDC setting and seed, three runs per
-    frequency and two noise-only runs, each ``settle_s`` plus the longest fit window."""
+    """Expected wall time of the forced-response runs: per DDC setting and seed, the run with
+    everything on per frequency (its fit window) and the antithetic pair's two runs per frequency
+    and two noise-only runs (the forced window), each ``settle_s`` plus that window."""
     from design.simulation.forced_response import fit_periods
-    longest = max(fit_periods(f, scenario.fit_window_s) / f for f in scenario.frequencies_hz)
-    runs = 2 * scenario.seeds * (3 * len(scenario.frequencies_hz) + 2)
-    return runs * (scenario.settle_s + longest) / SIMULATED_PER_SECOND
+    freqs = scenario.frequencies_hz
+    whole = sum(scenario.settle_s + fit_periods(f, scenario.fit_window_s) / f for f in freqs)
+    pair = sum(scenario.settle_s + fit_periods(f, scenario.forced_window_s) / f for f in freqs)
+    still = scenario.settle_s + max(fit_periods(f, scenario.forced_window_s) / f for f in freqs)
+    return 2 * scenario.seeds * (whole + 2 * pair + 2 * still) / SIMULATED_PER_SECOND
 
 
 def paper_row(frequency_hz: float) -> dict[str, Any]:
