@@ -70,7 +70,7 @@ def _holds_still(freqs, seeds, window_s, ddcs):
     """The forced responses at ``settle_s`` 2 and 20 s: ``{(settle, ddc): [ForcedResponse]}``."""
     out = {}
     for settle in (2.0, 20.0):
-        sc = Table2Scenario(settle_s=settle, seeds=seeds, fit_window_s=window_s)
+        sc = Table2Scenario(settle_s=settle, seeds=seeds, fit_window_s=window_s, forced_method="antithetic")
         r = scenario_robot(ROBOT, sc)
         for ddc in ddcs:
             out[settle, ddc] = forced_responses(r, sc, ddc, frequencies_hz=freqs)
@@ -90,7 +90,8 @@ def test_forced_response_with_ddc_at_0_1_hz_holds_still():
     the tip, about 0.17 mm, and below the 0.1 / 0.66 mm broadband residual) changes by at most
     5 % between settle_s 2 s and 20 s and by at most 10 % between seeds. With one run and its
     noise-only twin (the quantiser on) it spread 119-179 % over seeds; the antithetic pair with the
-    quantiser off, and the start refined by shooting, hold it to under 1 %."""
+    quantiser off, and the start refined by shooting (``forced_method = "antithetic"``), hold it
+    to under 1 %."""
     _assert_holds_still(_holds_still((0.1,), 3, 10.0, (True,)), (True,))
 
 
@@ -99,3 +100,28 @@ def test_forced_response_is_independent_of_settle_time_and_seed():
     """Every entry from 0.06 to 1 Hz, with and without DDC, both axes (the Table 2 scenario's
     window and 5 seeds): at most 5 % between settle_s 2 s and 20 s, at most 10 % between seeds."""
     _assert_holds_still(_holds_still((0.06, 0.1, 0.5, 1.0), 5, 20.0, (False, True)), (False, True))
+
+
+def test_refined_start_never_raises_and_never_worsens_the_linear_one():
+    """A 5-link arm made from the example (its loop has a mode on the unit circle, which made
+    ``I - A^N`` singular): the refined start is finite, and one period later it is no farther from
+    itself than the linear start is."""
+    from design.simulation import SimulationOptions, simulator
+    from design.simulation.periodic import linear_periodic_start
+    from strategies import example_arm
+    sc = Table2Scenario()
+    r = scenario_robot(linmodel.robot_from_dict(example_arm(5)), sc)
+    sim = simulator(r, "prescribed", True, sc.substeps)
+    opts = SimulationOptions(quantise=False, ddc=True)
+    motion = sc.motion(1.0)
+    N = int(round(1.0 / (motion.frequency_hz * sim.dt)))
+    nd = sim.state.slices["c"].stop
+
+    def mismatch(X):
+        res = sim.run(N * sim.dt, motion, opts, X0=X, noise=np.zeros((3, N)))
+        return np.abs(res.final_state[:nd] - X[:nd]).max()
+
+    X_lin = linear_periodic_start(sim, motion, opts)
+    X = sim.periodic_start(motion, opts, refine=True)
+    assert np.all(np.isfinite(X))
+    assert mismatch(X) <= mismatch(X_lin)

@@ -50,6 +50,7 @@ import linmodel
 
 from .accuracy import SinusoidFit, sinusoid_fits
 from .options import SimulationOptions
+from .motion import BaseMotion
 from .simulator import simulator
 
 if TYPE_CHECKING:
@@ -124,23 +125,75 @@ def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: boo
     sim = simulator(robot, "prescribed", True, scenario.substeps)
     opts = dataclasses.replace(options or SimulationOptions(), ddc=ddc, gravity_attitude=scenario.gravity_attitude)
     periods = {f: fit_periods(f, scenario.fit_window_s) for f in freqs}
-    forced_periods = {f: fit_periods(f, scenario.forced_window_s) for f in freqs}
-    duration = scenario.settle_s + max(p / f for f, p in periods.items()) + 2 * sim.dt
-    still_s = scenario.settle_s + max(p / f for f, p in forced_periods.items()) + 2 * sim.dt
     frame = 0 if scenario.error_frame == "vehicle" else 1
 
     def error(res):
         return res.error if frame == 0 else res.error_world
 
-    still = dataclasses.replace(scenario.motion(freqs[0]), pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0)
+    measure = _antithetic if scenario.forced_method == "antithetic" else _paired
+    return [ForcedResponse(f, ddc, periods[f], periods[f] / f, *parts)
+            for f, parts in zip(freqs, measure(sim, scenario, ddc, opts, freqs, periods, error))]
+
+
+def _still(scenario: "Table2Scenario", freqs) -> "BaseMotion":
+    return dataclasses.replace(scenario.motion(freqs[0]), pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0)
+
+
+def _noises(sim, opts, scenario, ddc: bool, seconds: float) -> list[np.ndarray]:
+    """One draw per seed for the longest run; a shorter run reads its first samples, which is
+    exactly the longer run cut short (the loop is causal), so each frequency runs only as long as
+    its own window needs."""
+    return [sim.draw_noise(opts, np.random.default_rng([scenario.seed, k, int(ddc), 15]),
+                           int(round(seconds / sim.dt))) for k in range(scenario.seeds)]
+
+
+def _parts(f: float, scenario, t_pair, pair, forced_periods: int, t_whole, whole, periods: int) -> tuple:
+    """(forced, periodic, single_run, residual_rms, harmonics, forced periods, forced window) at ``f``
+    from the per-seed x, y columns of the forced measurement and of the run with everything on."""
+    pfits = sinusoid_fits(t_pair, np.column_stack(pair), f, scenario.settle_s, forced_periods, scenario.harmonics)
+    wfits = sinusoid_fits(t_whole, np.column_stack(whole), f, scenario.settle_s, periods, scenario.harmonics)
+    paired = [pfits[2 * k:2 * k + 2] for k in range(scenario.seeds)]
+    single = [wfits[2 * k:2 * k + 2] for k in range(scenario.seeds)]
+    harm = tuple(tuple(1e3 * float(np.mean([p[i].amplitudes[k] for p in paired]))
+                       for k in range(len(paired[0][i].amplitudes))) for i in (0, 1))
+    return (_stats(paired, "amplitude"), _stats(paired, "periodic"), _stats(single, "amplitude"),
+            _stats(single, "residual_rms"), harm, forced_periods, forced_periods / f)
+
+
+def _paired(sim, scenario, ddc, opts, freqs, periods, error) -> list[tuple]:
+    """``forced_method = "paired"``: each run (everything on, linear periodic start) minus its
+    noise-only twin; the fit of that difference is the forced response, the run's own the rest."""
+    duration = scenario.settle_s + max(p / f for f, p in periods.items()) + 2 * sim.dt
+    still = _still(scenario, freqs)
+    X_still = sim.periodic_start(still, opts)
+    noises = _noises(sim, opts, scenario, ddc, duration)
+    noise_only = [error(sim.run(duration, still, opts, X0=X_still, noise=n)) for n in noises]
+    out = []
+    for f in freqs:
+        motion = scenario.motion(f)
+        X0 = sim.periodic_start(motion, opts)
+        run_f = scenario.settle_s + periods[f] / f + 2 * sim.dt
+        pair, whole = [], []
+        for n, e0 in zip(noises, noise_only):
+            res = sim.run(run_f, motion, opts, X0=X0, noise=n)
+            e = error(res)
+            k = e.shape[0]
+            pair += [e[:, 0] - e0[:k, 0], e[:, 1] - e0[:k, 1]]
+            whole += [e[:, 0], e[:, 1]]
+        out.append(_parts(f, scenario, res.t, pair, periods[f], res.t, whole, periods[f]))
+    return out
+
+
+def _antithetic(sim, scenario, ddc, opts, freqs, periods, error) -> list[tuple]:
+    """``forced_method = "antithetic"`` (module text): the forced part with the quantiser off, the
+    noise in antithetic pairs, from the start refined by shooting, over ``forced_window_s``."""
+    forced_periods = {f: fit_periods(f, scenario.forced_window_s) for f in freqs}
+    duration = scenario.settle_s + max(p / f for f, p in periods.items()) + 2 * sim.dt
+    still_s = scenario.settle_s + max(p / f for f, p in forced_periods.items()) + 2 * sim.dt
+    still = _still(scenario, freqs)
     linear = dataclasses.replace(opts, quantise=False)     # the forced part's loop (module text, 2.)
     X_still = sim.periodic_start(still, linear)
-    seeds = [[scenario.seed, k, int(ddc), 15] for k in range(scenario.seeds)]
-    # one draw per seed for the longest run; a shorter run reads its first samples, which is
-    # exactly the longer run cut short (the loop is causal), so each frequency runs only as long
-    # as its own window needs
-    noises = [sim.draw_noise(opts, np.random.default_rng(s), int(round(max(duration, still_s) / sim.dt)))
-              for s in seeds]
+    noises = _noises(sim, opts, scenario, ddc, max(duration, still_s))
     noise_only = [[error(sim.run(still_s, still, linear, X0=X_still, noise=sign * n)) for sign in (1.0, -1.0)]
                   for n in noises]
     out = []
@@ -159,14 +212,5 @@ def forced_responses(robot: linmodel.Robot, scenario: "Table2Scenario", ddc: boo
             forced = 0.5 * (error(pos) - still_pos[:k] + neg)
             pair += [forced[:, 0], forced[:, 1]]
             whole += [e[:, 0], e[:, 1]]
-        pfits = sinusoid_fits(pos.t, np.column_stack(pair), f, scenario.settle_s, forced_periods[f], scenario.harmonics)
-        wfits = sinusoid_fits(res.t, np.column_stack(whole), f, scenario.settle_s, periods[f], scenario.harmonics)
-        paired = [pfits[2 * k:2 * k + 2] for k in range(len(seeds))]
-        single = [wfits[2 * k:2 * k + 2] for k in range(len(seeds))]
-        harm = tuple(tuple(1e3 * float(np.mean([p[i].amplitudes[k] for p in paired]))
-                           for k in range(len(paired[0][i].amplitudes))) for i in (0, 1))
-        out.append(ForcedResponse(f, ddc, periods[f], periods[f] / f, _stats(paired, "amplitude"),
-                                  _stats(paired, "periodic"), _stats(single, "amplitude"),
-                                  _stats(single, "residual_rms"), harm,  # type: ignore[arg-type]
-                                  forced_periods[f], forced_periods[f] / f))
+        out.append(_parts(f, scenario, pos.t, pair, forced_periods[f], res.t, whole, periods[f]))
     return out

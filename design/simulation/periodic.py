@@ -50,7 +50,13 @@ def periodic_start(sim: "Simulator", motion: BaseMotion, options: SimulationOpti
     N = max(1, int(round(1.0 / (motion.frequency_hz * sim.dt))))
     A = sim._A[sim.params(dataclasses.replace(motion, pitch_rad=0.0, roll_rad=0.0, x_m=0.0, y_m=0.0),
                             lin_opts).tobytes()][:nd, :nd]
-    step = np.linalg.solve(np.eye(nd) - np.linalg.matrix_power(A, N), np.eye(nd))
+    with np.errstate(all="ignore"):
+        M = np.linalg.matrix_power(A, N)
+    if not np.all(np.isfinite(M)):
+        return X                    # a loop unstable at rest: no periodic state to refine towards
+    # least squares, not solve: a mode on the unit circle (an integrator the loop leaves alone)
+    # makes I - A^N singular; each step is kept only where it shrinks the mismatch
+    step = np.linalg.pinv(np.eye(nd) - M)
 
     def mismatch(X0):
         XN = sim.run(N * sim.dt, motion, lin_opts, X0=X0, noise=np.zeros((3, N)))
@@ -62,7 +68,7 @@ def periodic_start(sim: "Simulator", motion: BaseMotion, options: SimulationOpti
         trial[:nd] += step @ r
         trial = sim._reset_energy(trial, P)
         r_trial = mismatch(trial)
-        if not np.abs(r_trial).max() < np.abs(r).max():
+        if not np.abs(r_trial).max() < np.abs(r).max():      # NaN compares False: kept out
             break
         X, r = trial, r_trial
     return X

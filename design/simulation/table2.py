@@ -99,6 +99,10 @@ class Table2Scenario:
     fit_window_s: float = spec(20.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
                                doc="minimum window of the fit of the run with everything on (one run's fit, "
                                    "the residual; whole periods)", unit="s")
+    forced_method: str = spec("paired", rule=_one_of("paired", "antithetic"),
+                              doc="how the forced response is measured: 'paired' (each run minus its noise-only "
+                                  "twin) or 'antithetic' (the quantiser off, antithetic noise pairs, the start "
+                                  "refined by shooting: holds still, 1.6x the runs)")
     forced_window_s: float = spec(2.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
                                   doc="minimum window of the forced-response fit (whole periods; the "
                                       "antithetic pair cancels the noise, so a short window holds still)", unit="s")
@@ -200,6 +204,7 @@ class Table2Result:
         if any(r.forced is not None for r in self.rows):
             out["forced_response"] = {"method": FORCED_METHOD, "seeds": self.scenario.seeds,
                                       "fit_window_s": self.scenario.fit_window_s,
+                                      "forced_method": self.scenario.forced_method,
                                       "forced_window_s": self.scenario.forced_window_s,
                                       "harmonics": self.scenario.harmonics, "settle_s": self.scenario.settle_s}
         return out
@@ -267,14 +272,14 @@ _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotat
 
 #: How the forced response is measured (``ddc table2 --json``'s ``forced_response.method``).
 FORCED_METHOD = ("amplitude of the excitation-frequency component: least-squares fit of the fundamental, "
-                 "its harmonics, an offset and a linear trend over whole periods after settle_s (at least "
-                 "forced_window_s for the forced response, fit_window_s for the run with everything on), each run "
-                 "started on the periodic steady state (linear, refined by shooting on the nonlinear loop); "
-                 "forced: the quantiser off, the seed's noise n and -n (an antithetic pair), each run minus "
-                 "a run with the same noise and no base motion, the two averaged (the noise response and "
-                 "its cross term with the excitation cancel); single_run, residual_rms: the run with "
-                 "everything on (quantiser and noise n), its fit and the RMS of what the fit leaves; mean, "
-                 "spread (max - min)/mean and values over the seeds")
+                 "its harmonics, an offset and a linear trend over whole periods after settle_s, each run "
+                 "started on the periodic steady state; forced_method 'paired': each run minus a run with the "
+                 "same noise draw and no base motion (the noise response cancels to first order); "
+                 "'antithetic': the quantiser off, the seed's noise n and -n, each run minus its noise-only "
+                 "run, the two averaged (the noise response and its cross term with the excitation cancel), "
+                 "over at least forced_window_s, from the start refined by shooting on the nonlinear loop; "
+                 "single_run, residual_rms: the run with everything on, its fit over at least fit_window_s "
+                 "and the RMS of what the fit leaves; mean, spread (max - min)/mean and values over the seeds")
 
 
 def _forced(r: linmodel.Robot, scenario: Table2Scenario, options: SimulationOptions | None,

@@ -46,6 +46,9 @@ def forced_seconds(scenario) -> float:
     and two noise-only runs (the forced window), each ``settle_s`` plus that window."""
     from design.simulation.forced_response import fit_periods
     freqs = scenario.frequencies_hz
+    if scenario.forced_method == "paired":
+        longest = max(fit_periods(f, scenario.fit_window_s) / f for f in freqs)
+        return 2 * scenario.seeds * (len(freqs) + 1) * (scenario.settle_s + longest) / SIMULATED_PER_SECOND
     whole = sum(scenario.settle_s + fit_periods(f, scenario.fit_window_s) / f for f in freqs)
     pair = sum(scenario.settle_s + fit_periods(f, scenario.forced_window_s) / f for f in freqs)
     still = scenario.settle_s + max(fit_periods(f, scenario.forced_window_s) / f for f in freqs)
