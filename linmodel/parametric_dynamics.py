@@ -120,6 +120,13 @@ class BoundDynamics:
         return self.model.energy_fn(q, qd, self.geometry)
 
 
+def _suspension_matrices(at: dict) -> tuple[ca.SX, ca.SX]:
+    """The planar 3x3 stiffness and damping of Eq. 1 from the symbols ``suspension.K[i,j]``,
+    ``suspension.D[i,j]`` of ``at`` (column-major)."""
+    return tuple(ca.reshape(ca.vertcat(*[at[f"suspension.{m}[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
+                 for m in ("K", "D"))
+
+
 def symbolic_bodies(at: dict, n: int) -> tuple[tuple, list[tuple]]:
     """``(vehicle, links)`` of :func:`linmodel.dynamics.lagrangian_terms` from the symbols ``at``
     named by robot-file key path (``vehicle.mass``, ``links[i].length``, ...)."""
@@ -139,8 +146,7 @@ def parametric_dynamics(n: int, payload_mass: float) -> ParametricDynamics:
     q, qd = ca.SX.sym("q", nq), ca.SX.sym("qd", nq)
     vehicle, links = symbolic_bodies(at, n)
     _, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(q, qd, vehicle, links, float(payload_mass), at["world.gravity"])
-    K = ca.reshape(ca.vertcat(*[at[f"suspension.K[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
-    D = ca.reshape(ca.vertcat(*[at[f"suspension.D[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
+    K, D = _suspension_matrices(at)
     mass = at["vehicle.mass"] + sum(link[1] for link in links)
     _, J, T, V = suspension_terms(q, qd, Hqd, Vg, tip, phi, K, D, (mass + float(payload_mass)) * at["world.gravity"])
     fn = ca.Function
@@ -191,8 +197,7 @@ class SymbolicDynamics:
         # The payload's mass is a symbol: its body is always there (a 0 kg value leaves it inert).
         bodies, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(q, qd, vehicle, links, at["payload.mass"], g)
         self.bodies = tuple(bodies)
-        K = ca.reshape(ca.vertcat(*[at[f"suspension.K[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
-        D = ca.reshape(ca.vertcat(*[at[f"suspension.D[{i},{j}]"] for i, j in _MATRIX]), 3, 3)
+        K, D = _suspension_matrices(at)
         self.total_mass = at["vehicle.mass"] + sum(link[1] for link in links) + at["payload.mass"]
         S, J, _, _ = suspension_terms(q, qd, Hqd, Vg, tip, phi, K, D, self.total_mass * g)
         Q, F = ca.SX.sym("Q", self.nq), ca.SX.sym("F", 3)

@@ -5,30 +5,33 @@ with the sensor noise rung through the arm's lightly damped modes; with DDC the 
 the larger, and one window reads whatever that draw of the noise gives. Here, per frequency,
 with and without DDC and for each of ``scenario.seeds`` noise seeds:
 
-1. every run starts on the periodic steady state (:meth:`Simulator.periodic_start`, refined by
-   shooting on the nonlinear loop: from the linear start alone a slow mode's transient of second
-   order in the amplitude moved y with DDC at 0.1 Hz by 15 % between ``settle_s`` 2 and 20 s) and
-   lasts ``settle_s`` plus a window of whole periods at least ``forced_window_s`` (the forced
-   part, 2.) or ``fit_window_s`` (the run with everything on, 3. and 4.) long, at least one. The
-   pair cancels the noise, so a short window holds still: with DDC at 0.06 Hz one period (16.7 s)
-   reads within 0.8 % of two (33 s);
-2. **the forced response** is measured on the loop with the encoder's quantiser off and the
-   seed's noise draw ``n`` in an antithetic pair ``n``, ``-n``: each excited run minus a run with
-   the same noise and no base motion, the two differences averaged. The subtraction cancels the
-   noise's own response (common random numbers), the pair its cross term with the excitation
-   (odd in ``n``); what is left is the deterministic forced response, to second order in the
-   noise. With one run and its noise-only twin alone (the quantiser on) the cross term and the
-   quantiser's error, which follows each run differently, left the forced response with DDC at
-   0.06 and 0.1 Hz (2-15 um) spreading 57-179 % over seeds; the pair holds it to 1 %. The
-   quantiser is left out of this part because the sensor noise dithers it (tip noise RMS
-   0.1-0.8 mm against one count, about 0.17 mm): it passes the slow forced response and adds
-   noise, which the residual (4.) reports;
+1. every run starts on the periodic steady state (:meth:`Simulator.periodic_start`) and lasts
+   ``settle_s`` plus a window of whole periods at least ``fit_window_s`` long (at least one);
+2. **the forced response**, two ways (``scenario.forced_method``):
+
+   - ``"paired"`` (the default): the run with everything on minus a run with the *same* noise
+     draw and no base motion (common random numbers): the noise's own response cancels to first
+     order, its cross term with the excitation and the quantiser's error, which follows each run
+     differently, do not. With DDC at 0.06 and 0.1 Hz (forced responses of 2-15 um, below one
+     encoder count at the tip, about 0.17 mm) what is left spreads 42-179 % over seeds;
+   - ``"antithetic"`` (holds still; 1.8x the runs): the loop with the encoder's quantiser off
+     and the draw in an antithetic pair ``n``, ``-n``, each excited run minus its noise-only run,
+     the two differences averaged: the pair cancels the cross term too (odd in ``n``), leaving the
+     deterministic forced response to second order in the noise. The quantiser is left out of
+     this part because the sensor noise dithers it (tip noise RMS 0.1-0.8 mm): it passes the slow
+     forced response and adds noise, which the residual (4.) reports. The start is refined by
+     shooting on the nonlinear loop (``periodic_start(refine=True)``: from the linear start a slow
+     mode's transient moved y with DDC at 0.1 Hz by 15 % between ``settle_s`` 2 and 20 s), and the
+     pair is fitted over whole periods of at least ``forced_window_s``: with the noise cancelled
+     a short window holds still (with DDC at 0.06 Hz one period, 16.7 s, reads within 0.8 % of
+     two). Every entry from 0.06 to 1 Hz then holds within 1.6 % between ``settle_s`` 2 and
+     20 s and 0.9 % over seeds;
 3. :func:`design.simulation.accuracy.sinusoid_fit` fits the fundamental, the harmonics up to
    ``harmonics`` (the roll's ``cos`` is quadratic in the amplitude), an offset and a linear
-   trend over the window, to that average (``forced``: the fundamental; ``periodic``: half
+   trend over the window, to that difference (``forced``: the fundamental; ``periodic``: half
    the peak-to-peak of every harmonic together) and to the run with everything on, quantiser
-   included, and the draw ``n`` alone (``single_run``: what one run's fit reads, noise leakage
-   included);
+   and the draw ``n`` included, over ``fit_window_s`` (``single_run``: what one run's fit reads,
+   noise leakage included);
 4. ``residual_rms`` is the RMS of that run minus its fitted periodic part, offset and trend:
    the broadband (noise) part of the error.
 

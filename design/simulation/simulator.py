@@ -33,6 +33,7 @@ from linmodel.parametric_dynamics import parametric_dynamics
 from linmodel.step_limit import check_rk4_step
 
 from ..blocks import thv_ddot_filter, tracking_filter
+from . import periodic
 from .accuracy import energy_residual
 from .equilibrium import Equilibrium, newton_fixed_point
 from .continuous import continuous_controller, continuous_layout, continuous_rest_state
@@ -266,8 +267,7 @@ class Simulator:
     def periodic_start(self, motion: BaseMotion, options: SimulationOptions, refine: bool = False) -> np.ndarray:
         """Initial state on the periodic steady state of the closed loop linearised about rest;
         ``refine``: then shooting on the nonlinear loop (:func:`design.simulation.periodic.periodic_start`)."""
-        from .periodic import periodic_start
-        return periodic_start(self, motion, options, refine)
+        return periodic.periodic_start(self, motion, options, refine)
 
     def _period_jacobian(self) -> tuple[ca.Function, ca.Function]:
         """dX_next/dX, and the directional derivative dX_next/dP . dP (one forward sweep)."""
