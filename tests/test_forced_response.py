@@ -70,7 +70,7 @@ def _holds_still(freqs, seeds, window_s, ddcs):
     """The forced responses at ``settle_s`` 2 and 20 s: ``{(settle, ddc): [ForcedResponse]}``."""
     out = {}
     for settle in (2.0, 20.0):
-        sc = Table2Scenario(settle_s=settle, seeds=seeds, fit_window_s=window_s, forced_method="antithetic")
+        sc = Table2Scenario(settle_s=settle, seeds=seeds, fit_window_s=window_s)      # the default method
         r = scenario_robot(ROBOT, sc)
         for ddc in ddcs:
             out[settle, ddc] = forced_responses(r, sc, ddc, frequencies_hz=freqs)
@@ -90,8 +90,8 @@ def test_forced_response_with_ddc_at_0_1_hz_holds_still():
     the tip, about 0.17 mm, and below the 0.1 / 0.66 mm broadband residual) changes by at most
     5 % between settle_s 2 s and 20 s and by at most 10 % between seeds. With one run and its
     noise-only twin (the quantiser on) it spread 119-179 % over seeds; the antithetic pair with the
-    quantiser off, and the start refined by shooting (``forced_method = "antithetic"``), hold it
-    to under 1 %."""
+    quantiser off, and the start refined by shooting (``forced_method = "antithetic"``, the
+    default), hold it to under 1 %."""
     _assert_holds_still(_holds_still((0.1,), 3, 10.0, (True,)), (True,))
 
 
@@ -125,3 +125,21 @@ def test_refined_start_never_raises_and_never_worsens_the_linear_one():
     X = sim.periodic_start(motion, opts, refine=True)
     assert np.all(np.isfinite(X))
     assert mismatch(X) <= mismatch(X_lin)
+
+
+@pytest.mark.slow
+def test_tuned_gains_are_no_worse_in_table2():
+    """The shipped tuned gains against Table 1's in Table 2's forced response (the default
+    measurement, 5 seeds): no entry from 0.06 to 1 Hz, with or without DDC, x or y, is worse, and
+    with DDC at 0.06 and 0.1 Hz both axes are at most 0.5 mm."""
+    from reports.sections import tuning as section
+    sc = Table2Scenario()
+    freqs = (0.06, 0.1, 0.5, 1.0)
+    for ddc in (True, False):
+        before = forced_responses(scenario_robot(ROBOT, sc), sc, ddc, frequencies_hz=freqs)
+        after = forced_responses(scenario_robot(section.tuned_paper_robot(), sc), sc, ddc, frequencies_hz=freqs)
+        for b, a in zip(before, after):
+            for i in (0, 1):
+                assert a.forced[i].mean <= b.forced[i].mean, (a.frequency_hz, ddc, i)
+                if ddc and a.frequency_hz <= 0.1:
+                    assert a.forced[i].mean <= 0.5e-3

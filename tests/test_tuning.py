@@ -146,3 +146,56 @@ def test_shipped_tuned_robot_meets_the_default_spec_on_the_linear_model():
     assert r.sets[1].disk_margin >= spec.min_disk_margin > r.sets[0].disk_margin
     html = section.render(r)
     assert "multi-loop disk margin alpha" in html and "Table 2 by nonlinear simulation" not in html
+
+
+def _paper_design():
+    from design.simulation.table2 import Table2Scenario, scenario_robot
+    from design.tuning import linear_design
+    sc = Table2Scenario()
+    r = scenario_robot(linmodel.paper_robot(), sc)
+    freqs = np.array([0.06, 0.1, 1.0])
+    return sc, r, freqs, linear_design(r, freqs, np.array([sc.x_m, sc.y_m, math.radians(sc.pitch_deg)]))
+
+
+def test_linear_model_reads_the_sampled_loops_feed_forward_residual():
+    """With DDC at 0.06-1 Hz the feed-forward nearly cancels the base motion and what is left is
+    the sampled hold's delay: the tuner's linear model with the half-period delay agrees with the
+    nonlinear sampled simulation (noise and quantiser off) to 10 %; without the delay it reads
+    x at 0.06 Hz hundreds of times too small (the continuous loop's near-perfect cancellation)."""
+    import dataclasses
+
+    from design.tuning import evaluate_gains, gains_of
+    from design.tuning.verify import deterministic_forced
+    sc, r, freqs, d = _paper_design()
+    assert d.hold_s == pytest.approx(0.5 / r.controller.sample_rate_hz)
+    simulated = deterministic_forced(r, sc, freqs)[:, 0, :]          # with DDC, x and y
+    linear = evaluate_gains(d, gains_of(r)).forced_with
+    np.testing.assert_allclose(linear, simulated, rtol=0.10)
+    continuous = evaluate_gains(dataclasses.replace(d, hold_s=0.0, sensor_cache={}), gains_of(r)).forced_with
+    assert continuous[0, 0] < 0.05 * simulated[0, 0]
+
+
+def test_nonlinear_check_names_the_worst_entry():
+    from design.tuning.verify import NonlinearCheck
+    before = np.full((2, 2, 2), 1e-3)
+    after = before.copy()
+    after[1, 0, 1] = 1.2e-3                       # 0.1 Hz, with DDC, y: 20 % worse
+    after[0, 1, 0] = 0.5e-3
+    c = NonlinearCheck((0.06, 0.1), before, after)
+    assert c.worst == (pytest.approx(1.2), 0.1, True, 1)
+    assert c.violation == pytest.approx(0.2)
+    assert NonlinearCheck((0.06, 0.1), before, before * 0.9).violation == pytest.approx(-0.1)
+
+
+def test_shipped_tuned_robot_is_no_worse_on_the_nonlinear_sampled_loop():
+    """The shipped tuned gains against Table 1's on the nonlinear sampled loop (noise and quantiser
+    off, Table 2's motion): no forced-response entry at Table 2's frequencies from 0.06 to 1 Hz,
+    with or without DDC, x or y, is worse; with DDC at 0.06 and 0.1 Hz both are at most 0.5 mm."""
+    from design.simulation.table2 import Table2Scenario, scenario_robot
+    from design.tuning.verify import nonlinear_check
+    from reports.sections import tuning as section
+    sc = Table2Scenario()
+    check = nonlinear_check(scenario_robot(linmodel.paper_robot(), sc),
+                            scenario_robot(section.tuned_paper_robot(), sc), sc, (0.06, 0.1, 0.5, 1.0))
+    assert check.violation <= 0.0, check.worst
+    assert check.after[:2, 0].max() <= 0.5e-3

@@ -9,23 +9,25 @@ with and without DDC and for each of ``scenario.seeds`` noise seeds:
    ``settle_s`` plus a window of whole periods at least ``fit_window_s`` long (at least one);
 2. **the forced response**, two ways (``scenario.forced_method``):
 
-   - ``"paired"`` (the default): the run with everything on minus a run with the *same* noise
-     draw and no base motion (common random numbers): the noise's own response cancels to first
-     order, its cross term with the excitation and the quantiser's error, which follows each run
-     differently, do not. With DDC at 0.06 and 0.1 Hz (forced responses of 2-15 um, below one
-     encoder count at the tip, about 0.17 mm) what is left spreads 42-179 % over seeds;
-   - ``"antithetic"`` (holds still; 1.8x the runs): the loop with the encoder's quantiser off
+   - ``"antithetic"`` (the default; holds still): the loop with the encoder's quantiser off
      and the draw in an antithetic pair ``n``, ``-n``, each excited run minus its noise-only run,
-     the two differences averaged: the pair cancels the cross term too (odd in ``n``), leaving the
-     deterministic forced response to second order in the noise. The quantiser is left out of
-     this part because the sensor noise dithers it (tip noise RMS 0.1-0.8 mm): it passes the slow
-     forced response and adds noise, which the residual (4.) reports. The start is refined by
-     shooting on the nonlinear loop (``periodic_start(refine=True)``: from the linear start a slow
-     mode's transient moved y with DDC at 0.1 Hz by 15 % between ``settle_s`` 2 and 20 s), and the
-     pair is fitted over whole periods of at least ``forced_window_s``: with the noise cancelled
-     a short window holds still (with DDC at 0.06 Hz one period, 16.7 s, reads within 0.8 % of
-     two). Every entry from 0.06 to 1 Hz then holds within 1.6 % between ``settle_s`` 2 and
-     20 s and 0.9 % over seeds;
+     the two differences averaged: the pair cancels the noise's own response and its cross term
+     with the excitation (odd in ``n``), leaving the deterministic forced response to second order
+     in the noise. The quantiser is left out of this part because the sensor noise dithers it
+     (tip noise RMS 0.1-0.8 mm): it passes the slow forced response and adds noise, which the
+     residual (4.) reports. The start is refined by shooting on the nonlinear loop
+     (``periodic_start(refine=True)``: from the linear start a slow mode's transient moved y with
+     DDC at 0.1 Hz by 15 % between ``settle_s`` 2 and 20 s), and the pair is fitted over whole
+     periods of at least ``forced_window_s``: with the noise cancelled a short window holds still
+     (with DDC at 0.06 Hz one period, 16.7 s, reads within 0.8 % of two). On the paper's robot
+     every entry from 0.06 to 1 Hz then holds within 1.6 % between ``settle_s`` 2 and 20 s and
+     0.9 % over seeds;
+   - ``"paired"`` (cheaper: about 0.6x the simulated time): the run with everything on minus a
+     run with the *same* noise draw and no base motion (common random numbers): the noise's own
+     response cancels to first order, its cross term with the excitation and the quantiser's
+     error, which follows each run differently, do not. With DDC at 0.06 and 0.1 Hz (forced
+     responses of 2-15 um, below one encoder count at the tip, about 0.17 mm) what is left spread
+     42-179 % over seeds on the paper's robot;
 3. :func:`design.simulation.accuracy.sinusoid_fit` fits the fundamental, the harmonics up to
    ``harmonics`` (the roll's ``cos`` is quadratic in the amplitude), an offset and a linear
    trend over the window, to that difference (``forced``: the fundamental; ``periodic``: half

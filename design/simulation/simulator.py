@@ -28,6 +28,7 @@ import numpy as np
 import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
 from linmodel.discrete import rk4_step
+from linmodel.buffered import buffered
 from linmodel.latency import estimator_latency_s
 from linmodel.parametric_dynamics import parametric_dynamics
 from linmodel.step_limit import check_rk4_step
@@ -200,6 +201,7 @@ class Simulator:
             except CompileError:  # no working compiler: the SX virtual machine
                 self.jit = False
         self._maps: dict[int, ca.Function] = {}
+        self._buffered_maps: dict[int, object] = {}
         self._batched: dict[tuple[str, int], ca.Function] = {}
         self._step_compiled: ca.Function | None = None
         self._jac: tuple[ca.Function, ca.Function] | None = None
@@ -251,6 +253,13 @@ class Simulator:
         if N not in self._maps:
             self._maps[N] = self.step_fn_c.mapaccum("ddc_sim", N, [0], [0])
         return self._maps[N]
+
+    def _buffered_map(self, N: int):
+        """:meth:`_map` called through its buffers (:func:`linmodel.buffered.buffered`: the same
+        numbers, no DM conversions of the chunk's states and outputs)."""
+        if N not in self._buffered_maps:
+            self._buffered_maps[N] = buffered(self._map(N))
+        return self._buffered_maps[N]
 
     # -- state helpers ---------------------------------------------------------------------------
     def initial_state(self, motion: BaseMotion, options: SimulationOptions, q0: Sequence[float] | None = None,
@@ -394,14 +403,15 @@ class Simulator:
         F = tip_force_samples(tip_force, t, N)
         Ys = []
         C = self.chunk
-        fmap = self._map(C)
+        Pm = None
         for k0 in range(0, N, C):
             k1 = min(k0 + C, N)
             m = k1 - k0
-            fn = fmap if m == C else self._map(m)
-            Xall, Y = fn(X, t[k0:k1][None, :], noise[:, k0:k1], F[:, k0:k1], P)
-            X = Xall[:, -1].full().ravel()
-            Ys.append(Y.full())
+            if Pm is None or Pm.shape[1] != m:
+                Pm = np.repeat(np.asarray(P, float).reshape(-1, 1), m, axis=1)   # the map takes P per step
+            Xall, Y = self._buffered_map(m)(X, t[k0:k1], noise[:, k0:k1], F[:, k0:k1], Pm)
+            X = Xall[-self.nX:].copy()
+            Ys.append(Y.reshape((self.nY, m), order="F"))
         Y = np.hstack(Ys) if Ys else np.zeros((self.nY, 0))
         return self._result(Y, X, options, motion)
 

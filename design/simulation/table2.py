@@ -24,9 +24,10 @@ fundamental (Fourier) amplitude is reported too.
 Forced response (``run_table2(forced=True)``, ``ddc table2``): that one window's amplitude
 mixes the forced response with sensor noise rung through the lightly damped modes, which with
 DDC is the larger part and changes with the seed and the window. The excitation-frequency
-component is therefore also measured by a least-squares fit over whole periods of a window of
-at least ``fit_window_s``, with the noise response of a paired run subtracted, over ``seeds``
-seeds, and the broadband residual reported apart as an RMS
+component is therefore also measured by a least-squares fit over whole periods, the noise's
+response cancelled by antithetic pairs of runs with the quantiser off (``forced_method``, the
+default; or subtracted by a paired run), over ``seeds`` seeds, and the broadband residual
+reported apart as an RMS
 (:mod:`design.simulation.forced_response`).
 
 Scenario file: a TOML file with one ``[table2]`` table of the keys of :class:`Table2Scenario`
@@ -99,10 +100,11 @@ class Table2Scenario:
     fit_window_s: float = spec(20.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
                                doc="minimum window of the fit of the run with everything on (one run's fit, "
                                    "the residual; whole periods)", unit="s")
-    forced_method: str = spec("paired", rule=_one_of("paired", "antithetic"),
-                              doc="how the forced response is measured: 'paired' (each run minus its noise-only "
-                                  "twin) or 'antithetic' (the quantiser off, antithetic noise pairs, the start "
-                                  "refined by shooting: holds still, 1.6x the runs)")
+    forced_method: str = spec("antithetic", rule=_one_of("paired", "antithetic"),
+                              doc="how the forced response is measured: 'antithetic' (the quantiser off, "
+                                  "antithetic noise pairs, the start refined by shooting: holds still) or 'paired' "
+                                  "(each run minus its noise-only twin: about 0.6x the simulated time, spreads over "
+                                  "seeds where the forced response is below an encoder count)")
     forced_window_s: float = spec(2.0, rule=in_range(1e-3, 3600.0, "simulated time per run"),
                                   doc="minimum window of the forced-response fit (whole periods; the "
                                       "antithetic pair cancels the noise, so a short window holds still)", unit="s")
@@ -273,11 +275,11 @@ _READING = ("pitch = in-plane vehicle rotation theta_v about the centre of rotat
 #: How the forced response is measured (``ddc table2 --json``'s ``forced_response.method``).
 FORCED_METHOD = ("amplitude of the excitation-frequency component: least-squares fit of the fundamental, "
                  "its harmonics, an offset and a linear trend over whole periods after settle_s, each run "
-                 "started on the periodic steady state; forced_method 'paired': each run minus a run with the "
-                 "same noise draw and no base motion (the noise response cancels to first order); "
-                 "'antithetic': the quantiser off, the seed's noise n and -n, each run minus its noise-only "
-                 "run, the two averaged (the noise response and its cross term with the excitation cancel), "
+                 "started on the periodic steady state; forced_method 'antithetic' (the default): the "
+                 "quantiser off, the seed's noise n and -n, each run minus its noise-only run, the two averaged (the noise response and its cross term with the excitation cancel), "
                  "over at least forced_window_s, from the start refined by shooting on the nonlinear loop; "
+                 "'paired': each run minus a run with the same noise draw and no base motion (the noise "
+                 "response cancels to first order); "
                  "single_run, residual_rms: the run with everything on, its fit over at least fit_window_s "
                  "and the RMS of what the fit leaves; mean, spread (max - min)/mean and values over the seeds")
 

@@ -28,6 +28,14 @@ What :func:`evaluate_gains` measures:
   joint torque disturbance ``G_arm(q_e)`` (without DDC): Table 2's roll scales the in-plane
   gravity by ``cos(roll)``, and its product with the pitch reaches the tip at the excitation
   frequency, a second-order term the loop's stiffness against gravity torques sets.
+- the sampled controller's hold: the torque a sample computes is held for the period ``T``, a
+  mean delay of ``T / 2`` that the continuous loop lacks. It is applied, exactly
+  (``exp(-j w T / 2)``), to the feed-forward torques (the gravity compensation at the measured
+  attitude and the DDC), which the responses compose by frequency response. It matters where the
+  feed-forward nearly cancels the disturbance: on the paper's robot with DDC at 0.06 Hz the
+  continuous loop reads 0.006 um in x, the sampled simulation 2.3 um (it halves at 2 kHz), this
+  model 2.3 um. The PID's own feedback path keeps no delay (the margins and damping are those of
+  the continuous loop; the certificate checks the sampled one).
 - ``damping``: the smallest damping ratio of the closed loop's modes (with DDC; every state:
   the arm, the PID, the sensors' low-passes, Pade delays and estimator).
 """
@@ -120,6 +128,8 @@ class LinearDesign:
     ddc_band: np.ndarray          # (freqs, n, 7): the DDC's response over the sensors' outputs
     ddc_noise: np.ndarray
     ddc_damping: float
+    hold_s: float = 0.0           # the feed-forward torques' delay [s]: half a sample period
+    sensor_cache: dict = dataclasses.field(default_factory=dict, repr=False)   # see _sensors
 
 
 def linear_design(robot: linmodel.Robot, band_hz: np.ndarray, motion: np.ndarray,
@@ -142,7 +152,8 @@ def linear_design(robot: linmodel.Robot, band_hz: np.ndarray, motion: np.ndarray
 
     band = np.asarray(band_hz, float)
     return LinearDesign(robot, lin, ddc, band, np.asarray(motion, float), nd, lim, float(noise_sigmas), tau_g,
-                        f_noise, over_sensors(band), over_sensors(f_noise), _damping(np.asarray(ddc.A))[1])
+                        f_noise, over_sensors(band), over_sensors(f_noise), _damping(np.asarray(ddc.A))[1],
+                        0.5 / robot.controller.sample_rate_hz)
 
 
 @dataclass(frozen=True)
@@ -166,30 +177,45 @@ class Evaluation:
                 "disk_margin_estimate": self.disk_margin_bound, "min_damping": self.damping}
 
 
-def _loop(d: LinearDesign, g: Gains) -> tuple[ct.StateSpace, ct.StateSpace]:
-    """The closed loop without DDC and the sensor block. The loop's inputs: the plant's vehicle
+def _sensors(d: LinearDesign, g: Gains, f_hz: np.ndarray) -> tuple[float, np.ndarray]:
+    """The sensor block's smallest damping ratio and its response (freqs, 7, 7) at ``f_hz``;
+    they depend on the estimator's bandwidth alone, which a finite-difference step in any other
+    gain leaves alone, so the last few are kept on ``d``."""
+    key = (float(g.estimator_bandwidth_hz), np.asarray(f_hz, float).tobytes())
+    if key not in d.sensor_cache:
+        sens = sensor_block(SensorModel.from_robot(robot_with_gains(d.robot, g)))
+        if len(d.sensor_cache) >= 8:
+            d.sensor_cache.pop(next(iter(d.sensor_cache)))
+        d.sensor_cache[key] = (_damping(np.asarray(sens.A))[1], _response(sens, f_hz))
+    return d.sensor_cache[key]
+
+
+def _closed(d: LinearDesign, g: Gains) -> ct.StateSpace:
+    """The closed loop without DDC. The loop's inputs: the plant's vehicle
     motion (9), the measured attitude ``theta_v_meas`` of the gravity compensation (1), the
     feed-forward torques ``tau_ff*`` (n); outputs the tip errors (vehicle frame) and the joint
     torques. On a prescribed vehicle the sensors and the DDC are a feed-forward outside the
-    loop, so they are composed with it by frequency response (:func:`_with_sensors`)."""
+    loop, so they are composed with it by frequency response (:func:`_with_sensors`, the sensors'
+    block: :func:`_sensors`)."""
     n = d.robot.n
-    sens = sensor_block(SensorModel.from_robot(robot_with_gains(d.robot, g)))
     pid = pid_block(PIDGains(np.asarray(g.kp), np.asarray(g.ki), np.asarray(g.kd), g.derivative_filter_s), d.lin)
     ins = list(VEHICLE + VEHICLE_DOT + VEHICLE_DDOT) + ["theta_v_meas"] + torque_names(n, "tau_ff")
     outs = ["x_err_vehicle", "y_err_vehicle"] + torque_names(n)
-    sys = ct.interconnect([d.lin.arm, pid, _torque_sum(n, True)], inplist=ins, outlist=outs, inputs=ins,
-                          outputs=outs, check_unused=False)
-    return sys, sens
+    return ct.interconnect([d.lin.arm, pid, _torque_sum(n, True)], inplist=ins, outlist=outs, inputs=ins,
+                           outputs=outs, check_unused=False)
 
 
-def _with_sensors(G0: np.ndarray, ddc: np.ndarray | None, S: np.ndarray) -> np.ndarray:
+def _with_sensors(G0: np.ndarray, ddc: np.ndarray | None, S: np.ndarray, f_hz: np.ndarray,
+                  hold_s: float) -> np.ndarray:
     """The responses (freqs, outputs, 9 + 7) to the plant's motion inputs and the sensors'
-    inputs (:data:`SENSOR_INPUTS`) from the loop's ``G0`` (:func:`_loop`), the sensors' ``S``
-    (freqs, 7, 7) and the DDC's (freqs, n, 7 sensor outputs; None: without DDC)."""
+    inputs (:data:`SENSOR_INPUTS`) from the loop's ``G0`` (:func:`_closed`), the sensors' ``S``
+    (freqs, 7, 7) and the DDC's (freqs, n, 7 sensor outputs; None: without DDC) at ``f_hz``, the
+    feed-forward torques delayed by ``hold_s`` (module text)."""
     att = SENSOR_OUTPUTS.index("theta_v_meas")
-    G = np.concatenate([G0[:, :, :9], G0[:, :, 9:10] @ S[:, att:att + 1, :]], axis=2)
+    ff = G0[:, :, 9:] * np.exp(-2j * np.pi * np.asarray(f_hz, float) * hold_s)[:, None, None]
+    G = np.concatenate([G0[:, :, :9], ff[:, :, :1] @ S[:, att:att + 1, :]], axis=2)
     if ddc is not None:
-        G[:, :, 9:] += G0[:, :, 10:] @ ddc @ S
+        G[:, :, 9:] += ff[:, :, 1:] @ ddc @ S
     return G
 
 
@@ -265,19 +291,20 @@ def final_margin(d: LinearDesign, g: Gains) -> DiskMargin:
 def evaluate_gains(d: LinearDesign, g: Gains) -> Evaluation:
     """The linear figures of one gain set (module docstring)."""
     n = d.robot.n
-    sys0, sens = _loop(d, g)
+    sys0 = _closed(d, g)
+    f_all = np.r_[d.band_hz, d.noise_hz]
+    zeta_sensors, S = _sensors(d, g, f_all)
     # block-triangular (prescribed vehicle): the loop's modes, the sensors' and the DDC block's
     stable, zeta = _damping(np.asarray(sys0.A))
-    zeta = min(zeta, d.ddc_damping, _damping(np.asarray(sens.A))[1])
+    zeta = min(zeta, d.ddc_damping, zeta_sensors)
     inf2 = np.full((d.band_hz.size, 2), np.inf)
     if not stable:
         return Evaluation(False, np.inf, inf2, inf2, np.full(2, np.inf), np.full(n, np.inf), -1.0, zeta, inf2)
-    f_all = np.r_[d.band_hz, d.noise_hz]
-    G0, S = _response(sys0, f_all), _response(sens, f_all)
+    G0 = _response(sys0, f_all)
     nb = d.band_hz.size
-    G = _with_sensors(G0, np.r_[d.ddc_band, d.ddc_noise], S)
+    G = _with_sensors(G0, np.r_[d.ddc_band, d.ddc_noise], S, f_all, d.hold_s)
     fw = np.abs(_motion_columns(d, G[:nb], d.band_hz))[:, :2]
-    fo = np.abs(_motion_columns(d, _with_sensors(G0[:nb], None, S[:nb]), d.band_hz))[:, :2]
+    fo = np.abs(_motion_columns(d, _with_sensors(G0[:nb], None, S[:nb], d.band_hz, d.hold_s), d.band_hz))[:, :2]
     gravity = np.abs(G0[:nb, :2, 10:10 + n] @ d.gravity_torque)
     rms = _noise_rms(d, G[nb:])
     objective = float((fw + d.noise_sigmas * rms[None, :2]).max())

@@ -3,15 +3,18 @@
 The search runs on the linear model (:mod:`design.tuning.linear`) over the logarithms of the
 gains (``kp, kd, ki`` per joint, the derivative filter [s], the estimator bandwidth [Hz]) in the
 box of :func:`_bounds` about the starting gains: SciPy's SLSQP (the objective over its starting
-value, the constraints' normalised violations :func:`violations` as inequalities, finite
-differences) for 60 % of ``max_evaluations``, then Nelder-Mead on the objective plus 100 times
+value, the constraints' normalised violations :func:`violations`, held :data:`SEARCH_MARGIN`
+inside, as inequalities, finite differences) for 60 % of ``max_evaluations``, then Nelder-Mead on the objective plus 100 times
 the sum of the violations from the better of its result and the start for the rest
 (``time_limit_s`` a safety). The best feasible point any evaluation met, to four significant
 digits, is the result (else the best penalised one); the same robot and specification give the
 same gains. It is then
 checked exactly: the multi-loop disk margin with its ``mu`` bounds and refined peak
-(:func:`design.loops.disk_margins.multiloop_disk_margin`) and, with ``spec.certify``, the
-certificate over the default box (:func:`design.stability.certify`) on the tuned robot.
+(:func:`design.loops.disk_margins.multiloop_disk_margin`); with ``spec.no_worse``, the forced
+response at Table 2's frequencies in the band on the nonlinear sampled loop
+(:func:`design.tuning.verify.nonlinear_check`, the violation ``no_worse_nonlinear``: the largest
+ratio to the start's minus 1); and, with ``spec.certify``, the certificate over the default box
+(:func:`design.stability.certify`) on the tuned robot. Each runs only when the ones before hold.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from ..simulation.table2 import Table2Scenario, scenario_robot
 from .linear import (Evaluation, Gains, LinearDesign, evaluate_gains, final_margin, gains_of, linear_design,
                      robot_with_gains)
 from .spec import TuningSpec
+from .verify import NonlinearCheck, nonlinear_check
 
 __all__ = ["TuningResult", "tune", "violations", "constraint_parts", "band_frequencies", "CONSTRAINTS"]
 
@@ -49,6 +53,9 @@ DIGITS = 4
 SLSQP_SHARE = 0.6
 #: A normalised violation up to this counts as met (the SLSQP's constraint tolerance).
 FEASIBLE_TOL = 1e-6
+#: The search holds every normalised violation at most minus this, so that the result, rounded to
+#: :data:`DIGITS` digits (a relative change of up to 5e-5 per gain), still meets the specification.
+SEARCH_MARGIN = 1e-3
 #: Stand-in cost of an unstable or failing gain set.
 _UNSTABLE = 1e6
 
@@ -120,6 +127,7 @@ class TuningResult:
     evaluations: int = 0
     seconds: float = 0.0
     band_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    nonlinear: NonlinearCheck | None = None
 
     @property
     def feasible(self) -> bool:
@@ -239,7 +247,7 @@ def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table
                 cache[key] = (_UNSTABLE, np.full(len(CONSTRAINTS), 10.0))
             else:
                 v = violations(e, before, d, spec, table2_hz=t2)
-                cache[key] = (e.objective / before.objective, np.array([v[c] for c in CONSTRAINTS]))
+                cache[key] = (e.objective / before.objective, np.array([v[c] for c in CONSTRAINTS]) + SEARCH_MARGIN)
             f, v = cache[key]
             pen = f + _PENALTY * float(np.maximum(v, 0.0).sum())
             if v.max() <= FEASIBLE_TOL and f < seen["feasible"][0]:
@@ -256,6 +264,10 @@ def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table
     a_before, a_after = final_margin(d, start).alpha, final_margin(d, gains).alpha
     v = violations(after, before, d, spec, alpha=a_after, table2_hz=t2)
     result = TuningResult(robot, start, gains, before, after, v, a_before, a_after, None, count[0], 0.0, band)
+    if spec.no_worse and t2 and all(x <= FEASIBLE_TOL for x in v.values()):
+        say("nonlinear check (Table 2 frequencies)")
+        result.nonlinear = nonlinear_check(r, robot_with_gains(r, gains), scenario, t2)
+        v["no_worse_nonlinear"] = result.nonlinear.violation
     if spec.certify and all(x <= FEASIBLE_TOL for x in v.values()):
         say("certificate of the tuned gains")
         from ..stability.certificate import certify

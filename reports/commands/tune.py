@@ -27,6 +27,8 @@ HEADER = f"# Written by {SIGNATURE}: ddc tune"
 #: the specification's time limit; the certificate takes about 30 s (plus the compilation of the
 #: sampled loop's Jacobians, about 40-80 s, the first time a tuned estimator bandwidth is seen).
 CERTIFY_SECONDS = 90.0
+#: Seconds of the nonlinear check on the paper's robot (two simulators built, 16 runs).
+NONLINEAR_SECONDS = 20.0
 #: Seconds per evaluation of the linear model (paper's robot, loaded two-core machine).
 SECONDS_PER_EVALUATION = 0.06
 
@@ -35,7 +37,9 @@ SECONDS_PER_EVALUATION = 0.06
 VIOLATION_TEXT = {"disk_margin": "(required - alpha) / required",
                   "damping": "(required - min damping) / required",
                   "torque_noise": "3-sigma torque noise / (fraction x limit) - 1, worst joint",
-                  "no_worse": "forced response / the starting gains' - 1, worst Table 2 frequency in the band"}
+                  "no_worse": "forced response / the starting gains' - 1, worst Table 2 frequency in the band",
+                  "no_worse_nonlinear": "forced response on the nonlinear sampled loop / the starting gains' - 1, "
+                                        "worst Table 2 frequency in the band"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -82,6 +86,7 @@ def tune_json(result, spec) -> dict[str, Any]:
             "violations": result.violations_after, "certified": result.certified,
             "certificate": None if result.certificate is None else result.certificate.verdict,
             "feasible": result.feasible, "binding": result.binding,
+            "nonlinear": None if result.nonlinear is None else result.nonlinear.to_dict(),
             "evaluations": result.evaluations, "seconds": result.seconds}
 
 
@@ -98,10 +103,13 @@ def run(args: argparse.Namespace) -> int:
                                 fixed=True)
     per = SECONDS_PER_EVALUATION * robot.n / 3
     stages = [("search (linear model)", min(spec.time_limit_s, per * spec.max_evaluations)), ("exact disk margins", 1.0)]
+    if spec.no_worse:
+        stages.append(("nonlinear check (Table 2 frequencies)", NONLINEAR_SECONDS * robot.n / 3))
     if spec.certify:
         stages.append(("certificate of the tuned gains", CERTIFY_SECONDS))
     names = {"local search (SLSQP)": stages[0][0], "local search (Nelder-Mead, penalised)": stages[0][0],
-             "exact disk margins": "exact disk margins", "certificate of the tuned gains": "certificate of the tuned gains"}
+             "exact disk margins": "exact disk margins",
+             "nonlinear check (Table 2 frequencies)": "nonlinear check (Table 2 frequencies)", "certificate of the tuned gains": "certificate of the tuned gains"}
     with Progress("tune", stages, enabled=not args.quiet) as bar:
         current: list = []
 
@@ -156,6 +164,10 @@ def _print(result, spec, out: Path) -> None:
     fmt = lambda v: ", ".join(f"{x:.4g}" for x in v)  # noqa: E731
     print(f"tuned: kp [{fmt(g.kp)}], kd [{fmt(g.kd)}], ki [{fmt(g.ki)}], derivative filter "
           f"{1e3 * g.derivative_filter_s:.3g} ms, estimator {g.estimator_bandwidth_hz:.3g} Hz")
+    if result.nonlinear is not None:
+        ratio, f, ddc, axis = result.nonlinear.worst
+        print(f"nonlinear sampled loop, forced response at {', '.join(f'{x:g}' for x in result.nonlinear.frequencies_hz)}"
+              f" Hz: worst after/before {ratio:.3f} ({'xy'[axis]} at {f:g} Hz {'with' if ddc else 'without'} DDC)")
     cert = "not run" if result.certificate is None else result.certificate.verdict
     print(f"certificate (default box): {cert}; wrote {out}")
     if not result.feasible:
