@@ -185,6 +185,10 @@ def test_nonlinear_check_names_the_worst_entry():
     assert c.worst == (pytest.approx(1.2), 0.1, True, 1)
     assert c.violation == pytest.approx(0.2)
     assert NonlinearCheck((0.06, 0.1), before, before * 0.9).violation == pytest.approx(-0.1)
+    after[0, 0, 0] = np.nan                       # a run that diverged: worse than anything, null in JSON
+    c = NonlinearCheck((0.06, 0.1), before, after)
+    assert c.violation == np.inf and c.worst[1:] == (0.06, True, 0)
+    assert c.to_dict()["after_with_ddc_mm"][0][0] is None and c.to_dict()["worst_ratio"] is None
 
 
 def test_shipped_tuned_robot_is_no_worse_on_the_nonlinear_sampled_loop():

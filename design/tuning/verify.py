@@ -38,8 +38,10 @@ class NonlinearCheck:
 
     @property
     def ratios(self) -> np.ndarray:
-        """``after / before`` per entry (an entry the start holds below 1 nm counts as 1 nm)."""
-        return self.after / np.maximum(self.before, 1e-9)
+        """``after / before`` per entry (an entry the start holds below 1 nm counts as 1 nm; a run
+        that did not give a finite amplitude, inf)."""
+        r = self.after / np.maximum(self.before, 1e-9)
+        return np.where(np.isfinite(r), r, np.inf)
 
     @property
     def worst(self) -> tuple[float, float, bool, int]:
@@ -54,12 +56,14 @@ class NonlinearCheck:
         return self.worst[0] - 1.0
 
     def to_dict(self) -> dict:
+        """Millimetres, (frequency, x/y) lists; a non-finite value is None."""
+        def mm(a: np.ndarray) -> list:
+            return [[float(1e3 * v) if np.isfinite(v) else None for v in row] for row in a]
+        ratio = self.worst[0]
         return {"frequencies_hz": list(self.frequencies_hz),
-                "before_with_ddc_mm": (1e3 * self.before[:, 0]).tolist(),
-                "before_without_ddc_mm": (1e3 * self.before[:, 1]).tolist(),
-                "after_with_ddc_mm": (1e3 * self.after[:, 0]).tolist(),
-                "after_without_ddc_mm": (1e3 * self.after[:, 1]).tolist(),
-                "worst_ratio": self.worst[0]}
+                "before_with_ddc_mm": mm(self.before[:, 0]), "before_without_ddc_mm": mm(self.before[:, 1]),
+                "after_with_ddc_mm": mm(self.after[:, 0]), "after_without_ddc_mm": mm(self.after[:, 1]),
+                "worst_ratio": ratio if np.isfinite(ratio) else None}
 
 
 def deterministic_forced(robot: linmodel.Robot, scenario: Table2Scenario,
