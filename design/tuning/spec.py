@@ -58,7 +58,8 @@ class TuningSpec:
     torque_noise_fraction: float = spec(0.2, rule=in_range(0.0, 1.0),
                                         doc="3-sigma joint torque from sensor noise (DDC on) <= this x the limit")
     no_worse: bool = spec(True, doc="the linear forced response at Table 2's frequencies in the band, with and "
-                                    "without DDC, and to a change of gravity, no worse than with the starting gains")
+                                    "without DDC, and to a change of gravity, no worse than with the starting gains; "
+                                    "then the forced response on the nonlinear sampled loop at those frequencies")
     no_worse_margin: float = spec(0.005, rule=in_range(0.0, 0.5),
                                   doc="no_worse with this relative margin (the nonlinear simulation differs a little)")
     certify: bool = spec(True, doc="the certificate (ddc certify, default box) must pass on the result")
