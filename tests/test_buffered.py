@@ -37,3 +37,32 @@ def test_a_sparse_output_falls_back_to_the_plain_call():
     assert not isinstance(call, BufferedFunction)
     v = np.array([1.5, -2.0, 0.25])
     assert np.array_equal(call(v)[0], np.array([3.0, 0.0, 0.0, 0.0, 0.0, 1.0]))
+
+
+def test_simulator_run_through_buffers_equals_the_plain_mapped_calls():
+    """``Simulator.run`` calls its mapped chunks through their buffers (P repeated per step): the
+    outputs and the final state of a run of one full and one partial chunk equal, bit for bit,
+    the plain ``Function`` calls with ``P`` broadcast by CasADi."""
+    import linmodel
+    from design.simulation import SimulationOptions, simulator
+    from design.simulation.motion import BaseMotion
+    sim = simulator(linmodel.paper_robot(), "prescribed", True, 2)
+    motion = BaseMotion(frequency_hz=0.5, pitch_rad=0.03, roll_rad=0.1)
+    opts = SimulationOptions()
+    N = sim.chunk + 700
+    noise = sim.draw_noise(opts, np.random.default_rng(4), N)
+    res = sim.run(N * sim.dt, motion, opts, noise=noise)
+    X = sim.initial_state(motion, opts)
+    X = sim._reset_energy(X, sim.params(motion, opts))
+    P = sim.params(motion, opts)
+    t = np.arange(N) * sim.dt
+    F = np.zeros((sim._map(1).size1_in(3), N))
+    Ys = []
+    for k0 in range(0, N, sim.chunk):
+        k1 = min(k0 + sim.chunk, N)
+        Xall, Y = sim._map(k1 - k0)(X, t[None, k0:k1], noise[:, k0:k1], F[:, k0:k1], P)
+        X = Xall[:, -1].full().ravel()
+        Ys.append(Y.full())
+    assert np.array_equal(res.final_state, X)
+    q = sim.outputs.split(np.hstack(Ys))["q"].T
+    assert np.array_equal(res.q, q)

@@ -203,3 +203,21 @@ def test_shipped_tuned_robot_is_no_worse_on_the_nonlinear_sampled_loop():
                             scenario_robot(section.tuned_paper_robot(), sc), sc, (0.06, 0.1, 0.5, 1.0))
     assert check.violation <= 0.0, check.worst
     assert check.after[:2, 0].max() <= 0.5e-3
+
+
+def test_evaluation_is_the_same_with_the_sensor_block_kept_or_built_anew():
+    """The sensor block kept per estimator bandwidth (a finite-difference step in another gain
+    reuses it) gives the evaluation of a design that builds it afresh, bit for bit."""
+    import dataclasses
+
+    from design.tuning import evaluate_gains, gains_of
+    _, r, _, d = _paper_design()
+    g1 = gains_of(r)
+    g2 = dataclasses.replace(g1, estimator_bandwidth_hz=35.0, kp=tuple(1.1 * k for k in g1.kp))
+    first = [evaluate_gains(d, g) for g in (g1, g2, g1, g2)]
+    for g, e in zip((g1, g2, g1, g2), first):
+        fresh = evaluate_gains(dataclasses.replace(d, sensor_cache={}), g)
+        np.testing.assert_array_equal(e.forced_with, fresh.forced_with)
+        np.testing.assert_array_equal(e.noise_rms, fresh.noise_rms)
+        assert e.damping == fresh.damping
+    assert not np.array_equal(first[0].forced_with, first[1].forced_with)
