@@ -160,7 +160,7 @@ def _paper_design():
 def test_linear_model_reads_the_sampled_loops_feed_forward_residual():
     """With DDC at 0.06-1 Hz the feed-forward nearly cancels the base motion and what is left is
     the sampled hold's delay: the tuner's linear model with the half-period delay agrees with the
-    nonlinear sampled simulation (noise and quantiser off) to 10 %; without the delay it reads
+    nonlinear sampled simulation (noise and quantiser off) to 6 % (measured: 1.5-4.6 %); without the delay it reads
     x at 0.06 Hz hundreds of times too small (the continuous loop's near-perfect cancellation)."""
     import dataclasses
 
@@ -170,7 +170,7 @@ def test_linear_model_reads_the_sampled_loops_feed_forward_residual():
     assert d.hold_s == pytest.approx(0.5 / r.controller.sample_rate_hz)
     simulated = deterministic_forced(r, sc, freqs)[:, 0, :]          # with DDC, x and y
     linear = evaluate_gains(d, gains_of(r)).forced_with
-    np.testing.assert_allclose(linear, simulated, rtol=0.10)
+    np.testing.assert_allclose(linear, simulated, rtol=0.06)
     continuous = evaluate_gains(dataclasses.replace(d, hold_s=0.0, sensor_cache={}), gains_of(r)).forced_with
     assert continuous[0, 0] < 0.05 * simulated[0, 0]
 

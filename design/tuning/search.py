@@ -4,8 +4,9 @@ The search runs on the linear model (:mod:`design.tuning.linear`) over the logar
 gains (``kp, kd, ki`` per joint, the derivative filter [s], the estimator bandwidth [Hz]) in the
 box of :func:`_bounds` about the starting gains: SciPy's SLSQP (the objective over its starting
 value, the constraints' normalised violations :func:`violations`, held :data:`SEARCH_MARGIN`
-inside, as inequalities, finite differences) for 60 % of ``max_evaluations``, then Nelder-Mead on the objective plus 100 times
-the sum of the violations from the better of its result and the start for the rest
+inside, as inequalities, finite differences) for 60 % of ``max_evaluations``, then Nelder-Mead
+on the objective plus 100 times the sum of the violations from the better of its result and the
+start for the rest
 (``time_limit_s`` a safety). The best feasible point any evaluation met, to four significant
 digits, is the result (else the best penalised one); the same robot and specification give the
 same gains. It is then

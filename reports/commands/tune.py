@@ -107,9 +107,8 @@ def run(args: argparse.Namespace) -> int:
         stages.append(("nonlinear check (Table 2 frequencies)", NONLINEAR_SECONDS * robot.n / 3))
     if spec.certify:
         stages.append(("certificate of the tuned gains", CERTIFY_SECONDS))
-    names = {"local search (SLSQP)": stages[0][0], "local search (Nelder-Mead, penalised)": stages[0][0],
-             "exact disk margins": "exact disk margins",
-             "nonlinear check (Table 2 frequencies)": "nonlinear check (Table 2 frequencies)", "certificate of the tuned gains": "certificate of the tuned gains"}
+    # tune()'s two search stages share one bar; every other stage is its own label
+    names = {"local search (SLSQP)": stages[0][0], "local search (Nelder-Mead, penalised)": stages[0][0]}
     with Progress("tune", stages, enabled=not args.quiet) as bar:
         current: list = []
 
