@@ -103,9 +103,8 @@ class Dynamics:
     # -- Functions built on first use (derive stays fast; same results) -----
     @cached_property
     def _Cqd(self) -> ca.SX:
-        # C qd = Hdot qd - 1/2 d(qd^T H qd)/dq: C(q, qd) qd of the Christoffel C above,
-        # without forming the nq x nq matrix (about half the operations after CSE).
-        return velocity_term(self.q, self.qd, self._expr["Hqd"])
+        # C(q, qd) qd of the Christoffel C above body by body, without forming the nq x nq matrix.
+        return velocity_term(self.q, self.qd, self.bodies)
 
     @cached_property
     def HCG_fn(self) -> ca.Function:
@@ -281,10 +280,21 @@ def suspension_terms(q: ca.SX, qd: ca.SX, Hqd: ca.SX, Vg, tip: ca.SX, phi: ca.SX
     return S, J, T, V
 
 
-def velocity_term(q: ca.SX, qd: ca.SX, Hqd: ca.SX) -> ca.SX:
-    """``C(q, qd) qd = Hdot qd - 1/2 d(qd^T H qd)/dq`` (Eq. 2's velocity term of the Christoffel
-    ``C``) without forming the nq x nq matrix (about half the operations after CSE)."""
-    return ca.jtimes(Hqd, q, qd) - 0.5 * ca.gradient(ca.dot(qd, Hqd), q)
+def velocity_term(q: ca.SX, qd: ca.SX, bodies: Sequence[Body]) -> ca.SX:
+    """``C(q, qd) qd`` of Eq. 2, the velocity term of the Lagrangian's Christoffel ``C``, body by
+    body: ``sum_b m_b JL_b^T (JLdot_b qd) + I_b JA_b^T (JAdot_b qd)``, ``JL_b``, ``JA_b`` the
+    Jacobians of the body's centre of mass [m] and angle [rad] and ``JLdot_b qd`` their convective
+    acceleration (the second directional derivative along ``qd``). Equal to
+    ``Hdot qd - 1/2 d(qd^T H qd)/dq`` (Lagrange's equations of ``T = 1/2 sum_b m_b |JL_b qd|^2 +
+    I_b (JA_b qd)^2``) in about a fifth of the operations: no derivative of ``H`` is formed."""
+    term = ca.SX.zeros(q.numel())
+    for b in bodies:
+        for position, weight in ((b.com, b.mass), (b.angle, b.inertia)):
+            if isinstance(weight, (int, float)) and weight == 0:
+                continue
+            convective = ca.jtimes(ca.jtimes(position, q, qd), q, qd)
+            term += weight * (ca.jacobian(position, q).T @ convective)
+    return term
 
 
 def tip_wrench(tip_force: Sequence[float] | None) -> np.ndarray:

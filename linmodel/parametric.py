@@ -102,8 +102,8 @@ def _arm_function(n: int, names: Sequence[str]) -> tuple[ca.Function, ca.Functio
     at = {name: p[k] for k, name in enumerate(names)}
     q, qd = ca.SX.sym("q", nq), ca.SX.sym("qd", nq)
     vehicle, links = symbolic_bodies(at, n)
-    _, H, G, _, Hqd, _, tip, _ = lagrangian_terms(q, qd, vehicle, links, at["payload.mass"], at["world.gravity"])
-    Cqd = velocity_term(q, qd, Hqd)                                      # as Dynamics.HCG_fn
+    bodies, H, G, _, Hqd, _, tip, _ = lagrangian_terms(q, qd, vehicle, links, at["payload.mass"], at["world.gravity"])
+    Cqd = velocity_term(q, qd, bodies)                                   # as Dynamics.HCG_fn
     hcg = ca.Function("HCG_p", [q, qd, p], [H, Cqd, G], ["q", "qd", "p"], ["H", "Cqd", "G"])
     tip_fn = ca.Function("tip_p", [q, p], [tip])
     x_arm, u_arm, terms = arm_jacobian_terms(lambda qq, qqd: hcg(qq, qqd, p), lambda qq: tip_fn(qq, p), n)

@@ -145,7 +145,8 @@ def parametric_dynamics(n: int, payload_mass: float) -> ParametricDynamics:
     at = {name: g[k] for k, name in enumerate(names)}
     q, qd = ca.SX.sym("q", nq), ca.SX.sym("qd", nq)
     vehicle, links = symbolic_bodies(at, n)
-    _, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(q, qd, vehicle, links, float(payload_mass), at["world.gravity"])
+    bodies, H, G, Vg, Hqd, C, tip, phi = lagrangian_terms(q, qd, vehicle, links, float(payload_mass),
+                                                          at["world.gravity"])
     K, D = _suspension_matrices(at)
     mass = at["vehicle.mass"] + sum(link[1] for link in links)
     _, J, T, V = suspension_terms(q, qd, Hqd, Vg, tip, phi, K, D, (mass + float(payload_mass)) * at["world.gravity"])
@@ -154,7 +155,7 @@ def parametric_dynamics(n: int, payload_mass: float) -> ParametricDynamics:
         n=n, payload_mass=float(payload_mass), names=names,
         H_fn=fn("H_g", [q, g], [H]), C_fn=fn("C_g", [q, qd, g], [C]), G_fn=fn("G_g", [q, g], [G]),
         tip_fn=fn("tip_g", [q, g], [tip]), J_fn=fn("J_g", [q, g], [J]),
-        HCG_fn=fn("HCG_g", [q, qd, g], [H, velocity_term(q, qd, Hqd), G]),
+        HCG_fn=fn("HCG_g", [q, qd, g], [H, velocity_term(q, qd, bodies), G]),
         energy_fn=fn("energy_g", [q, qd, g], [T, V]),
         constants_fn=fn("constants_g", [g], [mass, at["world.gravity"], K, D]))
 
@@ -201,7 +202,7 @@ class SymbolicDynamics:
         self.total_mass = at["vehicle.mass"] + sum(link[1] for link in links) + at["payload.mass"]
         S, J, _, _ = suspension_terms(q, qd, Hqd, Vg, tip, phi, K, D, self.total_mass * g)
         Q, F = ca.SX.sym("Q", self.nq), ca.SX.sym("F", 3)
-        Cqd = velocity_term(q, qd, Hqd)
+        Cqd = velocity_term(q, qd, bodies)
         qdd = ca.solve(H, Q + S + J.T @ F - Cqd - G)
         f = self.function
         self.H_fn, self.C_fn, self.G_fn = f("H_p", [q], [H]), f("C_p", [q, qd], [C]), f("G_p", [q], [G])

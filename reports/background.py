@@ -2,8 +2,8 @@
 figures drawn in two processes.
 
 The certificate and the MPC's simulations (:func:`reports.sections.mpc.run_mpc`: its Table 2
-cases, ZMP swing and margins) take the robot file alone, and together about half of a full
-report. On Linux with two or more cores they run in one process forked from the report's
+cases but the last, ZMP swing and margins) take the robot file alone, and together about half of
+a full report. On Linux with two or more cores they run in one process forked from the report's
 (``concurrent.futures`` with the fork context: the child inherits the imported package) while
 the report computes the rest; their results come back pickled. Elsewhere, on one core, or if
 that process fails, they are computed in the report's own process, one after the other: the
@@ -28,7 +28,7 @@ from .sections import mpc as mpc_section
 from .sections import table2 as table2_section
 from .sections import zmp as zmp_section
 
-__all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "beside"]
+__all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "beside", "mpc_last_case"]
 
 #: The sections computed in the background (the MPC's: its simulations), in the page's order.
 SECTIONS: tuple[ModuleType, ...] = (certify_section, mpc_section)
@@ -74,11 +74,19 @@ def available() -> bool:
 
 
 def _mpc_runs(robot: linmodel.Robot, quick: bool) -> mpc_section.MpcRuns:
-    """The MPC section's simulations on the Table 2 section's scenario, gated as the ZMP section
-    would gate them (the static ZMP inside the footprint)."""
+    """The MPC section's runs on the Table 2 section's scenario but its last Table 2 case (run in
+    the report's process, :func:`mpc_last_case`: the two processes then take about the same time
+    on the paper's robot), the swing gated as the ZMP section gates it (the static ZMP inside the
+    footprint)."""
     dyn = linmodel.derive(robot)
     return mpc_section.run_mpc(robot, table2_section.scenario(quick), zmp_section.static_inside(robot, dyn), dyn,
-                               quick)
+                               quick, cases=slice(None, -1))
+
+
+def mpc_last_case(robot: linmodel.Robot, quick: bool) -> mpc_section.MpcRuns:
+    """The MPC section's last Table 2 case (:func:`_mpc_runs` runs the rest)."""
+    return mpc_section.run_mpc(robot, table2_section.scenario(quick), True, None, quick, cases=slice(-1, None),
+                               swing=False)
 
 
 def _jobs(robot: linmodel.Robot, quick: bool) -> list[tuple[ModuleType, Callable[..., Any], tuple, dict]]:

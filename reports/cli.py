@@ -18,6 +18,8 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
+from threadpoolctl import threadpool_limits
+
 import linmodel
 
 from . import commands
@@ -135,7 +137,10 @@ _default_showwarning = warnings.showwarning
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    with warnings.catch_warnings():
+    # One BLAS thread: the commands' matrices are small (tens of rows), where OpenBLAS's threads
+    # cost more than they give, and their busy waiting takes the core that the report's second
+    # process and the parallel runs use (about 10 % of a report's CPU time).
+    with threadpool_limits(limits=1, user_api="blas"), warnings.catch_warnings():
         warnings.showwarning = _show_warning
         warnings.simplefilter("always", linmodel.RobotConfigWarning)
         return _main(argv)

@@ -178,10 +178,13 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Prog
     coop = tm.run(cooperative_section, cooperative_section.compute, robot)
     tuning = tm.run(tuning_section, tuning_section.compute, robot, table2=not quick,
                     own_table2=None if table2 is None else table2.table2)
+    last_case = tm.run(mpc_section, background.mpc_last_case, robot, quick)
     later = background.finish(started, robot, quick, tm)
     certify = later[certify_section.__name__]
+    rest = later[mpc_section.__name__]
+    runs = rest.merged(last_case) if rest is not None and last_case is not None else None
     mpc = tm.run(mpc_section, mpc_section.compute, robot, table2=table2, zmp=zmp, dynamics=dyn, quick=quick,
-                 runs=later[mpc_section.__name__])
+                 runs=runs)     # None only where a share failed: the section then stays failed
     summary = tm.run(summary_section, summary_section.compute, linear=linear, table2=table2, certify=certify,
                      zmp=zmp, contact=contact, cooperative=coop)
     return ReportResults(robot, robot_source, summary, params, dynamics, linear, table2, certify, zmp, contact,

@@ -145,3 +145,22 @@ def test_stdout_closed_by_its_reader_stops_quietly(monkeypatch, capsys):
     monkeypatch.setattr("sys.stdout", ClosedPipe())
     assert main(["robot", "--example"]) == BROKEN_PIPE == 141
     assert capsys.readouterr().err == ""
+
+
+def test_commands_run_with_one_blas_thread(monkeypatch):
+    """The commands' small matrices run on one BLAS thread (no busy-waiting thread beside the
+    report's two processes); the limit is lifted when ``main`` returns."""
+    import argparse
+
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    seen = []
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args",
+                        lambda self, argv=None: argparse.Namespace(_run=lambda a: seen.extend(blas_threads())))
+    before = blas_threads()
+    assert main(["robot"]) == 0
+    assert seen and set(seen) == {1}
+    assert blas_threads() == before

@@ -203,3 +203,32 @@ def test_zmp_swing_with_mpc_keeps_the_zmp_inside_with_the_margin():
     from design.zmp.scenario import run_zmp_scenario
     wi = run_zmp_scenario(dyn).with_filter
     assert m.joint_cost < np.sum((wi.joints - wi.ref) ** 2) * (wi.t[1] - wi.t[0])
+
+
+@pytest.mark.parametrize("blocks", [None, (2, 3, 5, 10)])
+def test_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(paper_mpc, blocks):
+    """The dense form's cost and soft rows against the states stepped by hand, ``x_{k+1} = A x_k +
+    B u_b(k) + E d_k + f``: the cost differs from the sparse one by a constant, and each soft row
+    reads ``G_x x_k + G_u u_b(k)`` (``x_0`` at k = 0)."""
+    sim, P, settings, _ = paper_mpc
+    s = MpcController(sim, P, dataclasses.replace(settings, blocks=blocks)).structure
+    m, (nx, nu, _, ns) = s.model, s.model.sizes
+    rng = np.random.default_rng(11)
+    v = dataclasses.replace(_random_vectors(rng, s), r=rng.normal(0, 0.1, (s.N, nx)))
+    dq = s.condensed(v)
+    nU, nS = s.nb * nu, s.N * ns
+    gaps = []
+    for _ in range(3):
+        U, S = rng.normal(0, 0.5, (s.nb, nu)), rng.uniform(0, 0.2, (s.N, ns))
+        x, X, rows = v.x0, [], []
+        for k in range(s.N):
+            u = U[s.b_of_k[k]]
+            rows.append(m.Gx @ x + m.Gu @ u)
+            x = m.A @ x + m.B @ u + m.E @ v.d[k] + m.f
+            X.append(x)
+        z = np.concatenate([U.ravel(), np.ravel(X), S.ravel()])
+        w = np.concatenate([U.ravel(), S.ravel()])
+        gaps.append(s.objective(z, v) - (0.5 * w @ dq.H @ w + dq.g @ w))
+        soft = dq.C[:nS] @ w - S.ravel()            # the lower rows: G w + S
+        np.testing.assert_allclose(soft + (v.lo.ravel() - dq.lo[:nS]), np.ravel(rows), rtol=1e-10, atol=1e-10)
+    assert np.ptp(gaps) <= 1e-9 * max(1.0, np.max(np.abs(gaps)))

@@ -89,3 +89,35 @@ def test_section_runs_for_a_users_arm(n):
     assert bool(sec.zmp_rows) == zmp.static_inside and bool(sec.not_run) != zmp.static_inside
     text = _text(mpc_section.render(mpc_section.without_clock(sec)))
     assert "MPC" in text and "DDC" in text
+
+
+def test_runs_in_two_shares_merge_into_the_whole(monkeypatch):
+    """The report runs the MPC's last Table 2 case in its own process and the rest beside it: the
+    two shares merged are the runs of one call, in its order."""
+    from reports.sections import mpc
+
+    def case(r, sc, f, settings):
+        stats = type("S", (), {"summary": lambda self: {"f": f}, "solve_s": [f], "iterations": [int(f)]})()
+        return type("C", (), {"amplitude": f"amp {f:g}", "stats": stats})()
+
+    class Swing:
+        solve_s, iterations = [0.5], [7]
+
+    monkeypatch.setattr(mpc, "run_mpc_case", case)
+    monkeypatch.setattr(mpc, "simulate_zmp_mpc", lambda dyn, settings: Swing())
+    monkeypatch.setattr(mpc, "_margins", lambda robot, sc, settings, points: f"margins {points}")
+    robot = linmodel.paper_robot()
+    sc = mpc.Table2Scenario()
+    whole = mpc.run_mpc(robot, sc, True, dynamics=object())
+    rest = mpc.run_mpc(robot, sc, True, dynamics=object(), cases=slice(None, -1))
+    last = mpc.run_mpc(robot, sc, True, dynamics=object(), cases=slice(-1, None), swing=False)
+    assert len(rest.cases) == len(mpc.MPC_HZ) - 1 and len(last.cases) == 1
+    assert last.zmp is None and last.margins is None and isinstance(rest.zmp, Swing)
+    merged = rest.merged(last)
+    for field in ("cases", "not_run", "margins", "settle_s", "window_s"):
+        assert getattr(merged, field) == getattr(whole, field)
+    assert isinstance(merged.zmp, Swing)
+    assert list(merged.solve_s) == list(whole.solve_s) == [f"Table 2, {f:g} Hz" for f in mpc.MPC_HZ] + ["ZMP swing"]
+    assert merged.iterations == whole.iterations
+    outside = mpc.run_mpc(robot, sc, False, dynamics=object(), cases=slice(0))
+    assert outside.zmp is None and "outside the footprint" in outside.not_run and outside.cases == ()

@@ -289,18 +289,14 @@ class QpStructure:
             C = np.zeros((2 * nS, nU + nS))
             C[:nS, :nU], C[:nS, nU:] = Gu, np.eye(nS)
             C[nS:, :nU], C[nS:, nU:] = Gu, -np.eye(nS)
-            self._cond = dict(Sx=Sx.reshape(N * nx, nx), SuQ=SuQ.reshape(nU, N * nx), H=0.5 * (H + H.T), C=C)
+            Sx2, SuQ2 = Sx.reshape(N * nx, nx), SuQ.reshape(nU, N * nx)
+            # the free response X = Sx x0 + Sw w (U = 0) enters the vectors only through these
+            # products: two matrix-vector products a sample instead of N steps of the recursion
+            Sw = self.prediction()[2]
+            G_rows = np.kron(np.eye(max(N - 1, 0)), m.Gx)          # G_x x_k, k = 1 .. N-1
+            self._cond = dict(Sx=Sx2, SuQ=SuQ2, H=0.5 * (H + H.T), C=C, g_x0=SuQ2 @ Sx2, g_w=SuQ2 @ Sw,
+                              soft_x0=G_rows @ Sx2[:(N - 1) * nx], soft_w=G_rows @ Sw[:(N - 1) * nx])
         return self._cond
-
-    def _free_response(self, v: QpVectors) -> np.ndarray:
-        """(N, nx): the states under ``U = 0``, ``x_{k+1} = A x_k + E d_k + f`` from ``x0``."""
-        m = self.model
-        w = v.d @ m.E.T + m.f
-        X = np.empty((self.N, m.sizes[0]))
-        x = v.x0
-        for k in range(self.N):
-            x = X[k] = m.A @ x + w[k]
-        return X
 
     def condensed(self, v: QpVectors) -> DenseQp:
         """The dense QP in ``w = [U, S]`` of the same problem (states eliminated); the matrices
@@ -309,15 +305,15 @@ class QpStructure:
         nx, nu, _, ns = m.sizes
         nU, nS = self.nb * nu, self.N * ns
         cm = self._condensed_matrices()
-        free = self._free_response(v)
+        w = (v.d @ m.E.T + m.f).ravel()
         g = np.empty(nU + nS)
-        g[:nU] = cm["SuQ"] @ (free.ravel() - v.r.ravel())
+        g[:nU] = cm["g_x0"] @ v.x0 + cm["g_w"] @ w - cm["SuQ"] @ v.r.ravel()
         g[:nu] -= wt.Rd @ v.u_prev
         g[:nU] -= self._input_reference_term(v)
         g[nU:] = wt.rho
         g0 = np.zeros((self.N, ns))
         g0[0] = m.Gx @ v.x0
-        g0[1:] = free[:-1] @ m.Gx.T
+        g0[1:] = (cm["soft_x0"] @ v.x0 + cm["soft_w"] @ w).reshape(self.N - 1, ns)
         g0 = g0.ravel()
         lo = np.concatenate([v.lo.ravel() - g0, np.full(nS, -BIG)])
         up = np.concatenate([np.full(nS, BIG), v.hi.ravel() - g0])

@@ -85,33 +85,49 @@ class MpcRuns:
     window_s: float
     seconds: float
 
+    def merged(self, rest: "MpcRuns") -> "MpcRuns":
+        """These runs with ``rest``'s Table 2 cases (:func:`run_mpc` run in two shares: these with
+        the swing and the margins): the cases by frequency, the solve times and iterations in one
+        call's order (the cases', then the swing's), the seconds of both."""
+        cases = tuple(sorted(self.cases + rest.cases, key=lambda case: case[0]))
+        order = [f"Table 2, {f:g} Hz" for f, _, _ in cases] + ["ZMP swing"]
+
+        def joined(a: dict, b: dict) -> dict:
+            both = {**a, **b}
+            return {key: both[key] for key in order if key in both}
+        return replace(self, cases=cases, solve_s=joined(self.solve_s, rest.solve_s),
+                       iterations=joined(self.iterations, rest.iterations), seconds=self.seconds + rest.seconds)
+
 
 def run_mpc(robot: linmodel.Robot, sc: Table2Scenario, static_inside: bool, dynamics: linmodel.Dynamics | None = None,
-            quick: bool = False) -> MpcRuns:
+            quick: bool = False, cases: slice = slice(None), swing: bool = True) -> MpcRuns:
     """The MPC's runs on ``robot``: Table 2's ``sc`` at :data:`MPC_HZ` (``quick``:
     :data:`QUICK_MPC_HZ`, shorter settle and window), the ZMP swing (not where the static ZMP at
     rest is outside the footprint, ``static_inside`` False) and the margins. Needs no other
-    section's result (so it can run beside them)."""
+    section's result (so it can run beside them). ``cases``: which of the Table 2 frequencies
+    run; ``swing``: whether the swing and the margins do (one share of the runs each;
+    :meth:`MpcRuns.merged` joins two shares)."""
     t0 = time.perf_counter()
     settings, zs = MpcSettings(), ZmpMpcSettings()
     r = scenario_robot(robot, sc)
-    cases, solve, iters = [], {}, {}
+    found, solve, iters = [], {}, {}
     run_sc = replace(sc, settle_s=QUICK_SETTLE_S, window_s=QUICK_WINDOW_S) if quick else sc
-    for f in (QUICK_MPC_HZ if quick else MPC_HZ):
+    for f in (QUICK_MPC_HZ if quick else MPC_HZ)[cases]:
         case = run_mpc_case(r, run_sc, f, settings)
-        cases.append((f, case.amplitude, case.stats.summary()))
+        found.append((f, case.amplitude, case.stats.summary()))
         solve[f"Table 2, {f:g} Hz"] = case.stats.solve_s
         iters[f"Table 2, {f:g} Hz"] = case.stats.iterations
-    zrun, why = None, ""
-    if not static_inside:
+    zrun, why, margins = None, "", None
+    if swing and not static_inside:
         why = ("The ZMP swing with the MPC is not run: the static ZMP at the nominal pose is outside the "
                "footprint, so no torque keeps it inside.")
-    else:
+    elif swing:
         zrun = simulate_zmp_mpc(dynamics or linmodel.derive(robot), settings=zs)
         solve["ZMP swing"] = zrun.solve_s
         iters["ZMP swing"] = zrun.iterations
-    margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
-    return MpcRuns(cases=tuple(cases), zmp=zrun, not_run=why, margins=margins, solve_s=solve, iterations=iters,
+    if swing:
+        margins = _margins(robot, sc, settings, QUICK_MARGIN_POINTS if quick else MARGIN_POINTS)
+    return MpcRuns(cases=tuple(found), zmp=zrun, not_run=why, margins=margins, solve_s=solve, iterations=iters,
                    settle_s=run_sc.settle_s, window_s=run_sc.window_s, seconds=time.perf_counter() - t0)
 
 
