@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import linmodel
+from design.mpc.problem import PRODUCTS_AT
 from design.mpc import (DaqpMpc, HarmonicPredictor, HoldPredictor, MpcController, MpcSettings, OsqpMpc,
                         ProxsuiteMpc, QpVectors, cvxpy_reference, simulate_mpc)
 from design.simulation import SimulationOptions, simulator
@@ -214,11 +215,11 @@ def test_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(paper_mpc, blo
     s = MpcController(sim, P, dataclasses.replace(settings, blocks=blocks)).structure
     m, (nx, nu, _, ns) = s.model, s.model.sizes
     rng = np.random.default_rng(11)
-    v = dataclasses.replace(_random_vectors(rng, s), r=rng.normal(0, 0.1, (s.N, nx)))
-    dq = s.condensed(v)
     nU, nS = s.nb * nu, s.N * ns
-    gaps = []
-    for _ in range(3):
+    assert s._condensed_matrices()["samples"] == 0
+    for sample in range(PRODUCTS_AT + 1):   # by the recursion, then by the stored products
+        v = dataclasses.replace(_random_vectors(rng, s), r=rng.normal(0, 0.1, (s.N, nx)))
+        dq = s.condensed(v)
         U, S = rng.normal(0, 0.5, (s.nb, nu)), rng.uniform(0, 0.2, (s.N, ns))
         x, X, rows = v.x0, [], []
         for k in range(s.N):
@@ -228,7 +229,15 @@ def test_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(paper_mpc, blo
             X.append(x)
         z = np.concatenate([U.ravel(), np.ravel(X), S.ravel()])
         w = np.concatenate([U.ravel(), S.ravel()])
-        gaps.append(s.objective(z, v) - (0.5 * w @ dq.H @ w + dq.g @ w))
+        gap = s.objective(z, v) - (0.5 * w @ dq.H @ w + dq.g @ w)
+        # the constant dropped: the same for another input sequence of this sample
+        U2 = rng.normal(0, 0.5, (s.nb, nu))
+        x, X2 = v.x0, []
+        for k in range(s.N):
+            x = m.A @ x + m.B @ U2[s.b_of_k[k]] + m.E @ v.d[k] + m.f
+            X2.append(x)
+        w2 = np.concatenate([U2.ravel(), S.ravel()])
+        gap2 = s.objective(np.concatenate([U2.ravel(), np.ravel(X2), S.ravel()]), v) - (0.5 * w2 @ dq.H @ w2 + dq.g @ w2)
+        assert abs(gap - gap2) <= 1e-9 * max(1.0, abs(gap)), sample
         soft = dq.C[:nS] @ w - S.ravel()            # the lower rows: G w + S
         np.testing.assert_allclose(soft + (v.lo.ravel() - dq.lo[:nS]), np.ravel(rows), rtol=1e-10, atol=1e-10)
-    assert np.ptp(gaps) <= 1e-9 * max(1.0, np.max(np.abs(gaps)))

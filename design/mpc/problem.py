@@ -41,6 +41,11 @@ __all__ = ["LinearModel", "MpcWeights", "QpStructure", "QpVectors", "DenseQp"]
 BIG = 1e9
 
 
+#: The sample of one structure at which the condensed vectors switch from the free response's
+#: recursion to stored products (:meth:`QpStructure._free_response_products`).
+PRODUCTS_AT = 20
+
+
 @dataclass
 class LinearModel:
     """The sampled prediction model ``x+ = A x + B u + E d + f`` and its soft rows ``Gx x + Gu u``.
@@ -289,14 +294,32 @@ class QpStructure:
             C = np.zeros((2 * nS, nU + nS))
             C[:nS, :nU], C[:nS, nU:] = Gu, np.eye(nS)
             C[nS:, :nU], C[nS:, nU:] = Gu, -np.eye(nS)
-            Sx2, SuQ2 = Sx.reshape(N * nx, nx), SuQ.reshape(nU, N * nx)
-            # the free response X = Sx x0 + Sw w (U = 0) enters the vectors only through these
-            # products: two matrix-vector products a sample instead of N steps of the recursion
-            Sw = self.prediction()[2]
-            G_rows = np.kron(np.eye(max(N - 1, 0)), m.Gx)          # G_x x_k, k = 1 .. N-1
-            self._cond = dict(Sx=Sx2, SuQ=SuQ2, H=0.5 * (H + H.T), C=C, g_x0=SuQ2 @ Sx2, g_w=SuQ2 @ Sw,
-                              soft_x0=G_rows @ Sx2[:(N - 1) * nx], soft_w=G_rows @ Sw[:(N - 1) * nx])
+            self._cond = dict(Sx=Sx.reshape(N * nx, nx), SuQ=SuQ.reshape(nU, N * nx), H=0.5 * (H + H.T), C=C,
+                              samples=0)
         return self._cond
+
+    def _free_response_products(self, cm: dict) -> None:
+        """The free response ``X = Sx x0 + Sw w`` (``U = 0``, ``w = E d + f``) enters the vectors
+        only through ``SuQ X`` and the soft rows' ``G_x x_k``: their products with ``Sx`` and
+        ``Sw``, two matrix-vector products a sample instead of the N steps of the recursion. Built
+        at a structure's :data:`PRODUCTS_AT`-th sample: they cost about as much as that many
+        samples of the recursion, so a structure re-linearised within a few samples (the ZMP
+        swing's, every 5) keeps the recursion."""
+        nx, N = self.model.sizes[0], self.N
+        Sw = self.prediction()[2]
+        G_rows = np.kron(np.eye(max(N - 1, 0)), self.model.Gx)          # G_x x_k, k = 1 .. N-1
+        cm.update(g_x0=cm["SuQ"] @ cm["Sx"], g_w=cm["SuQ"] @ Sw,
+                  soft_x0=G_rows @ cm["Sx"][:(N - 1) * nx], soft_w=G_rows @ Sw[:(N - 1) * nx])
+
+    def _free_response(self, v: QpVectors) -> np.ndarray:
+        """(N, nx): the states under ``U = 0``, ``x_{k+1} = A x_k + E d_k + f`` from ``x0``."""
+        m = self.model
+        w = v.d @ m.E.T + m.f
+        X = np.empty((self.N, m.sizes[0]))
+        x = v.x0
+        for k in range(self.N):
+            x = X[k] = m.A @ x + w[k]
+        return X
 
     def condensed(self, v: QpVectors) -> DenseQp:
         """The dense QP in ``w = [U, S]`` of the same problem (states eliminated); the matrices
@@ -305,15 +328,24 @@ class QpStructure:
         nx, nu, _, ns = m.sizes
         nU, nS = self.nb * nu, self.N * ns
         cm = self._condensed_matrices()
-        w = (v.d @ m.E.T + m.f).ravel()
+        cm["samples"] += 1
+        if cm["samples"] == PRODUCTS_AT:
+            self._free_response_products(cm)
         g = np.empty(nU + nS)
-        g[:nU] = cm["g_x0"] @ v.x0 + cm["g_w"] @ w - cm["SuQ"] @ v.r.ravel()
+        if "g_w" in cm:
+            w = (v.d @ m.E.T + m.f).ravel()
+            g[:nU] = cm["g_x0"] @ v.x0 + cm["g_w"] @ w - cm["SuQ"] @ v.r.ravel()
+            soft = (cm["soft_x0"] @ v.x0 + cm["soft_w"] @ w).reshape(self.N - 1, ns)
+        else:
+            free = self._free_response(v)
+            g[:nU] = cm["SuQ"] @ (free.ravel() - v.r.ravel())
+            soft = free[:-1] @ m.Gx.T
         g[:nu] -= wt.Rd @ v.u_prev
         g[:nU] -= self._input_reference_term(v)
         g[nU:] = wt.rho
         g0 = np.zeros((self.N, ns))
         g0[0] = m.Gx @ v.x0
-        g0[1:] = (cm["soft_x0"] @ v.x0 + cm["soft_w"] @ w).reshape(self.N - 1, ns)
+        g0[1:] = soft
         g0 = g0.ravel()
         lo = np.concatenate([v.lo.ravel() - g0, np.full(nS, -BIG)])
         up = np.concatenate([np.full(nS, BIG), v.hi.ravel() - g0])

@@ -119,8 +119,10 @@ class PeriodMap:
         t, F, P = ca.SX.sym("t"), ca.SX.sym("F", FORCE.size), ca.SX.sym("P", self.parameters.size)
         pm = plant_parameters(self.parameters.split(P))
         xs, power = plant.hold(t, x, tau, F, pm, self.T / self.substeps, self.substeps)
+        # common subexpressions shared: the RK4 stages repeat the trigonometry and products of the
+        # dynamics (half the instructions; the simulator's period and the exported loop inline this)
         return ca.Function("plant_step", [x, tau, t, F, P], [plant.pin(t + self.T, xs, pm), power],
-                           ["x", "tau", "t", "F", "P"], ["x_next", "power"])
+                           ["x", "tau", "t", "F", "P"], ["x_next", "power"], {"cse": True})
 
     # -- the Jacobian -----------------------------------------------------------------------------
     def _jacobian_parts(self, store: bool = False) -> ca.Function:
