@@ -5,7 +5,7 @@ gains (``kp, kd, ki`` per joint, the derivative filter [s], the estimator bandwi
 box of :func:`_bounds` about the starting gains: SciPy's SLSQP (the objective over its starting
 value, the constraints' normalised violations :func:`violations`, held :data:`SEARCH_MARGIN`
 inside, as inequalities, finite differences) for 60 % of ``max_evaluations``, then Nelder-Mead
-on the objective plus 100 times the sum of the violations from the better of its result and the
+on the objective plus 1000 times the sum of the violations from the better of its result and the
 start for the rest
 (``time_limit_s`` a safety). The best feasible point any evaluation met, to four significant
 digits, is the result (else the best penalised one); the same robot and specification give the
@@ -40,7 +40,9 @@ __all__ = ["TuningResult", "tune", "violations", "constraint_parts", "band_frequ
 
 #: The constraints, in the order :func:`violations` returns them.
 CONSTRAINTS = ("disk_margin", "damping", "torque_noise", "no_worse")
-_PENALTY = 100.0
+#: The Nelder-Mead phase's weight on the violations (objective ratios are of order 1): at 100 the
+#: paper's robot ended 0.0005 outside ``no_worse`` on one thread's BLAS rounding, at 1000 inside.
+_PENALTY = 1000.0
 #: The response to a change of gravity is held no worse where the start's is at least this
 #: fraction of its largest over the band.
 GRAVITY_FLOOR = 0.1
@@ -234,7 +236,9 @@ def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table
     bounds = _bounds(start, spec, n, r.controller.sample_rate_hz)
     lo_b, hi_b = [b[0] for b in bounds], [b[1] for b in bounds]
     cache: dict[bytes, tuple[float, np.ndarray]] = {}
-    seen = {"feasible": (math.inf, None), "any": (math.inf, None)}
+    # the best point met with every constraint SEARCH_MARGIN inside, the best met with every
+    # constraint held (the margin spent), the best penalised one: the result, in that order
+    seen = {"feasible": (math.inf, None), "held": (math.inf, None), "any": (math.inf, None)}
 
     def both(x: np.ndarray) -> tuple[float, np.ndarray]:
         key = np.asarray(x, float).tobytes()
@@ -253,12 +257,14 @@ def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table
             pen = f + _PENALTY * float(np.maximum(v, 0.0).sum())
             if v.max() <= FEASIBLE_TOL and f < seen["feasible"][0]:
                 seen["feasible"] = (f, np.array(x, float))
+            if v.max() - SEARCH_MARGIN <= FEASIBLE_TOL and f < seen["held"][0]:
+                seen["held"] = (f, np.array(x, float))
             if pen < seen["any"][0]:
                 seen["any"] = (pen, np.array(x, float))
         return cache[key]
 
     _search(both, count, np.clip(start.vector(), lo_b, hi_b), bounds, spec, t0, say)
-    best = seen["feasible"][1] if seen["feasible"][1] is not None else seen["any"][1]
+    best = next(seen[k][1] for k in ("feasible", "held", "any") if seen[k][1] is not None)
     gains = _rounded(Gains.from_vector(np.clip(best, lo_b, hi_b), n))
     say("exact disk margins")
     after = evaluate_gains(d, gains)
