@@ -221,3 +221,21 @@ def test_evaluation_is_the_same_with_the_sensor_block_kept_or_built_anew():
         np.testing.assert_array_equal(e.noise_rms, fresh.noise_rms)
         assert e.damping == fresh.damping
     assert not np.array_equal(first[0].forced_with, first[1].forced_with)
+
+
+def test_search_runs_on_one_blas_thread(monkeypatch):
+    """The search's path follows the last bits of the linear model: ``tune`` runs BLAS on one
+    thread whatever the caller's setting (the same gains on any machine), and restores it."""
+    from threadpoolctl import threadpool_info
+
+    from design.tuning import search
+
+    def blas_threads():
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    seen = []
+    monkeypatch.setattr(search, "_tune", lambda *args: seen.extend(blas_threads()) or "result")
+    before = blas_threads()
+    assert search.tune(linmodel.paper_robot()) == "result"
+    assert seen and set(seen) == {1}
+    assert blas_threads() == before

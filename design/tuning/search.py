@@ -27,6 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 import linmodel
 
@@ -219,7 +220,15 @@ def tune(robot: linmodel.Robot, spec: TuningSpec = TuningSpec(), scenario: Table
          progress: Callable[[str], None] | None = None) -> TuningResult:
     """Tune ``robot``'s gains to ``spec`` (module docstring). ``scenario``: the base oscillation
     of the objective (default Table 2's amplitudes with the robot's own payload and pose). ``progress(stage)`` is
-    called as each stage starts."""
+    called as each stage starts. BLAS runs on one thread meanwhile: the search's path follows the
+    last bits of the linear model, which another thread count rounds differently, and the same
+    robot and specification must give the same gains on any machine."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _tune(robot, spec, scenario, progress)
+
+
+def _tune(robot: linmodel.Robot, spec: TuningSpec, scenario: Table2Scenario | None,
+          progress: Callable[[str], None] | None) -> TuningResult:
     t0 = time.perf_counter()
     say = progress or (lambda stage: None)
     scenario = scenario or Table2Scenario(payload_kg=robot.payload.mass)
