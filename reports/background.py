@@ -122,7 +122,8 @@ def finish(started: tuple[ProcessPoolExecutor, Future] | None, robot: linmodel.R
         try:
             with runner.progress.stage(waiting_stage()):
                 results, seconds, failures = future.result()
-            runner.seconds.update(seconds)
+            for name, t in seconds.items():      # added: a section may have run a share here too
+                runner.seconds[name] = runner.seconds.get(name, 0.0) + t
             runner.failures.update(failures)
             return results
         except Exception:  # noqa: BLE001  the process died or a result did not pickle: compute here

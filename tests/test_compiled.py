@@ -165,3 +165,32 @@ def test_buffers_reused_and_bad_shapes_rejected(cache, dyns, compiler):
 def test_compiler_false_forces_fallback(cache, dyns):
     fast = compiled.fast_hcg(dyns["paper"], compiler=False)
     assert not fast.compiled and "disabled" in fast.reason
+
+
+@needs_cc
+def test_native_build_is_keyed_by_the_processor_and_gives_the_o1_numbers(cache, monkeypatch):
+    """The simulator's step built with ``-march=native`` (``NATIVE_FLAGS``): a library per kind of
+    processor (a shared cache never loads another machine's), and a Table 2 run whose numbers are
+    the ``-O1`` build's bit for bit (no fused multiply-add)."""
+    import casadi as ca
+
+    from design.simulation import BaseMotion, SimulationOptions
+    from design.simulation.simulator import Simulator
+    from linmodel.compile import NATIVE_FLAGS, _native_cpu, build_library, compile_function
+
+    assert _native_cpu(("-O1",)) == "" and _native_cpu(NATIVE_FLAGS) != ""
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("native_key_probe", [x], [ca.sin(x) * x[0]])
+    here = build_library([fn], NATIVE_FLAGS)[0].path
+    monkeypatch.setattr(linmodel.compile, "_native_cpu", lambda flags: "another processor")
+    there = build_library([fn], NATIVE_FLAGS)[0].path
+    assert here != there and here.exists() and there.exists()
+    monkeypatch.undo()
+
+    sim = Simulator(linmodel.paper_robot().with_payload(8.0), "prescribed", True, 2)
+    motion, options = BaseMotion(frequency_hz=1.0, pitch_rad=0.03, roll_rad=0.19), SimulationOptions(ddc=True)
+    native = sim.run(2.0, motion, options)
+    sim.step_fn_c = compile_function(sim.step_fn, ("-O1",), enabled=True)
+    sim._maps.clear(), sim._buffered_maps.clear()
+    plain = sim.run(2.0, motion, options)
+    assert np.array_equal(native.q, plain.q) and np.array_equal(native.tau, plain.tau)

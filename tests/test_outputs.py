@@ -316,3 +316,23 @@ def test_a_failed_secondary_output_still_prints_the_result(tmp_path, monkeypatch
     assert [r["frequency_hz"] for r in doc["rows"]][:1] == [0.5]
     assert captured.err.count("\n") == 1 and "cannot write" in captured.err and str(out) in captured.err
     assert not (tmp_path / "figs").exists()
+
+
+def test_background_seconds_add_to_the_shares_run_here():
+    """A section run in two shares (the MPC's) is timed as both: the background's seconds are
+    added to those of the share the report's process ran, not put in their place."""
+    from concurrent.futures import Future
+
+    from reports import background
+    from reports.report import _Runner
+
+    class Pool:
+        def shutdown(self, **kwargs):
+            pass
+
+    done = Future()
+    done.set_result(({"m": "result"}, {"m": 2.0, "c": 5.0}, {}))
+    runner = _Runner(None)
+    runner.seconds["m"] = 1.5
+    assert background.finish((Pool(), done), None, False, runner) == {"m": "result"}
+    assert runner.seconds == {"m": 3.5, "c": 5.0}

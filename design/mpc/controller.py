@@ -197,14 +197,15 @@ class MpcController:
         one not finite or out of range, checked on the raw reading before it enters the sensor
         chain (whose low-passes and delay line would carry it on)."""
         lay = self.sim.measurement
-        ok = m.size == lay.size and bool(np.all(np.isfinite(m)))
+        # (array methods, not np.all: this runs every sample and the wrappers cost more than the test)
+        ok = m.size == lay.size and bool(np.isfinite(m).all())
         if ok:
             r = lay.split(m)
             vehicle = np.concatenate([np.ravel(r[k]) for k in ("accel", "gyro", "accel_true", "rate_true",
                                                                 "ang_accel", "velocity")])
-            ok = (np.all(np.abs(vehicle) <= self.settings.max_accel)
-                  and np.all(np.abs(np.ravel(r["theta"]) - self.theta_op) <= math.pi)
-                  and np.all(np.abs(np.concatenate([np.ravel(r["pitch"]), np.ravel(r["roll"])])) <= math.pi / 2))
+            ok = bool((np.abs(vehicle) <= self.settings.max_accel).all()
+                      and (np.abs(np.ravel(r["theta"]) - self.theta_op) <= math.pi).all()
+                      and (np.abs(np.concatenate([np.ravel(r["pitch"]), np.ravel(r["roll"])])) <= math.pi / 2).all())
         vals = None
         if ok:
             try:
@@ -212,7 +213,7 @@ class MpcController:
                 vals = {k: np.asarray(v).ravel() for k, v in zip(_FRONT_OUT, out)}
             except Exception:
                 vals = None
-            ok = vals is not None and all(np.all(np.isfinite(v)) for v in vals.values())
+            ok = vals is not None and bool(np.isfinite(np.concatenate(list(vals.values()))).all())
         if ok:
             self._last = vals
             return vals, False
