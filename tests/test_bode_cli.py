@@ -93,3 +93,35 @@ def test_report_section_builds_and_states_the_numbers():
     data = result.bode
     k = data.marked[data.requested_hz.index(1.0)]
     assert f"{data.suppression('y_err_vehicle', 'theta_v')[k]:.4g}" in html
+
+
+def test_long_arm_margins_without_overflow_warnings():
+    """An 8-link arm's joint loops overflow python-control's polynomial margins far above their
+    crossovers: they are read on the frequency grid instead, with no warning, and agree with the
+    polynomial method's numbers."""
+    import warnings
+
+    import control as ct
+
+    from design.loops.closed_loop import default_blocks, joint_loop
+    from design.loops.frequency import continuous_joint_margins, margin_summary
+    from strategies import example_arm
+
+    blocks = default_blocks(linmodel.robot_from_dict(example_arm(8)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        got = continuous_joint_margins(blocks)
+    overflowed = 0
+    for j, m in enumerate(got):
+        L = joint_loop(blocks, j)
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", RuntimeWarning)
+            gm, pm, sm, wpc, wgc, _ = (np.atleast_1d(np.asarray(x, dtype=float))
+                                       for x in ct.stability_margins(L, returnall=True))
+        overflowed += bool(seen)
+        want = margin_summary(m["joint"], gm, pm, sm, wpc, wgc, int(np.sum(L.poles().real > 1e-9)))
+        for key in ("gain_margin_db", "phase_margin_deg"):
+            assert (m[key] is None) == (want[key] is None)
+            if m[key] is not None:
+                assert abs(m[key] - want[key]) <= 1e-6 * max(1.0, abs(want[key]))
+    assert overflowed >= 1                  # the case the grid is for did occur

@@ -106,8 +106,19 @@ def continuous_joint_margins(blocks: Blocks) -> list[dict[str, Any]]:
     out = []
     for j, name in enumerate(joint_names(blocks.n)):
         L = joint_loop(blocks, j)
-        gm, pm, sm, wpc, wgc, wms = (np.atleast_1d(np.asarray(x, dtype=float))
-                                     for x in ct.stability_margins(L, returnall=True))
+        try:
+            # python-control reads a continuous loop's margins from its transfer function's
+            # polynomials, which overflow far above the crossovers on long arms (an 8-link arm's
+            # loops): there the margins are read on the frequency grid instead, by the same rules
+            # (design.sweep.margins; on that arm the two agree to 1e-9, without the warnings)
+            with np.errstate(over="raise"):
+                gm, pm, sm, wpc, wgc, wms = (np.atleast_1d(np.asarray(x, dtype=float))
+                                             for x in ct.stability_margins(L, returnall=True))
+        except FloatingPointError:
+            from ..sweep.margins import batch_margins
+            A, B, C, D = (np.asarray(m, dtype=float)[None] for m in (L.A, L.B, L.C, L.D))
+            out.append(batch_margins([(A, B, C, D)], [name])[0][0])
+            continue
         out.append(margin_summary(name, gm, pm, sm, wpc, wgc, int(np.sum(L.poles().real > 1e-9))))
     return out
 
