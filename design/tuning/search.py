@@ -7,9 +7,10 @@ value, the constraints' normalised violations :func:`violations`, held :data:`SE
 inside, as inequalities, finite differences) for 60 % of ``max_evaluations``, then Nelder-Mead
 on the objective plus 1000 times the sum of the violations from the better of its result and the
 start for the rest
-(``time_limit_s`` a safety). The best feasible point any evaluation met, to four significant
-digits, is the result (else the best penalised one); the same robot and specification give the
-same gains. It is then
+(``time_limit_s`` a safety). The best point any evaluation met with every constraint
+:data:`SEARCH_MARGIN` inside, to four significant digits, is the result (else the best one that
+holds every constraint with the margin spent, else the best penalised one); the same robot and
+specification give the same gains. It is then
 checked exactly: the multi-loop disk margin with its ``mu`` bounds and refined peak
 (:func:`design.loops.disk_margins.multiloop_disk_margin`); with ``spec.no_worse``, the forced
 response at Table 2's frequencies in the band on the nonlinear sampled loop
