@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["BufferedFunction", "buffered"]
+__all__ = ["BufferedFunction", "buffered", "evaluate_once"]
 
 
 class BufferedFunction:
@@ -55,3 +55,24 @@ def buffered(fn: ca.Function):
         out = fn.call(list(args))
         return tuple(np.asarray(o.full()).ravel(order="F") for o in out)
     return call
+
+
+def evaluate_once(fn: ca.Function, *args) -> list[np.ndarray]:
+    """``fn`` (dense inputs and outputs) at NumPy arguments through a buffer made for this call
+    (thread-safe, unlike a :class:`BufferedFunction` kept between calls): each output's
+    column-major values, 1-D. About a quarter of ``fn(*args)``'s time on a small Function (its
+    ``DM`` conversions); the same numbers."""
+    if not all(fn.sparsity_in(i).is_dense() for i in range(fn.n_in())) or \
+            not all(fn.sparsity_out(j).is_dense() for j in range(fn.n_out())):
+        raise ValueError(f"{fn.name()}: evaluate_once needs dense inputs and outputs (ca.densify them)")
+    buf, run = fn.buffer()
+    keep = [np.ascontiguousarray(np.ravel(a, order="F") if np.ndim(a) > 1 else a, dtype=float) for a in args]
+    for i, a in enumerate(keep):
+        if a.size != fn.numel_in(i):
+            raise ValueError(f"{fn.name()}: argument {fn.name_in(i)} needs {fn.numel_in(i)} values (got {a.size})")
+        buf.set_arg(i, memoryview(a))
+    outs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
+    for i, o in enumerate(outs):
+        buf.set_res(i, memoryview(o))
+    run()
+    return outs

@@ -44,7 +44,7 @@ import numpy as np
 
 __all__ = ["compile_function", "compiler_available", "compile_status", "CompileError", "cache_dir",
            "find_compiler", "build_library", "SharedLibrary", "NativeCall", "stored_function",
-           "source_digest"]
+           "source_digest", "Stepper", "compile_stepper"]
 
 #: Flags always passed to the compiler after the caller's (part of the cache key).
 LIBRARY_FLAGS: tuple[str, ...] = ("-fPIC", "-shared")
@@ -164,14 +164,18 @@ def _native_cpu(flags: Sequence[str]) -> str:
 
 
 def build_library(functions: Sequence[ca.Function], flags: Sequence[str] = ("-O1",),
-                  compiler: str | bool | None = None, key: str | None = None) -> tuple[SharedLibrary | None, str]:
+                  compiler: str | bool | None = None, key: str | None = None,
+                  extra_source: str = "") -> tuple[SharedLibrary | None, str]:
     """Generate C for ``functions``, compile it (or reuse the cached library) and load it.
 
     ``flags`` are the optimisation flags (``-fPIC -shared`` are added); ``compiler`` as
     :func:`find_compiler`, ``False`` to refuse. A library already in the cache loads without
     a compiler. ``key``: a content key of ``functions`` (:func:`stored_function`); the library
     built for it is recorded under that key, so a later run loads it without generating C (the
-    library itself stays named by its source, so a new key with the same code compiles nothing). Returns ``(library, "")``, or ``(None, reason)`` when it cannot be done.
+    library itself stays named by its source, so a new key with the same code compiles nothing).
+    ``extra_source``: C appended to the generated code (part of the library's name), e.g. the
+    loop of :func:`compile_stepper`. Returns ``(library, "")``, or ``(None, reason)`` when it
+    cannot be done.
     """
     if compiler is False:
         return None, "compilation disabled (compiler=False)"
@@ -179,7 +183,7 @@ def build_library(functions: Sequence[ca.Function], flags: Sequence[str] = ("-O1
     folder = _folder()
     index = None
     if key is not None:   # the library this content key was built into by an earlier run
-        index = folder / f"{functions[0].name()}_{_digest([key, ' '.join(all_flags), _native_cpu(all_flags)])}.lib"
+        index = folder / f"{functions[0].name()}_{_digest([key, ' '.join(all_flags), _native_cpu(all_flags), extra_source])}.lib"
         try:
             return SharedLibrary(folder / index.read_text(encoding="utf-8").strip()), ""
         except OSError:
@@ -188,7 +192,7 @@ def build_library(functions: Sequence[ca.Function], flags: Sequence[str] = ("-O1
         cg = ca.CodeGenerator("mddc_lib", _CG_OPTS)
         for f in functions:
             cg.add(f)
-        source = cg.dump()
+        source = cg.dump() + extra_source
     except Exception as e:  # a function CasADi cannot generate C for
         return None, f"code generation failed: {e}"
     digest = _digest([source, " ".join(all_flags), platform.machine(), platform.system(), _native_cpu(all_flags)])
@@ -234,6 +238,106 @@ class NativeCall:
     def __call__(self) -> None:
         if self._fn(*self._args) != 0:
             raise RuntimeError(f"generated function {self.name} reported a failure")
+
+
+_STEPS_C = """
+/* {name} iterated n times: x = arg[0] carried from each call's first result to the next call's
+   first argument; arguments {per_step} advance by their size each step, the others are read as
+   they are; res[0] gets the last state, res[j > 0] every step's j-th result one after another. */
+CASADI_SYMBOL_EXPORT int {name}_steps(const casadi_real** arg, casadi_real** res, long long int n,
+                                      casadi_int* iw, casadi_real* w) {{
+  const casadi_real* a[{sz_arg}];
+  casadi_real* r[{sz_res}];
+  casadi_real *x = w, *xn = w + {nx}, *swap;
+  long long int k;
+  int i;
+  for (i = 0; i < {sz_arg}; ++i) a[i] = 0;
+  for (i = 0; i < {sz_res}; ++i) r[i] = 0;
+  for (i = 0; i < {nx}; ++i) x[i] = arg[0][i];
+  for (k = 0; k < n; ++k) {{
+    a[0] = x;
+{args}
+    r[0] = xn;
+{results}
+    if ({name}(a, r, iw, w + 2 * {nx}, 0)) return 1;
+    swap = x; x = xn; xn = swap;
+  }}
+  for (i = 0; i < {nx}; ++i) res[0][i] = x[i];
+  return 0;
+}}
+"""
+
+
+class Stepper:
+    """A step ``fn(x, u_1, ..., u_m) -> (x_next, y_1, ..., y_r)`` iterated ``n`` times by a C loop
+    compiled with it (:func:`compile_stepper`): the same compiled step as :func:`compile_function`'s,
+    so the same numbers as ``mapaccum`` over it bit for bit, without ``mapaccum``'s copies of every
+    intermediate state (on the simulator's period, 2.4 -> 1.6 us a step)."""
+
+    def __init__(self, lib: SharedLibrary, fn: ca.Function, per_step: Sequence[bool]):
+        self._fn = getattr(lib.dll, f"{fn.name()}_steps")
+        self._fn.restype = ctypes.c_int
+        self._lib, self.name, self.per_step = lib, fn.name(), tuple(per_step)
+        self.nx = fn.numel_in(0)
+        self.sizes_in = [fn.numel_in(i) for i in range(1, fn.n_in())]
+        self.sizes_out = [fn.numel_out(j) for j in range(1, fn.n_out())]
+        self._iw = np.zeros(max(fn.sz_iw(), 1), dtype=np.int64)
+        self._w = np.zeros(2 * self.nx + max(fn.sz_w(), 1), dtype=np.float64)
+
+    def __call__(self, x0: np.ndarray, inputs: Sequence[np.ndarray], n: int) -> tuple[np.ndarray, list[np.ndarray]]:
+        """``(x after n steps (nx,), [every step's y_j (n, size_j)])`` from ``x0`` (nx,); ``inputs``
+        in ``fn``'s order after ``x``: a per-step one (size, >= n) as ``mapaccum`` takes it (its
+        first ``n`` columns are read), a fixed one (size,)."""
+        args = [np.ascontiguousarray(x0, dtype=float).reshape(self.nx)]
+        for a, per, size in zip(inputs, self.per_step, self.sizes_in):
+            a = np.asarray(a, dtype=float)
+            if per:
+                a = a.reshape(size, -1)
+                if a.shape[1] < n:
+                    raise ValueError(f"{self.name}: a per-step input needs {n} columns (got {a.shape[1]})")
+                args.append(np.ascontiguousarray(a[:, :n].T))
+            else:
+                args.append(np.ascontiguousarray(a).reshape(size))
+        x_end = np.zeros(self.nx)
+        outs = [np.zeros((n, size)) for size in self.sizes_out]
+        arg_t, res_t = _pointer_table(len(args), args), _pointer_table(1 + len(outs), [x_end, *outs])
+        if self._fn(arg_t, res_t, ctypes.c_longlong(n), ctypes.c_void_p(self._iw.ctypes.data),
+                    ctypes.c_void_p(self._w.ctypes.data)) != 0:
+            raise RuntimeError(f"generated function {self.name} reported a failure")
+        return x_end, outs
+
+
+def _steps_source(fn: ca.Function, per_step: Sequence[bool]) -> str:
+    if len(per_step) != fn.n_in() - 1:
+        raise ValueError(f"per_step needs one entry per argument of {fn.name()} after the state")
+    if fn.numel_out(0) != fn.numel_in(0):
+        raise ValueError(f"{fn.name()}: the first result must be the next value of the first argument")
+    args = "\n".join(f"    a[{i}] = arg[{i}] + k * {fn.numel_in(i)};" if per else f"    a[{i}] = arg[{i}];"
+                      for i, per in enumerate(per_step, start=1))
+    results = "\n".join(f"    r[{j}] = res[{j}] + k * {fn.numel_out(j)};" for j in range(1, fn.n_out()))
+    return _STEPS_C.format(name=fn.name(), nx=fn.numel_in(0), sz_arg=max(fn.sz_arg(), fn.n_in()),
+                           sz_res=max(fn.sz_res(), fn.n_out()), args=args, results=results,
+                           per_step=", ".join(str(i) for i, p in enumerate(per_step, start=1) if p) or "none")
+
+
+def compile_stepper(fn: ca.Function, per_step: Sequence[bool], flags: tuple[str, ...] = NATIVE_FLAGS,
+                    enabled: bool | None = None) -> tuple[ca.Function, Stepper | None]:
+    """``fn`` compiled (as :func:`compile_function`, one library) with the loop of :class:`Stepper`:
+    ``(compiled fn, its Stepper)``; ``(fn, None)`` where it is not compiled (``enabled`` as
+    :func:`compile_function`'s: True raises :class:`CompileError` instead). ``per_step``: for each
+    argument after the state, whether it takes a new value each step."""
+    if enabled is False or (enabled is None and not compiler_available()):
+        return fn, None
+    lib, reason = build_library([fn], flags, extra_source=_steps_source(fn, per_step))
+    if lib is not None:
+        try:
+            return ca.external(fn.name(), str(lib.path)), Stepper(lib, fn, per_step)
+        except Exception as e:  # CasADi or ctypes could not load the library
+            reason = f"loading {lib.path} failed: {e}"
+    if enabled:
+        raise CompileError(f"compiling {fn.name()} failed: {reason}")
+    _LAST_FALLBACK[:] = [reason]
+    return fn, None
 
 
 @functools.lru_cache(maxsize=1)

@@ -35,6 +35,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .buffered import evaluate_once
 from .description import Robot
 
 __all__ = ["Body", "Dynamics", "derive", "derived", "robot_value", "tip_wrench", "suspension_terms", "velocity_term", "N_VEHICLE"]
@@ -148,7 +149,7 @@ class Dynamics:
 
     def tip(self, q: Sequence[float]) -> np.ndarray:
         """Payload (tip) position in the world frame [m], shape (2,)."""
-        return self.tip_fn(q).full().ravel()
+        return evaluate_once(self.tip_fn, q)[0]      # without DM conversions: loops call it thousands of times
 
     def tip_jacobian(self, q: Sequence[float]) -> np.ndarray:
         """Tip position Jacobian d tip / d q, shape (2, nq)."""

@@ -189,8 +189,55 @@ def test_native_build_is_keyed_by_the_processor_and_gives_the_o1_numbers(cache, 
 
     sim = Simulator(linmodel.paper_robot().with_payload(8.0), "prescribed", True, 2)
     motion, options = BaseMotion(frequency_hz=1.0, pitch_rad=0.03, roll_rad=0.19), SimulationOptions(ddc=True)
+    assert sim._stepper is not None
     native = sim.run(2.0, motion, options)
-    sim.step_fn_c = compile_function(sim.step_fn, ("-O1",), enabled=True)
+    # the -O1 step through CasADi's mapaccum: the native loop is both the -O1 build's numbers and mapaccum's
+    sim.step_fn_c, sim._stepper = compile_function(sim.step_fn, ("-O1",), enabled=True), None
     sim._maps.clear(), sim._buffered_maps.clear()
     plain = sim.run(2.0, motion, options)
     assert np.array_equal(native.q, plain.q) and np.array_equal(native.tau, plain.tau)
+    assert np.array_equal(native.final_state, plain.final_state)
+
+
+@needs_cc
+def test_stepper_is_mapaccum_over_the_same_step(cache):
+    """``compile_stepper``'s C loop: the state carried, per-step inputs advanced, a fixed input read
+    as it is, every step's output kept; equal to CasADi's ``mapaccum`` of the compiled step bit for
+    bit. Too few columns of a per-step input are refused."""
+    import casadi as ca
+
+    from linmodel.compile import compile_stepper
+
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    x_next = ca.vertcat(ca.sin(x[1]) * p[0] + u[0], x[2] * ca.cos(x[0]) - u[1] * p[1], x[0] * x[1] + 0.1 * x[2])
+    fn = ca.Function("stepper_probe", [x, u, p], [x_next, ca.vertcat(x[0] + u[1], x_next[2] * x_next[2])])
+    compiled, stepper = compile_stepper(fn, (True, False), enabled=True)
+    n = 57
+    rng = np.random.default_rng(4)
+    x0, U, P = rng.standard_normal(3), rng.standard_normal((2, n + 5)), rng.standard_normal(2)
+    x_end, (Y,) = stepper(x0, [U, P], n)
+    Xall, Yall = compiled.mapaccum("probe_acc", n, [0], [0])(x0, U[:, :n], np.repeat(P[:, None], n, axis=1))
+    assert np.array_equal(x_end, Xall.full()[:, -1]) and np.array_equal(Y, Yall.full().T)
+    xs = x0
+    for k in range(n):          # by hand, one call of the step at a time
+        xs, y = (v.full().ravel() for v in compiled(xs, U[:, k], P))
+        assert np.array_equal(Y[k], y)
+    assert np.array_equal(x_end, xs)
+    with pytest.raises(ValueError, match="needs 58 columns"):
+        stepper(x0, [U[:, :10], P], 58)
+
+
+def test_evaluate_once_is_the_call_and_checks_sizes():
+    import casadi as ca
+
+    from linmodel.buffered import evaluate_once
+
+    dyn = linmodel.derive(linmodel.paper_robot())
+    q = np.array([0.01, -0.02, 0.03, 0.7, -0.7, -0.7])
+    assert np.array_equal(dyn.tip(q), dyn.tip_fn(q).full().ravel())
+    for bad in (q[:5], np.append(q, 1.0)):
+        with pytest.raises(ValueError, match="needs 6 values"):
+            evaluate_once(dyn.tip_fn, bad)
+    a = ca.SX.sym("a", 2, 2)
+    assert np.array_equal(evaluate_once(ca.Function("t", [a], [a.T]), np.array([[1.0, 2.0], [3.0, 4.0]]))[0],
+                          [1.0, 2.0, 3.0, 4.0])

@@ -50,7 +50,8 @@ from dataclasses import dataclass
 import casadi as ca
 
 import linmodel
-from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
+from linmodel import N_VEHICLE, CompileError, Layout, compiler_available
+from linmodel.compile import Stepper, compile_stepper
 from linmodel.discrete import backward_euler_integral, rk4_step, tustin_lowpass
 from linmodel.frames import cross2, rotation, unit
 from linmodel.latency import lowpass_lag_s
@@ -106,6 +107,7 @@ class ChainModel:
     controllers: dict = dataclasses.field(default_factory=dict)   # role -> Function (_controller_functions)
     parts: tuple = ()   # (plant, controller, substeps) the step was built of (design.cooperative.chain_loop)
     maps: dict = dataclasses.field(default_factory=dict)
+    stepper: Stepper | None = None   # the compiled loop over samples (linmodel.compile.compile_stepper)
 
     def mapaccum(self, N: int) -> ca.Function:
         """The step accumulated over ``N`` samples (cached)."""
@@ -400,11 +402,11 @@ def build_chain(robot: linmodel.Robot, geo: dict, substeps: int = 2, jit: bool |
     Y = sample_outputs(sy, tauA, tauB, wmA, wmB)
     # common subexpressions once (the controller's sensor chain is read twice: for the Jacobian of
     # the master/slave terms and inside the joint controller; the dynamics at shared poses)
-    step, use_jit = _compile(ca.Function("coop_step", [X, t, noise, P], [X_next, Y],
+    step, stepper = _compile(ca.Function("coop_step", [X, t, noise, P], [X_next, Y],
                                          ["X", "t", "noise", "P"], ["X_next", "Y"], {"cse": True}), jit)
-    return ChainModel(step=step, dt=T, jit=use_jit, state=state, plant=plant.layout, cstate=ctrl.layout,
+    return ChainModel(step=step, dt=T, jit=stepper is not None, state=state, plant=plant.layout, cstate=ctrl.layout,
                       joint=ctrl.joint, controller=ctrl.model, est_filter=ctrl.est_np,
-                      controllers=_controller_functions(ctrl), parts=(plant, ctrl, substeps))
+                      controllers=_controller_functions(ctrl), parts=(plant, ctrl, substeps), stepper=stepper)
 
 
 def _controller_functions(ctrl: "_Controller") -> dict:
@@ -423,12 +425,13 @@ def _controller_functions(ctrl: "_Controller") -> dict:
     return out
 
 
-def _compile(step: ca.Function, jit: bool | None) -> tuple[ca.Function, bool]:
-    """The step compiled to C (``jit`` None: when a compiler works), or as is when that fails."""
+def _compile(step: ca.Function, jit: bool | None) -> tuple[ca.Function, Stepper | None]:
+    """The step compiled to C with its loop over samples (the time and noise per sample, the
+    parameters fixed; ``jit`` None: when a compiler works), or ``(step, None)`` as is when that fails."""
     use_jit = compiler_available() if jit is None else jit
     if use_jit:
         try:
-            return compile_function(step, ("-O1",), enabled=True), True
+            return compile_stepper(step, (True, True, False), ("-O1",), enabled=True)
         except CompileError:  # no working compiler: the SX virtual machine
             pass
-    return step, False
+    return step, None

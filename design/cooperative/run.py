@@ -189,7 +189,10 @@ class _ChainSimulation:
         P = PARAM_LAYOUT.join(**vals)
         tk = (k + np.arange(Np)) * dt
         noise = self.rng.standard_normal((6, Np)) * self.ns[:, None]
-        if self.loop is None:
+        if self.loop is None and self.model.stepper is not None:   # the compiled loop: the same numbers
+            self.X, (Yt,) = self.model.stepper(self.X, [tk[None, :], noise, P], Np)
+            Y = np.ascontiguousarray(Yt.T)        # laid out as mapaccum's, so reductions add alike
+        elif self.loop is None:
             Xall, Y = self.fmap(self.X, tk[None, :], noise, P)
             self.X, Y = Xall[:, -1].full().ravel(), Y.full()
         else:   # the compiled export as each robot's joint controller, sample by sample

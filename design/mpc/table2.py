@@ -23,7 +23,9 @@ import casadi as ca
 import numpy as np
 
 import linmodel
+from linmodel import CompileError, compile_function
 from linmodel.buffered import buffered
+from linmodel.compile import NATIVE_FLAGS
 
 from ..simulation.options import SimulationOptions, SimulationResult
 from ..simulation.plant import plant_parameters
@@ -85,10 +87,18 @@ _LOOP: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 def loop_functions(sim) -> tuple:
     """``(measure, plant_step, outputs)`` of ``sim`` for a loop that calls them once a sample from
     Python, evaluated without DM conversions (:func:`linmodel.buffered.buffered`: the same
-    numbers, 6 us a call of ``measure`` against 124 us); built once per simulator."""
+    numbers, 6 us a call of ``measure`` against 124 us), the plant's step compiled where a
+    compiler works (:data:`linmodel.compile.NATIVE_FLAGS`: the same numbers, 6 us a call against
+    31 us); built once per simulator."""
     fns = _LOOP.get(sim)
     if fns is None:
-        fns = _LOOP[sim] = tuple(buffered(f) for f in (sim.measure, sim.plant_step, _output_function(sim)))
+        step = sim.plant_step
+        if sim.jit:
+            try:
+                step = compile_function(step, NATIVE_FLAGS, enabled=True)
+            except CompileError:   # the flags refused: the virtual machine, the same numbers
+                pass
+        fns = _LOOP[sim] = tuple(buffered(f) for f in (sim.measure, step, _output_function(sim)))
     return fns
 
 

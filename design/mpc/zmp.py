@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 import linmodel
+from linmodel.buffered import evaluate_once
 
 from ..zmp.filter import ZmpFilterSettings, zmp_filter
 from ..zmp.point import footprint_world, zmp_functions
@@ -97,22 +98,24 @@ class _Linearisation:
     def __init__(self, dyn: linmodel.Dynamics, plant: _Plant, bounds: tuple[float, float]):
         nq, n = dyn.nq, dyn.n
         x, tau = ca.SX.sym("x", 2 * nq), ca.SX.sym("tau", n)
-        xn = plant.fn(x, tau)[0]
+        xn = plant.symbolic(x, tau)[0]
         q, qd = x[:nq], x[nq:]
         qdd = dyn.fd_fn(q, qd, ca.vertcat(ca.DM.zeros(3), tau), ca.DM.zeros(3))
         _, num, den = zmp_functions(dyn).zmp_fn(q, qd, qdd, ca.DM.zeros(3))
         Mg = dyn.robot.total_mass * dyn.robot.world.gravity
         rows = ca.vertcat(num - bounds[0] * den, bounds[1] * den - num) / Mg
-        self.fn = ca.Function("zmp_mpc_lin", [x, tau], [xn, ca.jacobian(xn, x), ca.jacobian(xn, tau), rows,
-                                                        ca.jacobian(rows, x), ca.jacobian(rows, tau)])
+        outs = [xn, ca.jacobian(xn, x), ca.jacobian(xn, tau), rows, ca.jacobian(rows, x), ca.jacobian(rows, tau)]
+        # dense outputs, evaluated without DM conversions (half the time of a call of these Jacobians)
+        self.fn = ca.Function("zmp_mpc_lin", [x, tau], [ca.densify(o) for o in outs])
+        self.shapes = [o.shape for o in outs]
         self.rows_fn = ca.Function("zmp_mpc_rows", [x, tau], [rows])
 
     def __call__(self, x, tau):
-        return [np.asarray(v) for v in self.fn(x, tau)]
+        return [v.reshape(shape, order="F") for v, shape in zip(evaluate_once(self.fn, x, tau), self.shapes)]
 
     def rows(self, x, tau) -> np.ndarray:
         """The two ZMP rows [m] at the state ``x`` under the torque ``tau`` (the true ZMP's, Eq. 20)."""
-        return np.asarray(self.rows_fn(x, tau)).ravel()
+        return evaluate_once(self.rows_fn, x, tau)[0]
 
 
 def _model(lin: _Linearisation, x_op, tau_op, sx, su):
@@ -141,8 +144,7 @@ def _blocked(structure: QpStructure, per_step: np.ndarray) -> np.ndarray:
 
 def _next_rows(lin: _Linearisation, plant: _Plant, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """The two ZMP rows [m] at the plant's next state from ``x`` under ``tau`` held (Eq. 20 there)."""
-    x_next = np.asarray(plant.fn(x, tau)[0]).ravel()
-    return lin.rows(x_next, tau)
+    return lin.rows(plant(x, tau)[0], tau)
 
 
 #: The true ZMP rows' shortfall [m] up to which a planned first torque is accepted (a float tolerance).
@@ -189,7 +191,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     n, nq, dt = dynamics.n, dynamics.nq, 1.0 / robot.controller.sample_rate_hz
     per = _PLANTS.setdefault(dynamics, {})
     plant = per.get((dt, scenario.substeps)) or per.setdefault((dt, scenario.substeps),
-                                                               _Plant(dynamics, dt, scenario.substeps))
+                                                               _Plant(dynamics, dt, scenario.substeps, compiled=True))
     rear, front = footprint_world(robot)
     lin = _Linearisation(dynamics, plant, (rear + s.margin, front - s.margin))
     tmap = zmp_filter(dynamics, ZmpFilterSettings(margin=0.0, backend="auto"))

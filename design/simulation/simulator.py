@@ -7,9 +7,9 @@ Eq. 16 with integral action, gravity compensation, DDC, the sensor chain and the
 
 Integration: classical RK4 with ``substeps`` fixed steps per control period, the whole closed-loop
 period (sensors, controller update, RK4 sub-steps: :mod:`design.simulation.period_map`'s three
-Functions, inlined) one CasADi ``Function``, run over chunks with
-``mapaccum`` (compiled with the system C compiler where one works, :func:`linmodel.compile_function`,
-cached per robot and structure; the SX virtual machine otherwise). Accuracy is stated by
+Functions, inlined) one CasADi ``Function``, compiled with the system C compiler where one works
+with a C loop over a whole run (:func:`linmodel.compile.compile_stepper`, cached per robot and
+structure), else run over chunks with ``mapaccum`` in the SX virtual machine. Accuracy is stated by
 :func:`design.simulation.step_halving_error` (the same run with twice the sub-steps) and checked
 along every run by an energy balance ``E(t) - E(0) - W(t)`` (``SimulationResult.energy_residual``).
 """
@@ -26,10 +26,10 @@ import casadi as ca
 import numpy as np
 
 import linmodel
-from linmodel import N_VEHICLE, CompileError, Layout, compile_function, compiler_available
+from linmodel import N_VEHICLE, CompileError, Layout, compiler_available
 from linmodel.discrete import rk4_step
 from linmodel.buffered import buffered
-from linmodel.compile import NATIVE_FLAGS
+from linmodel.compile import NATIVE_FLAGS, Stepper, compile_stepper
 from linmodel.latency import estimator_latency_s
 from linmodel.parametric_dynamics import parametric_dynamics
 from linmodel.step_limit import check_rk4_step
@@ -195,10 +195,10 @@ class Simulator:
                          ENERGY.join(symbolic=True, E0=self.plant.energy(s.t, s.x, pm)))
         xc0 = ca.substitute(ca.substitute(xc0, s.x, x_fix), s.F, ca.SX.zeros(3))
         self.init_fn = ca.Function("ddc_init", [X, s.t, s.P], [ca.vertcat(x_fix, xc0)])
-        self.step_fn_c = self.step_fn
+        self.step_fn_c, self._stepper = self.step_fn, None
         if self.jit:
             try:
-                self.step_fn_c = _compiled_step(self.step_fn, enabled=True)
+                self.step_fn_c, self._stepper = _compiled_step(self.step_fn, enabled=True)
             except CompileError:  # no working compiler: the SX virtual machine
                 self.jit = False
         self._maps: dict[int, ca.Function] = {}
@@ -357,7 +357,7 @@ class Simulator:
                 fn = self.init_fn
             elif which == "step_c" and not self.jit:
                 if self._step_compiled is None:
-                    self._step_compiled = _compiled_step(self.step_fn)
+                    self._step_compiled = _compiled_step(self.step_fn)[0]
                 fn = self._step_compiled
             else:
                 fn = self.step_fn_c
@@ -402,6 +402,9 @@ class Simulator:
         if noise.shape != (3, N):
             raise ValueError(f"noise must be (3, >= {N}) for {duration_s} s (got {noise.shape})")
         F = tip_force_samples(tip_force, t, N)
+        if self._stepper is not None:     # the whole run in one call of the compiled loop
+            X, (Yt,) = self._stepper(X, [t.reshape(1, -1), noise, F, np.asarray(P, float)], N)
+            return self._result(np.ascontiguousarray(Yt.T), X, options, motion)
         Ys = []
         C = self.chunk
         Pm = None
@@ -450,16 +453,18 @@ _LOCK = threading.Lock()
 _CLEANUP: list[bool] = []
 
 
-def _compiled_step(fn: ca.Function, enabled: bool | None = None) -> ca.Function:
-    """The period step compiled with :data:`linmodel.compile.NATIVE_FLAGS` (the same numbers as
-    ``-O1``, 13 % faster), or as :func:`linmodel.compile_function` compiles with ``-O1`` where
-    the compiler refuses them."""
+def _compiled_step(fn: ca.Function, enabled: bool | None = None) -> tuple[ca.Function, Stepper | None]:
+    """The period step and its loop over a run (:func:`linmodel.compile.compile_stepper`: the time,
+    noise and tip force per period, the parameters fixed) compiled with
+    :data:`linmodel.compile.NATIVE_FLAGS` (the same numbers as ``-O1``, 13 % faster), or with
+    ``-O1`` where the compiler refuses them; ``(fn, None)`` where nothing is compiled."""
+    per_period = (True, True, True, False)
     if enabled is not False and compiler_available():
         try:
-            return compile_function(fn, NATIVE_FLAGS, enabled=True)
+            return compile_stepper(fn, per_period, NATIVE_FLAGS, enabled=True)
         except CompileError:
             pass
-    return compile_function(fn, ("-O1",), enabled=enabled)
+    return compile_stepper(fn, per_period, ("-O1",), enabled=enabled)
 
 
 def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True, substeps: int = 2,

@@ -295,17 +295,20 @@ class _Bracket:
             return True
         if not with_dual:
             return None
-        ad = alpha if dual_alpha is None else dual_alpha
-        dstatus, Z = _dual(self.Tn, ad / self.r)
+        return False if self.dual_probe(alpha if dual_alpha is None else dual_alpha) else None
+
+    def dual_probe(self, alpha: float) -> bool:
+        """The dual at ``alpha``: True when its verified certificate lowered ``hi``."""
+        dstatus, Z = _dual(self.Tn, alpha / self.r)
         ub, kind = float("inf"), ""
         if Z is not None and all(np.all(np.isfinite(z)) for z in Z):
-            ub, kind = _dual_upper(Z, self.Tn, ad / self.r, self.cap)
+            ub, kind = _dual_upper(Z, self.Tn, alpha / self.r, self.cap)
             ub *= self.r
-        self.log.append(("dual", ad, dstatus, ub))
+        self.log.append(("dual", alpha, dstatus, ub))
         if ub < self.hi:
             self.hi, self.source = ub, kind
-            return False
-        return None
+            return True
+        return False
 
     def start(self, alpha_max: float, refine: bool = True) -> None:
         """First bracket: half the slowest pole's rate; failing that, one margin-maximising solve
@@ -330,7 +333,12 @@ class _Bracket:
                 break
             if not refine and (self.lo > 0 or self.hi <= 0):
                 break
-            if self.probe(0.5 * (self.lo + self.hi)) is None:
+            mid = 0.5 * (self.lo + self.hi)
+            if not refine and mid <= 0:
+                # a P found at a rate <= 0 cannot decide the sign: only the dual can (hi <= 0)
+                if not self.dual_probe(mid):
+                    break
+            elif self.probe(mid) is None:
                 break
 
 

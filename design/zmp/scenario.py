@@ -161,8 +161,9 @@ class _Plant:
     """``step(x, tau[, p]) -> (x_next, qdd_k, zmp_k)``: RK4 over one period; qdd and true ZMP at the
     sample. Built on a :class:`linmodel.Dynamics`, a suspension the sub-steps cannot resolve is
     refused (:func:`linmodel.step_limit.check_rk4_step`: RobotConfigError naming
-    ``ZmpScenario.substeps``); built on a shared symbolic model (``compiled``: its step in C, built
-    once for the structure), ``p`` is the robot's numbers, and :func:`simulate_zmp` checks each robot."""
+    ``ZmpScenario.substeps``); built on a shared symbolic model, ``p`` is the robot's numbers, and
+    :func:`simulate_zmp` checks each robot. ``compiled``: the step in C where a compiler works (built
+    once per robot, or per structure for a shared model); ``symbolic`` keeps the SX Function."""
 
     def __init__(self, dyn, dt: float, substeps: int, compiled: bool = False):
         nq, n = dyn.nq, dyn.n
@@ -183,9 +184,9 @@ class _Plant:
         qdd = dyn.fd_fn(x[:nq], x[nq:], Q, F)
         zx, _, den = zmp_functions(dyn).zmp_fn(x[:nq], x[nq:], qdd, F)
         zx = ca.if_else(den > 0, zx, np.nan)
-        self.fn = ca.Function("zmp_plant_step", [x, tau] + parameter_inputs(dyn), [xn, qdd, zx])
-        if compiled:
-            self.fn = compile_function(self.fn)
+        self.symbolic = ca.Function("zmp_plant_step", [x, tau] + parameter_inputs(dyn), [xn, qdd, zx])
+        # C where a compiler works: the virtual machine's numbers bit for bit, 8 us a call against 61 us
+        self.fn = compile_function(self.symbolic) if compiled else self.symbolic
         self._step = buffered(self.fn)      # called once a sample: no DM conversions, the same numbers
 
     def __call__(self, x: np.ndarray, tau: np.ndarray, *p: np.ndarray):
@@ -204,8 +205,7 @@ def _plant_of(dynamics, dt: float, substeps: int):
     per = _PLANTS.setdefault(model if model is not None else dynamics, {})
     plant = per.get((dt, substeps))
     if plant is None:
-        plant = per[(dt, substeps)] = _Plant(model if model is not None else dynamics, dt, substeps,
-                                             compiled=model is not None)
+        plant = per[(dt, substeps)] = _Plant(model if model is not None else dynamics, dt, substeps, compiled=True)
     if model is None:
         return plant
     check_rk4_step(dynamics, substeps, "ZmpScenario.substeps")
