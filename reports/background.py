@@ -23,49 +23,65 @@ from typing import Any, Callable
 import linmodel
 
 from .sections import certify as certify_section
+from .sections import contact as contact_section
 from .sections import cooperative as cooperative_section
 from .sections import mpc as mpc_section
 from .sections import table2 as table2_section
 from .sections import zmp as zmp_section
 
-__all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "beside", "mpc_last_case"]
+__all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "Beside", "beside", "mpc_last_case"]
 
 #: The sections computed in the background (the MPC's: its simulations), in the page's order.
 SECTIONS: tuple[ModuleType, ...] = (certify_section, mpc_section)
 
 #: The sections whose figures are drawn in a forked process while the report draws the others
-#: (the two groups take about the same time on the paper's robot).
-DRAWN_BESIDE: tuple[ModuleType, ...] = (cooperative_section, certify_section)
+#: (the two groups take about the same time on the paper's robot). The report's own sections are
+#: drawn while the background sections are still computed (:func:`reports.report.write_report`).
+DRAWN_BESIDE: tuple[ModuleType, ...] = (cooperative_section, contact_section, zmp_section, certify_section)
 
 _PENDING: list[Callable[[], Any]] = []
 
 
 def _run_pending() -> Any:
-    return _PENDING[-1]()
+    return _PENDING.pop()()
+
+
+class Beside:
+    """``fn()`` running in a process forked when this is made (it inherits everything ``fn`` reads,
+    nothing is pickled but its result), or run here by :meth:`result` where :func:`available` is
+    not or the process fails."""
+
+    def __init__(self, fn: Callable[[], Any]):
+        self.fn, self.pool, self.future = fn, None, None
+        if not available():
+            return
+        _PENDING.append(fn)
+        try:
+            self.pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
+            self.future = self.pool.submit(_run_pending)   # the worker is forked here, with _PENDING set
+        except OSError:
+            self.pool = None
+        finally:
+            _PENDING.clear()                               # the parent's copy: the child has its own
+
+    def result(self) -> Any:
+        """``fn()``'s result, from the forked process or computed here."""
+        if self.future is None:
+            return self.fn()
+        try:
+            return self.future.result()
+        except Exception:  # noqa: BLE001  the process died or the result did not pickle: run here
+            return self.fn()
+        finally:
+            self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 def beside(fn: Callable[[], Any], here: Callable[[], Any]) -> tuple[Any, Any]:
-    """``(fn(), here())``: ``fn`` in a process forked now (it inherits everything ``fn`` reads,
-    nothing is pickled but its result) while this process runs ``here``; both here, one after
-    the other, where :func:`available` is not or the process fails."""
-    if not available():
-        return fn(), here()
-    _PENDING.append(fn)
-    try:
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
-        future = pool.submit(_run_pending)      # the worker is forked here, after _PENDING is set
-    except OSError:
-        _PENDING.pop()
-        return fn(), here()
-    try:
-        mine = here()
-        try:
-            return future.result(), mine
-        except Exception:  # noqa: BLE001  the process died or the result did not pickle: draw here
-            return fn(), mine
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        _PENDING.pop()
+    """``(fn(), here())``: ``fn`` in a forked process (:class:`Beside`) while this process runs
+    ``here``; both here, one after the other, where :func:`available` is not or the process fails."""
+    far = Beside(fn)
+    mine = here()
+    return far.result(), mine
 
 
 def available() -> bool:

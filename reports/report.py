@@ -40,15 +40,20 @@ from .sections import tuning as tuning_section
 from .sections import zmp as zmp_section
 from .templating import render
 
-__all__ = ["ReportResults", "RequiredCheck", "Page", "compute_report", "build_page", "render_report",
-           "write_report", "section_modules", "report_time", "report_progress"]
+__all__ = ["ReportResults", "RequiredCheck", "Page", "Drafts", "compute_report", "draw_sections", "build_page",
+           "render_report", "write_report", "section_modules", "report_time", "report_progress"]
 
-#: Seconds each section's computation takes on the paper's robot (two cores), for the time left.
-EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.2, table2_section: 20.0,
-              certify_section: 8.3, zmp_section: 0.5, contact_section: 1.3, cooperative_section: 2.0,
-              summary_section: 0.01, tuning_section: 8.0, mpc_section: 16.0}
+#: Seconds each section's computation takes in the report's process on the paper's robot (two
+#: cores, the background sections beside it: the MPC's share here is its last Table 2 case), for
+#: the time left.
+EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.9, table2_section: 5.2,
+              certify_section: 8.3, zmp_section: 0.3, contact_section: 1.8, cooperative_section: 1.8,
+              summary_section: 0.01, tuning_section: 1.1, mpc_section: 2.0}
 DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"
+EARLY_DRAW_STAGE = "drawing the figures of the sections above"
 _DRAW_S, _WRITE_S = 4.0, 0.05
+#: With the background: the report's own figures drawn while it computes, then the rest.
+_EARLY_DRAW_S, _LATE_DRAW_S = 3.9, 0.9
 #: Seconds the report waits for its background sections after its own (they take less).
 _WAIT_S = 0.5
 
@@ -126,8 +131,9 @@ def report_progress(enabled: bool = True) -> Progress:
     later = background.SECTIONS if background.available() else ()
     stages = [(m.TITLE, EXPECTED_S[m]) for m in section_modules() if m is not summary_section and m not in later]
     if later:
-        stages.append((background.waiting_stage(), _WAIT_S))
-    stages += [(summary_section.TITLE, EXPECTED_S[summary_section]), (DRAW_STAGE, _DRAW_S), (WRITE_STAGE, _WRITE_S)]
+        stages += [(EARLY_DRAW_STAGE, _EARLY_DRAW_S), (background.waiting_stage(), _WAIT_S)]
+    stages += [(summary_section.TITLE, EXPECTED_S[summary_section]), (DRAW_STAGE, _LATE_DRAW_S if later else _DRAW_S),
+               (WRITE_STAGE, _WRITE_S)]
     return Progress("report", stages, enabled=enabled)
 
 
@@ -161,11 +167,15 @@ class _Runner:
 
 
 def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Progress | None = None,
-                   quick: bool = False) -> ReportResults:
+                   quick: bool = False,
+                   while_waiting: Callable[[list[tuple[ModuleType, Any]], dict, dict], None] | None = None
+                   ) -> ReportResults:
     """Every section's result, computed now from ``robot`` (the dynamics derived once); a section
     that raises has result None and its error in ``failures``. ``quick``: the sections' coarser
     grids, fewer seeds and trials (each section's text quotes what it used). The sections that
-    need only the robot run beside the others where two cores allow (:mod:`reports.background`)."""
+    need only the robot run beside the others where two cores allow (:mod:`reports.background`);
+    ``while_waiting(pairs, seconds, failures)`` is called with this process's sections (``(module,
+    result)``, the seconds and failures so far) before the report waits for those."""
     tm = _Runner(progress)
     started = background.start(robot, quick, _Runner)
     params = tm.run(robot_section, robot_section.compute, robot, robot_source)
@@ -179,6 +189,10 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Prog
     tuning = tm.run(tuning_section, tuning_section.compute, robot, table2=not quick,
                     own_table2=None if table2 is None else table2.table2)
     last_case = tm.run(mpc_section, background.mpc_last_case, robot, quick)
+    if while_waiting is not None:
+        while_waiting([(robot_section, params), (dynamics_section, dynamics), (linear_section, linear),
+                       (table2_section, table2), (zmp_section, zmp), (contact_section, contact),
+                       (cooperative_section, coop), (tuning_section, tuning)], tm.seconds, tm.failures)
     later = background.finish(started, robot, quick, tm)
     certify = later[certify_section.__name__]
     rest = later[mpc_section.__name__]
@@ -216,11 +230,11 @@ def required_checks(results: ReportResults) -> tuple[RequiredCheck, ...]:
     return tuple(checks)
 
 
-def _section_errors(results: ReportResults) -> dict[str, str]:
+def _section_errors(failures: dict[str, str], cooperative: Any) -> dict[str, str]:
     """Errors by section module name: those raised, and the cooperative run's own (it keeps it)."""
-    errors = dict(results.failures)
-    if results.cooperative is not None and results.cooperative.runs is None and not results.cooperative.not_applicable:
-        errors.setdefault(cooperative_section.__name__, results.cooperative.error or "the simulation failed")
+    errors = dict(failures)
+    if cooperative is not None and cooperative.runs is None and not cooperative.not_applicable:
+        errors.setdefault(cooperative_section.__name__, cooperative.error or "the simulation failed")
     return errors
 
 
@@ -240,7 +254,8 @@ def _without_clock(result: Any) -> Any:
     return result
 
 
-def _draw(mod: ModuleType, result: Any, results: ReportResults, timings: bool, errors: dict[str, str]) -> dict:
+def _draw(mod: ModuleType, result: Any, seconds_by_section: dict[str, float], timings: bool,
+          errors: dict[str, str]) -> dict:
     """One section's entry of the page: its HTML, or the error that stopped it; with ``timings``
     the seconds it took (computed and drawn)."""
     body, t0 = None, time.perf_counter()
@@ -250,33 +265,65 @@ def _draw(mod: ModuleType, result: Any, results: ReportResults, timings: bool, e
             body = Markup(mod.render(result if timings else _without_clock(result)))
         except Exception as e:  # noqa: BLE001  a section must never stop the report
             errors[mod.__name__] = _describe(e)
-    seconds = results.seconds.get(mod.__name__, 0.0) + time.perf_counter() - t0
+    seconds = seconds_by_section.get(mod.__name__, 0.0) + time.perf_counter() - t0
     return {"title": mod.TITLE, "body": body, "error": errors.get(mod.__name__) if body is None else None,
             "seconds": seconds if timings else None}
 
 
-def build_page(results: ReportResults, stamp: _dt.datetime | None = None, timings: bool = False) -> Page:
-    """The page of ``results``: the summary, with the required checks and every section that could
-    not be computed or drawn, first. ``stamp``: the time it names (None: none); ``timings``: each
-    section's seconds (clock time: two pages of one robot then differ)."""
-    errors = _section_errors(results)
-    pairs = [(mod, result) for mod, result in results.by_section() if mod is not summary_section]
+@dataclass
+class Drafts:
+    """Sections drawn before the page is built (:func:`draw_sections`): their entries and errors
+    by module name, part of them still being drawn in a forked process."""
 
+    drawn: dict[str, dict]
+    errors: dict[str, str]
+    far: background.Beside | None = None
+
+    def collect(self) -> "Drafts":
+        """Every entry, the forked process's included."""
+        if self.far is not None:
+            drawn, errors = self.far.result()
+            self.drawn.update(drawn)
+            self.errors.update(errors)
+            self.far = None
+        return self
+
+
+def draw_sections(pairs: list[tuple[ModuleType, Any]], seconds: dict[str, float], errors: dict[str, str],
+                  timings: bool) -> Drafts:
+    """The page entries of ``pairs`` (``(section module, result)``): those of
+    :data:`reports.background.DRAWN_BESIDE` in a forked process (:class:`reports.background.Beside`,
+    collected by :meth:`Drafts.collect`), the others here now. ``errors``: the sections' failures
+    (an entry shows its section's); a section that fails to draw adds its own."""
     def draw(which: list) -> tuple[dict, dict]:
         errs = dict(errors)
-        return {mod.__name__: _draw(mod, result, results, timings, errs) for mod, result in which}, errs
+        return {mod.__name__: _draw(mod, result, seconds, timings, errs) for mod, result in which}, errs
 
-    far = [p for p in pairs if p[0] in background.DRAWN_BESIDE]
-    (drawn_far, errors_far), (drawn_here, errors_here) = background.beside(
-        lambda: draw(far), lambda: draw([p for p in pairs if p[0] not in background.DRAWN_BESIDE]))
-    errors.update(errors_far)
-    errors.update(errors_here)
-    by_name = {**drawn_far, **drawn_here}
+    far_pairs = [p for p in pairs if p[0] in background.DRAWN_BESIDE]
+    far = background.Beside(lambda: draw(far_pairs)) if far_pairs else None
+    drawn, errs = draw([p for p in pairs if p[0] not in background.DRAWN_BESIDE])
+    return Drafts(drawn, errs, far)
+
+
+def build_page(results: ReportResults, stamp: _dt.datetime | None = None, timings: bool = False,
+               drafts: Drafts | None = None) -> Page:
+    """The page of ``results``: the summary, with the required checks and every section that could
+    not be computed or drawn, first. ``stamp``: the time it names (None: none); ``timings``: each
+    section's seconds (clock time: two pages of one robot then differ); ``drafts``: sections
+    already drawn (:func:`draw_sections`, with the same ``timings``)."""
+    errors = _section_errors(results.failures, results.cooperative)
+    pairs = [(mod, result) for mod, result in results.by_section() if mod is not summary_section]
+    drafts = drafts.collect() if drafts is not None else Drafts({}, {})
+    rest = draw_sections([p for p in pairs if p[0].__name__ not in drafts.drawn], results.seconds, errors,
+                         timings).collect()
+    errors.update(drafts.errors)
+    errors.update(rest.errors)
+    by_name = {**drafts.drawn, **rest.drawn}
     drawn = {mod: by_name[mod.__name__] for mod, _ in pairs}
     checks = required_checks(results)
     failed = tuple((m.TITLE, errors[m.__name__]) for m in section_modules() if m.__name__ in errors
                    and m is not summary_section)
-    summary = _draw(summary_section, results.summary, results, timings, errors)
+    summary = _draw(summary_section, results.summary, results.seconds, timings, errors)
     checks_html = Markup(render("checks.html.j2", checks=checks, failed=failed))
     summary["body"] = checks_html + (summary["body"] or "")
     drawn[summary_section] = summary
@@ -316,9 +363,18 @@ def write_report(robot: linmodel.Robot, out_dir: str | Path, robot_source: str =
     out_dir = Path(out_dir)
     check_report_dir(out_dir, force)
     progress = progress or Progress("report", (), enabled=False)
-    results = compute_report(robot, robot_source, progress, quick)
+    early: list[Drafts] = []
+
+    def draw_early(pairs: list, seconds: dict, failures: dict) -> None:
+        # this process's sections drawn while the background ones are computed (two cores kept busy)
+        if background.available():
+            coop = next((r for m, r in pairs if m is cooperative_section), None)
+            with progress.stage(EARLY_DRAW_STAGE):
+                early.append(draw_sections(pairs, seconds, _section_errors(failures, coop), timings))
+
+    results = compute_report(robot, robot_source, progress, quick, while_waiting=draw_early)
     with progress.stage(DRAW_STAGE):
-        page = build_page(results, stamp, timings)
+        page = build_page(results, stamp, timings, early[0] if early else None)
     with progress.stage(WRITE_STAGE), report_dir(out_dir, force) as tmp:
         (tmp / "index.html").write_text(page.html, encoding="utf-8")
     return out_dir / "index.html", page

@@ -34,7 +34,7 @@ def _one_error_line(capsys, *words):
 @pytest.fixture
 def quick_report(monkeypatch):
     """``ddc report`` without its computations: every section empty (the output rules only)."""
-    def quick(robot, robot_source="", progress=None, quick=False):
+    def quick(robot, robot_source="", progress=None, quick=False, while_waiting=None):
         return report.ReportResults(robot, robot_source, *([None] * 9), seconds={}, failures={})
     monkeypatch.setattr(report, "compute_report", quick)
 
@@ -256,6 +256,34 @@ def test_a_section_that_raises_does_not_stop_the_report(tmp_path, capsys, monkey
     assert "Augmented inertia H(q)" in html                            # the dynamics section, computed
     summary = html[html.index("Summary of results"):html.index('<section id="s2">')]
     assert summary.count("FAIL: RuntimeError") == len(failing)
+
+
+def test_sections_drawn_early_keep_their_drawing_errors(monkeypatch):
+    """The report's own sections drawn while the background computes (``draw_sections``: some in a
+    forked process, some here): a section whose drawing raises is shown failed on the page, as one
+    whose computation raised."""
+    def boom(result):
+        raise RuntimeError("drawing failed")
+
+    monkeypatch.setattr(report.zmp_section, "render", boom)         # drawn in the forked process
+    monkeypatch.setattr(report.linear_section, "render", boom)      # drawn here
+    assert report.zmp_section in report.background.DRAWN_BESIDE
+    assert report.linear_section not in report.background.DRAWN_BESIDE
+    failures = {report.robot_section.__name__: "ValueError: no robot"}
+    drafts = report.draw_sections([(report.zmp_section, object()), (report.linear_section, object()),
+                                   (report.robot_section, None)], {}, failures, False)
+    drafts.collect()
+    for mod in (report.zmp_section, report.linear_section):
+        entry = drafts.drawn[mod.__name__]
+        assert entry["body"] is None and entry["error"] == "RuntimeError: drawing failed"
+        assert drafts.errors[mod.__name__] == "RuntimeError: drawing failed"
+    assert drafts.drawn[report.robot_section.__name__]["error"] == "ValueError: no robot"
+    results = report.ReportResults(linmodel.paper_robot(), "", *([None] * 9), seconds={}, failures=failures)
+    page = report.build_page(results, drafts=drafts)
+    assert dict(page.errors) == {report.zmp_section.TITLE: "RuntimeError: drawing failed",
+                                 report.linear_section.TITLE: "RuntimeError: drawing failed",
+                                 report.robot_section.TITLE: "ValueError: no robot"}
+    assert page.html.count("could not be computed or drawn: RuntimeError: drawing failed") == 2
 
 
 # -- progress: on stderr, after validation, off with --quiet ----------------------------------

@@ -118,7 +118,7 @@ def test_an_insertion_out_of_reach_is_a_failed_check_not_an_error():
     results = report.ReportResults(robot, "", *([None] * 8), res, seconds={}, failures={})
     [check] = report.required_checks(results)
     assert not check.passed and check.section == cooperative_section.TITLE and check.detail == "out of reach"
-    assert report._section_errors(results) == {}
+    assert report._section_errors(results.failures, results.cooperative) == {}
     body = _text(cooperative_section.render(res))
     assert "Not applicable to this robot: the insertion stage is out of this arm's reach" in body
 
