@@ -7,16 +7,18 @@ a full report. On Linux with two or more cores they run in one process forked fr
 (``concurrent.futures`` with the fork context: the child inherits the imported package) while
 the report computes the rest; their results come back pickled. Elsewhere, on one core, or if
 that process fails, they are computed in the report's own process, one after the other: the
-page is the same either way. Drawing the figures is split the same way (:func:`beside`,
-:data:`DRAWN_BESIDE`).
+page is the same either way. The certificate's figure is drawn there as soon as it is computed
+(:data:`DRAWN_THERE`); the report's own sections are drawn while the background finishes, part
+of them in a second forked process (:class:`Beside`, :data:`DRAWN_BESIDE`).
 """
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import sys
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from types import ModuleType
 from typing import Any, Callable
 
@@ -29,10 +31,14 @@ from .sections import mpc as mpc_section
 from .sections import table2 as table2_section
 from .sections import zmp as zmp_section
 
-__all__ = ["SECTIONS", "DRAWN_BESIDE", "available", "start", "finish", "Beside", "beside", "mpc_last_case"]
+__all__ = ["SECTIONS", "DRAWN_THERE", "DRAWN_BESIDE", "available", "start", "finish", "Beside", "beside", "mpc_last_case"]
 
 #: The sections computed in the background (the MPC's: its simulations), in the page's order.
 SECTIONS: tuple[ModuleType, ...] = (certify_section, mpc_section)
+
+#: The background sections drawn in the background process as soon as they are computed (given a
+#: drawer, :func:`start`): the certificate, while the MPC's runs follow it there.
+DRAWN_THERE: tuple[ModuleType, ...] = (certify_section,)
 
 #: The sections whose figures are drawn in a forked process while the report draws the others
 #: (the two groups take about the same time on the paper's robot). The report's own sections are
@@ -110,43 +116,42 @@ def _jobs(robot: linmodel.Robot, quick: bool) -> list[tuple[ModuleType, Callable
             (mpc_section, _mpc_runs, (robot, quick), {})]
 
 
-def _compute_all(robot: linmodel.Robot, quick: bool, runner_type: type) -> tuple[dict, dict, dict]:
+def _compute_all(robot: linmodel.Robot, quick: bool, runner_type: type,
+                 drawer: Callable[[ModuleType, Any, dict], tuple[dict, dict]] | None) -> tuple[dict, dict, dict, dict]:
     runner = runner_type(None)
-    results = {mod.__name__: runner.run(mod, fn, *args, **kwargs) for mod, fn, args, kwargs in _jobs(robot, quick)}
-    return results, runner.seconds, runner.failures
+    results, drawn = {}, {}
+    for mod, fn, args, kwargs in _jobs(robot, quick):
+        results[mod.__name__] = result = runner.run(mod, fn, *args, **kwargs)
+        if drawer is not None and mod in DRAWN_THERE and result is not None:
+            drawn[mod.__name__] = drawer(mod, result, runner.seconds)
+    return results, runner.seconds, runner.failures, drawn
 
 
-def start(robot: linmodel.Robot, quick: bool, runner_type: type) -> tuple[ProcessPoolExecutor, Future] | None:
+def start(robot: linmodel.Robot, quick: bool, runner_type: type,
+          drawer: Callable[[ModuleType, Any, dict], tuple[dict, dict]] | None = None
+          ) -> Beside | None:
     """The background sections started in a forked process (None where :func:`available` is
-    not, or the process cannot start)."""
+    not). ``drawer(module, result, seconds) -> (page entry, errors)``: the sections of
+    :data:`DRAWN_THERE` drawn there too, as soon as they are computed (the drawer is inherited
+    by the fork, not pickled)."""
     if not available():
         return None
-    try:
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
-        return pool, pool.submit(_compute_all, robot, quick, runner_type)
-    except OSError:
-        return None
+    return Beside(functools.partial(_compute_all, robot, quick, runner_type, drawer))
 
 
-def finish(started: tuple[ProcessPoolExecutor, Future] | None, robot: linmodel.Robot, quick: bool,
-           runner) -> dict[str, Any]:
-    """The background sections' results by module name, their seconds and failures merged into
-    ``runner`` (:class:`reports.report._Runner`); computed here, in order, where the background
-    process was not used or did not return."""
-    if started is not None:
-        pool, future = started
-        try:
-            with runner.progress.stage(waiting_stage()):
-                results, seconds, failures = future.result()
-            for name, t in seconds.items():      # added: a section may have run a share here too
-                runner.seconds[name] = runner.seconds.get(name, 0.0) + t
-            runner.failures.update(failures)
-            return results
-        except Exception:  # noqa: BLE001  the process died or a result did not pickle: compute here
-            pass
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-    return {mod.__name__: runner.run(mod, fn, *args, **kwargs) for mod, fn, args, kwargs in _jobs(robot, quick)}
+def finish(started: Beside | None, robot: linmodel.Robot, quick: bool, runner) -> dict[str, Any]:
+    """The background sections' results by module name, their seconds, failures and drawn entries
+    merged into ``runner`` (:class:`reports.report._Runner`); computed here, in order, where the
+    background process was not used (where it did not return, :class:`Beside` computes them here)."""
+    if started is None:
+        return {mod.__name__: runner.run(mod, fn, *args, **kwargs) for mod, fn, args, kwargs in _jobs(robot, quick)}
+    with runner.progress.stage(waiting_stage()):
+        results, seconds, failures, drawn = started.result()
+    for name, t in seconds.items():      # added: a section may have run a share here too
+        runner.seconds[name] = runner.seconds.get(name, 0.0) + t
+    runner.failures.update(failures)
+    runner.drawn.update(drawn)
+    return results
 
 
 def waiting_stage() -> str:

@@ -149,6 +149,7 @@ class _Runner:
     def __init__(self, progress: Progress | None) -> None:
         self.seconds: dict[str, float] = {}
         self.failures: dict[str, str] = {}
+        self.drawn: dict[str, tuple[dict, dict]] = {}     # entries drawn in the background, with their errors
         self.progress = progress or Progress("report", (), enabled=False)
 
     def run(self, module: ModuleType, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
@@ -168,16 +169,19 @@ class _Runner:
 
 def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Progress | None = None,
                    quick: bool = False,
-                   while_waiting: Callable[[list[tuple[ModuleType, Any]], dict, dict], None] | None = None
-                   ) -> ReportResults:
+                   while_waiting: Callable[[list[tuple[ModuleType, Any]], dict, dict], None] | None = None,
+                   drawer: Callable[[ModuleType, Any, dict], tuple[dict, dict]] | None = None,
+                   drawn: dict | None = None) -> ReportResults:
     """Every section's result, computed now from ``robot`` (the dynamics derived once); a section
     that raises has result None and its error in ``failures``. ``quick``: the sections' coarser
     grids, fewer seeds and trials (each section's text quotes what it used). The sections that
     need only the robot run beside the others where two cores allow (:mod:`reports.background`);
     ``while_waiting(pairs, seconds, failures)`` is called with this process's sections (``(module,
-    result)``, the seconds and failures so far) before the report waits for those."""
+    result)``, the seconds and failures so far) before the report waits for those; ``drawer``
+    draws the background's :data:`reports.background.DRAWN_THERE` sections there, their ``(page
+    entry, errors)`` put into ``drawn`` by module name."""
     tm = _Runner(progress)
-    started = background.start(robot, quick, _Runner)
+    started = background.start(robot, quick, _Runner, drawer)
     params = tm.run(robot_section, robot_section.compute, robot, robot_source)
     dyn = tm.run(dynamics_section, linmodel.derive, robot)
     dynamics = tm.run(dynamics_section, dynamics_section.compute, robot, dyn)
@@ -194,6 +198,8 @@ def compute_report(robot: linmodel.Robot, robot_source: str = "", progress: Prog
                        (table2_section, table2), (zmp_section, zmp), (contact_section, contact),
                        (cooperative_section, coop), (tuning_section, tuning)], tm.seconds, tm.failures)
     later = background.finish(started, robot, quick, tm)
+    if drawn is not None:
+        drawn.update(tm.drawn)
     certify = later[certify_section.__name__]
     rest = later[mpc_section.__name__]
     runs = rest.merged(last_case) if rest is not None and last_case is not None else None
@@ -372,9 +378,19 @@ def write_report(robot: linmodel.Robot, out_dir: str | Path, robot_source: str =
             with progress.stage(EARLY_DRAW_STAGE):
                 early.append(draw_sections(pairs, seconds, _section_errors(failures, coop), timings))
 
-    results = compute_report(robot, robot_source, progress, quick, while_waiting=draw_early)
+    def draw_there(mod: ModuleType, result: Any, seconds: dict) -> tuple[dict, dict]:
+        errors: dict[str, str] = {}
+        return _draw(mod, result, seconds, timings, errors), errors
+
+    there: dict[str, tuple[dict, dict]] = {}
+    results = compute_report(robot, robot_source, progress, quick, while_waiting=draw_early, drawer=draw_there,
+                             drawn=there)
+    drafts = early[0] if early else Drafts({}, {})
+    for name, (entry, errors) in there.items():
+        drafts.drawn[name] = entry
+        drafts.errors.update(errors)
     with progress.stage(DRAW_STAGE):
-        page = build_page(results, stamp, timings, early[0] if early else None)
+        page = build_page(results, stamp, timings, drafts)
     with progress.stage(WRITE_STAGE), report_dir(out_dir, force) as tmp:
         (tmp / "index.html").write_text(page.html, encoding="utf-8")
     return out_dir / "index.html", page

@@ -97,7 +97,7 @@ def test_failed_report_leaves_the_previous_one_untouched(tmp_path, monkeypatch, 
     def boom(*args, **kwargs):
         raise RuntimeError("page failed")
 
-    monkeypatch.setattr(report, "compute_report", lambda robot, source="", progress=None, quick=False, while_waiting=None: report.ReportResults(
+    monkeypatch.setattr(report, "compute_report", lambda robot, source="", progress=None, quick=False, **hooks: report.ReportResults(
         robot, source, *([None] * 9), seconds={}, failures={}))
     monkeypatch.setattr(report, "build_page", boom)
     assert main(["report", "--quiet", "--force", "--out", str(out)]) == 3

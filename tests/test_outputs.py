@@ -34,7 +34,7 @@ def _one_error_line(capsys, *words):
 @pytest.fixture
 def quick_report(monkeypatch):
     """``ddc report`` without its computations: every section empty (the output rules only)."""
-    def quick(robot, robot_source="", progress=None, quick=False, while_waiting=None):
+    def quick(robot, robot_source="", progress=None, quick=False, **hooks):
         return report.ReportResults(robot, robot_source, *([None] * 9), seconds={}, failures={})
     monkeypatch.setattr(report, "compute_report", quick)
 
@@ -348,19 +348,14 @@ def test_a_failed_secondary_output_still_prints_the_result(tmp_path, monkeypatch
 
 def test_background_seconds_add_to_the_shares_run_here():
     """A section run in two shares (the MPC's) is timed as both: the background's seconds are
-    added to those of the share the report's process ran, not put in their place."""
-    from concurrent.futures import Future
-
+    added to those of the share the report's process ran, not put in their place; the entries it
+    drew come back with its results."""
     from reports import background
     from reports.report import _Runner
 
-    class Pool:
-        def shutdown(self, **kwargs):
-            pass
-
-    done = Future()
-    done.set_result(({"m": "result"}, {"m": 2.0, "c": 5.0}, {}))
+    entry = ({"title": "c", "body": "<p>drawn there</p>"}, {})
+    done = background.Beside(lambda: ({"m": "result"}, {"m": 2.0, "c": 5.0}, {}, {"c": entry}))
     runner = _Runner(None)
     runner.seconds["m"] = 1.5
-    assert background.finish((Pool(), done), None, False, runner) == {"m": "result"}
-    assert runner.seconds == {"m": 3.5, "c": 5.0}
+    assert background.finish(done, None, False, runner) == {"m": "result"}
+    assert runner.seconds == {"m": 3.5, "c": 5.0} and runner.drawn == {"c": entry}
