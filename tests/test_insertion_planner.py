@@ -63,6 +63,24 @@ def test_quasi_static_stick_and_slide_by_hand():
     assert new.y == pytest.approx(pose.y, abs=1e-9)
 
 
+def test_contact_modes_are_tried_in_order_of_preference():
+    """The quasi-static step takes the first consistent mode in this order: every mode once, fewer
+    active contacts first, then fewer sliding, ties in enumeration order (as the minimum of
+    ``(active, sliding)`` over all consistent modes, the first found among equals)."""
+    import itertools
+
+    from design.contact.planner import _modes_in_preference
+    for n in range(4):
+        order = _modes_in_preference(n)
+        assert sorted(order) == sorted(itertools.product(range(4), repeat=n))
+        keys = [(sum(1 for m in modes if m), sum(1 for m in modes if m >= 2)) for modes in order]
+        assert keys == sorted(keys)
+        for key in set(keys):        # within a key, enumeration order
+            same = [modes for modes, k in zip(order, keys) if k == key]
+            assert same == sorted(same)
+    assert _modes_in_preference(2)[:3] == ((0, 0), (0, 1), (1, 0))
+
+
 def test_insertion_recovers_from_pose_error_beyond_clearance():
     g = paper_geometry()
     # the robot believes the site 5 mm from where it is (clearance 6 mm): it lands on the top surface

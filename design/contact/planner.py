@@ -42,6 +42,7 @@ contacts (stick before slide).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -281,8 +282,7 @@ def quasi_static_step(pose: Pose, command: Pose, geom: InsertionGeometry,
     rows = _contact_rows(pairs, pose.theta)
     mu = geom.mu
     best = None
-    for modes in itertools.product(range(4), repeat=len(rows)):  # 0 off, 1 stick, 2 slide +, 3 slide -
-        na = sum(1 for m in modes if m)
+    for modes in _modes_in_preference(len(rows)):
         nunk = 3 + sum(2 if m == 1 else 1 for m in modes if m)
         A = np.zeros((nunk, nunk))
         b = np.zeros(nunk)
@@ -333,14 +333,21 @@ def quasi_static_step(pose: Pose, command: Pose, geom: InsertionGeometry,
             forces.append(c.with_forces(max(fn, 0.0), ft))
         if not ok:
             continue
-        nslide = sum(1 for m in modes if m >= 2)
-        key = (na, nslide)
-        if best is None or key < best[0]:
-            best = (key, dX, forces)
+        best = (dX, forces)
+        break
     if best is None:
         raise ContactError("quasi-static step: no consistent contact mode (wedged beyond the friction model)")
-    new = pose.moved(best[1])
-    return new, best[2], forward_wrench(best[2], geom.obj)
+    new = pose.moved(best[0])
+    return new, best[1], forward_wrench(best[1], geom.obj)
+
+
+@functools.lru_cache(maxsize=8)
+def _modes_in_preference(n: int) -> tuple[tuple[int, ...], ...]:
+    """Every mode of ``n`` contacts (per contact 0 off, 1 stick, 2 slide +, 3 slide -) in the
+    order of preference: fewest active contacts, then fewest sliding, then enumeration order (the
+    first consistent one is the step's mode)."""
+    modes = list(itertools.product(range(4), repeat=n))
+    return tuple(sorted(modes, key=lambda m: (sum(1 for x in m if x), sum(1 for x in m if x >= 2))))
 
 
 # -- insertion runs ---------------------------------------------------------------
