@@ -43,7 +43,7 @@ from .controller import ControllerModel, sampled_layout, sampled_rest_state
 from .motion import BaseMotion, motion_function
 from .options import SimulationOptions, SimulationResult, tip_force_samples
 from .parameters import parameter_layout, parameter_vector
-from .period_map import LastJacobians, PeriodMap
+from .period_map import LastJacobians, PeriodMap, _evaluate
 from .plant import Plant, plant_parameters, work_integrals
 
 __all__ = ["Simulator", "simulator", "simulate", "jit_available"]
@@ -346,7 +346,10 @@ class Simulator:
         certificate's Newton solve on a thousand points)."""
         K = X.shape[1]
         zeros = np.zeros((3, K))
-        return self._batch_of("step_c" if compiled else "step", K)(X, 0.0, zeros, zeros, P)[0].full()
+        # through the Function's buffers: the same numbers as a call, without its DM conversions
+        out = _evaluate(self._batch_of("step_c" if compiled else "step", K), [X, np.zeros((1, K)), zeros, zeros,
+                                                                               np.asarray(P, float).reshape(-1, K)])[0]
+        return np.ascontiguousarray(out.T)
 
     def _batch_of(self, which: str, K: int) -> ca.Function:
         """``init_fn``, ``step_fn_c`` or (``"step_c"``) ``step_fn`` compiled, mapped over ``K`` points
