@@ -105,6 +105,27 @@ def test_daqp_refresh_answers_as_a_fresh_solver(paper_mpc, rate_limit):
     np.testing.assert_allclose(U, U_ref, atol=1e-9)
 
 
+@pytest.mark.parametrize("lead", [0, 2])
+def test_preview_error_compares_every_prediction_with_its_sample(lead):
+    """``relative_error`` by hand: each prediction ``pred_k[j]`` (made at sample k for sample
+    ``k + lead + j``) against that sample, for the predictions up to ``N - 1`` samples old, rms over
+    all of them relative to the rms of the samples they were compared with (a NaN reading skipped)."""
+    N, rng = 7, np.random.default_rng(3)
+    y = rng.standard_normal((40, 2))
+    y[11, 1] = np.nan
+    h = HoldPredictor(N, 2, lead=lead)
+    preds = [h.update(yk) for yk in y]
+    err = sig = 0.0
+    for k in range(len(y)):
+        for age in range(1, N):
+            j = age - lead
+            if k - age < 0 or not 0 <= j < N or not np.isfinite(y[k]).all():
+                continue
+            e = preds[k - age][j] - y[k]
+            err, sig = err + float(np.sum(e ** 2)), sig + float(np.sum(y[k] ** 2))
+    assert h.relative_error() == pytest.approx(np.sqrt(err / sig), rel=1e-12)
+
+
 def test_harmonic_preview_on_a_sinusoid_is_below_one_percent():
     T, N, f = 1e-3, 20, 3.0
     p = HarmonicPredictor(N, 1, T)

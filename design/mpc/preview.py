@@ -31,21 +31,34 @@ class _ErrorRecord:
     """Predictions made ``i`` samples ago, compared with each sample as it arrives."""
 
     def __init__(self, N: int, channels: int):
-        self._hist = np.full((N, N, channels), np.nan)   # [age, step ahead, channel]
+        # a ring of the last N predictions [slot, step ahead, channel]: the one made i samples ago
+        # in slot (newest + i) mod N (no copy of the whole history a sample)
+        self._hist = np.full((N, N, channels), np.nan)
+        self._newest = 0
+        self._compared: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.reset_error()
 
     def reset_error(self) -> None:
         self._sq_err, self._sq_sig, self._count = 0.0, 0.0, 0
 
+    def _ages(self, lead: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ages i of the predictions compared with this sample, and the step ahead
+        ``j = i - lead`` each made for it (in order of age)."""
+        if lead not in self._compared:
+            N = self._hist.shape[0]
+            ages = np.arange(1, N)
+            ahead = ages - lead
+            ok = (ahead >= 0) & (ahead < N)
+            self._compared[lead] = (ages[ok], ahead[ok])
+        return self._compared[lead]
+
     def _record(self, y: np.ndarray, pred: np.ndarray, lead: int) -> None:
         h = self._hist
         N = h.shape[0]
-        h[1:] = h[:-1]
-        h[0] = pred
-        ages = np.arange(1, N)
-        ahead = ages - lead                  # a prediction made i samples ago for y_k: j = i - lead
-        ok = (ahead >= 0) & (ahead < N)
-        past = h[ages[ok], ahead[ok]]
+        self._newest = (self._newest - 1) % N        # the oldest slot takes the new prediction
+        h[self._newest] = pred
+        ages, ahead = self._ages(lead)
+        past = h[(self._newest + ages) % N, ahead]
         good = np.all(np.isfinite(past), axis=1)
         if good.any() and np.all(np.isfinite(y)):
             e = past[good] - y
