@@ -320,14 +320,20 @@ def _steps_source(fn: ca.Function, per_step: Sequence[bool]) -> str:
                            per_step=", ".join(str(i) for i, p in enumerate(per_step, start=1) if p) or "none")
 
 
-def compile_stepper(fn: ca.Function, per_step: Sequence[bool], flags: tuple[str, ...] = NATIVE_FLAGS,
+def compile_stepper(fn: ca.Function, per_step: Sequence[bool], flags: tuple[str, ...] | None = None,
                     enabled: bool | None = None) -> tuple[ca.Function, Stepper | None]:
     """``fn`` compiled (as :func:`compile_function`, one library) with the loop of :class:`Stepper`:
     ``(compiled fn, its Stepper)``; ``(fn, None)`` where it is not compiled (``enabled`` as
     :func:`compile_function`'s: True raises :class:`CompileError` instead). ``per_step``: for each
-    argument after the state, whether it takes a new value each step."""
+    argument after the state, whether it takes a new value each step. ``flags`` None:
+    :data:`NATIVE_FLAGS` (the numbers of ``-O1`` bit for bit), ``-O1`` where the compiler refuses them."""
     if enabled is False or (enabled is None and not compiler_available()):
         return fn, None
+    if flags is None:
+        try:
+            return compile_stepper(fn, per_step, NATIVE_FLAGS, enabled=True)
+        except CompileError:
+            flags = ("-O1",)
     lib, reason = build_library([fn], flags, extra_source=_steps_source(fn, per_step))
     if lib is not None:
         try:

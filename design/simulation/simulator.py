@@ -29,7 +29,7 @@ import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compiler_available
 from linmodel.discrete import rk4_step
 from linmodel.buffered import buffered
-from linmodel.compile import NATIVE_FLAGS, Stepper, compile_stepper
+from linmodel.compile import compile_stepper
 from linmodel.latency import estimator_latency_s
 from linmodel.parametric_dynamics import parametric_dynamics
 from linmodel.step_limit import check_rk4_step
@@ -47,6 +47,9 @@ from .period_map import LastJacobians, PeriodMap, _evaluate
 from .plant import Plant, plant_parameters, work_integrals
 
 __all__ = ["Simulator", "simulator", "simulate", "jit_available"]
+
+#: The compiled period's loop over a run: the time, noise and tip force new each period, the parameters fixed.
+_PER_PERIOD = (True, True, True, False)
 
 #: The energy balance's integrals carried with the controller: the work ``W`` [J], the integral of
 #: ``|power|`` [J] and the energy at the start ``E0`` [J].
@@ -198,7 +201,7 @@ class Simulator:
         self.step_fn_c, self._stepper = self.step_fn, None
         if self.jit:
             try:
-                self.step_fn_c, self._stepper = _compiled_step(self.step_fn, enabled=True)
+                self.step_fn_c, self._stepper = compile_stepper(self.step_fn, _PER_PERIOD, enabled=True)
             except CompileError:  # no working compiler: the SX virtual machine
                 self.jit = False
         self._maps: dict[int, ca.Function] = {}
@@ -360,7 +363,7 @@ class Simulator:
                 fn = self.init_fn
             elif which == "step_c" and not self.jit:
                 if self._step_compiled is None:
-                    self._step_compiled = _compiled_step(self.step_fn)[0]
+                    self._step_compiled = compile_stepper(self.step_fn, _PER_PERIOD)[0]
                 fn = self._step_compiled
             else:
                 fn = self.step_fn_c
@@ -454,20 +457,6 @@ class Simulator:
 _CACHE: dict[tuple, Simulator] = {}
 _LOCK = threading.Lock()
 _CLEANUP: list[bool] = []
-
-
-def _compiled_step(fn: ca.Function, enabled: bool | None = None) -> tuple[ca.Function, Stepper | None]:
-    """The period step and its loop over a run (:func:`linmodel.compile.compile_stepper`: the time,
-    noise and tip force per period, the parameters fixed) compiled with
-    :data:`linmodel.compile.NATIVE_FLAGS` (the same numbers as ``-O1``, 13 % faster), or with
-    ``-O1`` where the compiler refuses them; ``(fn, None)`` where nothing is compiled."""
-    per_period = (True, True, True, False)
-    if enabled is not False and compiler_available():
-        try:
-            return compile_stepper(fn, per_period, NATIVE_FLAGS, enabled=True)
-        except CompileError:
-            pass
-    return compile_stepper(fn, per_period, ("-O1",), enabled=enabled)
 
 
 def simulator(robot: linmodel.Robot, vehicle: str = "prescribed", sampled: bool = True, substeps: int = 2,
