@@ -66,7 +66,9 @@ class Beside:
             self.pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
             self.future = self.pool.submit(_run_pending)   # the worker is forked here, with _PENDING set
         except OSError:
-            self.pool = None
+            if self.pool is not None:
+                self.pool.shutdown(wait=False, cancel_futures=True)
+            self.pool = self.future = None
         finally:
             _PENDING.clear()                               # the parent's copy: the child has its own
 

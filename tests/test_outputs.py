@@ -346,6 +346,24 @@ def test_a_failed_secondary_output_still_prints_the_result(tmp_path, monkeypatch
     assert not (tmp_path / "figs").exists()
 
 
+@pytest.mark.skipif(not report.background.available(), reason="forks only on Linux with two or more cores")
+def test_beside_runs_forked_and_here_where_the_fork_fails():
+    """``background.Beside``: the function runs in a forked process (another pid); where it fails
+    there, it is run here instead, and ``beside`` gives both results in order."""
+    from reports import background
+
+    parent = os.getpid()
+    assert background.Beside(os.getpid).result() != parent
+
+    def only_here():
+        if os.getpid() != parent:
+            raise RuntimeError("the forked process failed")
+        return "computed here"
+
+    assert background.Beside(only_here).result() == "computed here"
+    assert background.beside(lambda: 1, lambda: 2) == (1, 2)
+
+
 def test_background_seconds_add_to_the_shares_run_here():
     """A section run in two shares (the MPC's) is timed as both: the background's seconds are
     added to those of the share the report's process ran, not put in their place; the entries it
