@@ -144,9 +144,11 @@ def _compile_source(source: str, target: Path, key: str, flags: Sequence[str], c
 
 
 #: The simulator's period step: ``-march=native`` uses the machine's vector instructions (13 %
-#: less time a step on the paper's robot) and ``-ffp-contract=off`` keeps every product and sum
+#: less time a step on the paper's robot), ``-fno-semantic-interposition`` lets the compiler call
+#: (and inline) the library's own exported functions directly, as in a program (a further 17 %
+#: with :func:`compile_stepper`'s loop), and ``-ffp-contract=off`` keeps every product and sum
 #: rounded on its own (no fused multiply-add), so the numbers are those of ``-O1`` bit for bit.
-NATIVE_FLAGS: tuple[str, ...] = ("-O2", "-march=native", "-ffp-contract=off")
+NATIVE_FLAGS: tuple[str, ...] = ("-O2", "-march=native", "-fno-semantic-interposition", "-ffp-contract=off")
 
 
 def _native_cpu(flags: Sequence[str]) -> str:

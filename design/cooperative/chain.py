@@ -431,7 +431,7 @@ def _compile(step: ca.Function, jit: bool | None) -> tuple[ca.Function, Stepper 
     use_jit = compiler_available() if jit is None else jit
     if use_jit:
         try:
-            return compile_stepper(step, (True, True, False), ("-O1",), enabled=True)
+            return compile_stepper(step, (True, True, False), enabled=True)
         except CompileError:  # no working compiler: the SX virtual machine
             pass
     return step, None
