@@ -274,7 +274,8 @@ class Stepper:
     """A step ``fn(x, u_1, ..., u_m) -> (x_next, y_1, ..., y_r)`` iterated ``n`` times by a C loop
     compiled with it (:func:`compile_stepper`): the same compiled step as :func:`compile_function`'s,
     so the same numbers as ``mapaccum`` over it bit for bit, without ``mapaccum``'s copies of every
-    intermediate state (on the simulator's period, 2.4 -> 1.6 us a step)."""
+    intermediate state (on the simulator's period, 2.6 -> 2.0 us a step; 1.6 us with
+    :data:`NATIVE_FLAGS`). Each call has its own work arrays: threads may run it at once."""
 
     def __init__(self, lib: SharedLibrary, fn: ca.Function, per_step: Sequence[bool]):
         self._fn = getattr(lib.dll, f"{fn.name()}_steps")
@@ -283,8 +284,7 @@ class Stepper:
         self.nx = fn.numel_in(0)
         self.sizes_in = [fn.numel_in(i) for i in range(1, fn.n_in())]
         self.sizes_out = [fn.numel_out(j) for j in range(1, fn.n_out())]
-        self._iw = np.zeros(max(fn.sz_iw(), 1), dtype=np.int64)
-        self._w = np.zeros(2 * self.nx + max(fn.sz_w(), 1), dtype=np.float64)
+        self._sz_iw, self._sz_w = max(fn.sz_iw(), 1), 2 * self.nx + max(fn.sz_w(), 1)
 
     def __call__(self, x0: np.ndarray, inputs: Sequence[np.ndarray], n: int) -> tuple[np.ndarray, list[np.ndarray]]:
         """``(x after n steps (nx,), [every step's y_j (n, size_j)])`` from ``x0`` (nx,); ``inputs``
@@ -302,9 +302,11 @@ class Stepper:
                 args.append(np.ascontiguousarray(a).reshape(size))
         x_end = np.zeros(self.nx)
         outs = [np.zeros((n, size)) for size in self.sizes_out]
+        # work arrays per call: runs in two threads at once do not share them (ctypes lets go of the GIL)
+        iw, w = np.zeros(self._sz_iw, dtype=np.int64), np.zeros(self._sz_w)
         arg_t, res_t = _pointer_table(len(args), args), _pointer_table(1 + len(outs), [x_end, *outs])
-        if self._fn(arg_t, res_t, ctypes.c_longlong(n), ctypes.c_void_p(self._iw.ctypes.data),
-                    ctypes.c_void_p(self._w.ctypes.data)) != 0:
+        if self._fn(arg_t, res_t, ctypes.c_longlong(n), ctypes.c_void_p(iw.ctypes.data),
+                    ctypes.c_void_p(w.ctypes.data)) != 0:
             raise RuntimeError(f"generated function {self.name} reported a failure")
         return x_end, outs
 

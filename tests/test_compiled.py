@@ -225,6 +225,21 @@ def test_stepper_is_mapaccum_over_the_same_step(cache):
     assert np.array_equal(x_end, xs)
     with pytest.raises(ValueError, match="needs 58 columns"):
         stepper(x0, [U[:, :10], P], 58)
+    # two threads at once (ctypes lets go of the GIL): each run its own, as when run alone
+    import threading
+    runs = [(rng.standard_normal(3), rng.standard_normal((2, 20000))) for _ in range(2)]
+    alone = [stepper(xa, [Ua, P], 20000) for xa, Ua in runs]
+    together = [None, None]
+
+    def run(k):
+        together[k] = stepper(runs[k][0], [runs[k][1], P], 20000)
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for (xa, (ya,)), (xb, (yb,)) in zip(alone, together):
+        assert np.array_equal(xa, xb) and np.array_equal(ya, yb)
 
 
 def test_evaluate_once_is_the_call_and_checks_sizes():
