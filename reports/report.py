@@ -43,12 +43,14 @@ from .templating import render
 __all__ = ["ReportResults", "RequiredCheck", "Page", "Drafts", "compute_report", "draw_sections", "build_page",
            "render_report", "write_report", "section_modules", "report_time", "report_progress"]
 
-#: Seconds each section's computation takes in the report's process on the paper's robot (two
-#: cores, the background sections beside it: the MPC's share here is its last Table 2 case), for
-#: the time left.
+#: Seconds each section's computation takes on the paper's robot (two cores), for the time left;
+#: the certificate's and the MPC's in one process (no background).
 EXPECTED_S = {robot_section: 0.05, dynamics_section: 0.1, linear_section: 0.9, table2_section: 5.2,
               certify_section: 8.3, zmp_section: 0.3, contact_section: 1.8, cooperative_section: 1.8,
-              summary_section: 0.01, tuning_section: 1.1, mpc_section: 2.0}
+              summary_section: 0.01, tuning_section: 1.1, mpc_section: 7.0}
+#: With the background: the MPC's stage runs twice here (its last Table 2 case, 2 s, then the
+#: merge of its runs, at once): about a second each.
+_MPC_HERE_S = 1.0
 DRAW_STAGE, WRITE_STAGE = "drawing the figures", "writing"
 EARLY_DRAW_STAGE = "drawing the figures of the sections above"
 _DRAW_S, _WRITE_S = 4.0, 0.05
@@ -131,7 +133,8 @@ def report_progress(enabled: bool = True) -> Progress:
     later = background.SECTIONS if background.available() else ()
     stages = [(m.TITLE, EXPECTED_S[m]) for m in section_modules() if m is not summary_section and m not in later]
     if later:
-        stages += [(EARLY_DRAW_STAGE, _EARLY_DRAW_S), (background.waiting_stage(), _WAIT_S)]
+        stages += [(mpc_section.TITLE, _MPC_HERE_S), (EARLY_DRAW_STAGE, _EARLY_DRAW_S),
+                   (background.waiting_stage(), _WAIT_S)]
     stages += [(summary_section.TITLE, EXPECTED_S[summary_section]), (DRAW_STAGE, _LATE_DRAW_S if later else _DRAW_S),
                (WRITE_STAGE, _WRITE_S)]
     return Progress("report", stages, enabled=enabled)

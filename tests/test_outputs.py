@@ -184,7 +184,8 @@ def test_every_command_that_writes_states_the_rule_in_its_help():
 def failing_robot_reports(tmp_path_factory):
     """A robot that does not certify (kp = 1 N m/rad on every joint), its report written twice
     (``--quick`` and the certificate on the smallest grid: every section, in seconds): the
-    second time with every section in this process (:mod:`reports.background` off)."""
+    second time with every section in this process (:mod:`reports.background` off). Each run's
+    ``(exit status, page, the progress stages it opened, the stages its bar lists)``."""
     tmp = tmp_path_factory.mktemp("kp1")
     robot = tmp / "kp1.toml"
     text = linmodel.example_toml()
@@ -195,17 +196,25 @@ def failing_robot_reports(tmp_path_factory):
         mp.setattr(report.certify_section, "REPORT_GRID", 2)
         mp.setattr(report.certify_section, "QUICK_GRID", 2)
         mp.delenv("SOURCE_DATE_EPOCH", raising=False)
+        opened: list[str] = []
+        stage = Progress.stage
+
+        def recording(self, label):
+            opened.append(label)
+            return stage(self, label)
+        mp.setattr(Progress, "stage", recording)
         for k in range(2):
             if k == 1:
                 mp.setattr(report.background, "available", lambda: False)
             out = tmp / f"rep{k}"
+            opened.clear()
             rc = main(["report", "--quiet", "--quick", "--robot", str(robot), "--out", str(out)])
-            runs.append((rc, (out / "index.html").read_bytes()))
+            runs.append((rc, (out / "index.html").read_bytes(), list(opened), dict(report.report_progress(False).expected)))
     return runs
 
 
 def test_report_of_a_robot_that_does_not_certify_exits_1_with_a_complete_page(failing_robot_reports):
-    rc, page = failing_robot_reports[0]
+    rc, page, _, _ = failing_robot_reports[0]
     assert rc == 1
     html = page.decode()
     for mod in report.section_modules():
@@ -217,9 +226,18 @@ def test_report_of_a_robot_that_does_not_certify_exits_1_with_a_complete_page(fa
 
 
 def test_same_robot_same_bytes(failing_robot_reports):
-    (_, a), (_, b) = failing_robot_reports
+    (_, a, _, _), (_, b, _, _) = failing_robot_reports
     assert a == b
     assert b"generated" not in a and b"computed in" not in a          # no clock time unless asked
+
+
+def test_the_progress_bar_lists_every_stage_the_report_opens(failing_robot_reports):
+    """With and without the background process: each stage the report opens is one its bar
+    counts (its expected seconds, so the time left adds up), and each listed stage is opened."""
+    for _, _, opened, listed in failing_robot_reports:
+        assert set(opened) == set(listed), (set(opened) ^ set(listed))
+    (_, _, with_background, _), (_, _, alone, _) = failing_robot_reports
+    assert report.EARLY_DRAW_STAGE in with_background and report.EARLY_DRAW_STAGE not in alone
 
 
 def test_stamp_and_source_date_epoch(monkeypatch, tmp_path, capsys):
