@@ -372,19 +372,25 @@ def compile_status() -> str:
     return "C compiler found: CasADi functions are compiled"
 
 
-def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O1",),
+def compile_function(fn: ca.Function, flags: tuple[str, ...] | None = ("-O1",),
                      enabled: bool | None = None, key: str | None = None) -> ca.Function:
     """``fn`` compiled to C and loaded with ``casadi.external`` (same name and signature).
 
     ``enabled`` None: compiled when :func:`compiler_available`, else ``fn`` itself (the SX
     virtual machine) with the reason in :func:`compile_status`; False: ``fn`` unchanged;
-    True: compiled or :class:`CompileError`. The result has no derivatives: differentiate
-    ``fn``.
+    True: compiled or :class:`CompileError`. ``flags`` None: :data:`NATIVE_FLAGS` (the numbers of
+    ``-O1`` bit for bit), ``-O1`` where the compiler refuses them. The result has no derivatives:
+    differentiate ``fn``.
     """
     if enabled is False:
         return fn
     if enabled is None and not compiler_available():
         return fn
+    if flags is None:
+        try:
+            return compile_function(fn, NATIVE_FLAGS, True, key)
+        except CompileError:
+            flags = ("-O1",)
     lib, reason = build_library([fn], flags, key=key)
     if lib is not None:
         try:

@@ -242,6 +242,24 @@ def test_stepper_is_mapaccum_over_the_same_step(cache):
         assert np.array_equal(xa, xb) and np.array_equal(ya, yb)
 
 
+@needs_cc
+def test_processor_flags_fall_back_to_o1_where_refused(cache, monkeypatch):
+    """``flags=None``: the processor's flags, and ``-O1`` where the compiler refuses them (a flag
+    it does not know stands for a compiler without ``-march=native``); compiled either way."""
+    import casadi as ca
+
+    from linmodel.compile import compile_function, compile_stepper
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    fn = ca.Function("fallback_probe", [x, u], [ca.vertcat(x[1], ca.sin(x[0]) + u), x[0] * u])
+    monkeypatch.setattr(linmodel.compile, "NATIVE_FLAGS", ("-O2", "--no-such-flag-for-this-test"))
+    f = compile_function(fn, None, enabled=True)
+    stepped, stepper = compile_stepper(fn, (True,), enabled=True)
+    assert f.class_name() == stepped.class_name() == "External" and stepper is not None
+    assert float(f(np.array([0.3, 0.1]), 0.5)[1]) == float(fn(np.array([0.3, 0.1]), 0.5)[1])
+    with pytest.raises(linmodel.CompileError):
+        compile_function(fn, linmodel.compile.NATIVE_FLAGS, enabled=True)
+
+
 def test_evaluate_once_is_the_call_and_checks_sizes():
     import casadi as ca
 

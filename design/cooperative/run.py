@@ -175,7 +175,7 @@ class _ChainSimulation:
         ns = (np.array([sens.accel_noise_density * options.accel_noise] * 2
                        + [sens.gyro_noise_density * options.gyro_noise]) * options.noise * math.sqrt(0.5 / dt))
         self.ns = np.tile(ns, 2) * (1.0 if (sc.run.noise and not ideal) else 0.0)
-        self.fmap = model.mapaccum(self.Np)
+        self.fmap = model.mapaccum(self.Np) if model.stepper is None else None   # the VM's path only
         # each robot's controller parameters (the same robot file, the same options)
         self.P_robot = parameter_vector(scene.robot, "free", True, dt, BaseMotion(), options)
         if loop is not None:

@@ -23,9 +23,8 @@ import casadi as ca
 import numpy as np
 
 import linmodel
-from linmodel import CompileError, compile_function
+from linmodel import compile_function
 from linmodel.buffered import buffered
-from linmodel.compile import NATIVE_FLAGS
 
 from ..simulation.options import SimulationOptions, SimulationResult
 from ..simulation.plant import plant_parameters
@@ -87,17 +86,12 @@ _LOOP: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 def loop_functions(sim) -> tuple:
     """``(measure, plant_step, outputs)`` of ``sim`` for a loop that calls them once a sample from
     Python, evaluated without DM conversions (:func:`linmodel.buffered.buffered`: the same
-    numbers, 6 us a call of ``measure`` against 124 us), the plant's step compiled where a
-    compiler works (:data:`linmodel.compile.NATIVE_FLAGS`: the same numbers, 6 us a call against
-    31 us); built once per simulator."""
+    numbers, 6 us a call of ``measure`` against 124 us), the plant's step compiled where the
+    simulator is (:func:`linmodel.compile_function` with the processor's flags: the same numbers,
+    6 us a call against 31 us); built once per simulator."""
     fns = _LOOP.get(sim)
     if fns is None:
-        step = sim.plant_step
-        if sim.jit:
-            try:
-                step = compile_function(step, NATIVE_FLAGS, enabled=True)
-            except CompileError:   # the flags refused: the virtual machine, the same numbers
-                pass
+        step = compile_function(sim.plant_step, None) if sim.jit else sim.plant_step
         fns = _LOOP[sim] = tuple(buffered(f) for f in (sim.measure, step, _output_function(sim)))
     return fns
 

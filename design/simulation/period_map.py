@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from linmodel import Layout, compile_function
+from linmodel.buffered import evaluate_once
 from linmodel.compile import stored_function
 
 from .controller import NOISE, ControllerModel, measurement_layout, sampled_step, sensor_readings
@@ -226,20 +227,10 @@ class PeriodMap:
 
 
 def _evaluate(fn: ca.Function, args: list[np.ndarray]) -> list[np.ndarray]:
-    """``fn`` at NumPy arguments through its buffer, without ``DM`` conversions (for a Jacobian's
-    thousands of entries they cost more than the evaluation). Dense outputs, each returned as the
-    transpose of its (rows, cols) value: (cols, rows), C-ordered."""
-    buf, run = fn.buffer()
-    keep = []
-    for i, a in enumerate(args):
-        data = np.ascontiguousarray(np.asarray(a, dtype=float).T)  # column-major, as CasADi stores it
-        keep.append(data)
-        buf.set_arg(i, memoryview(data))
-    outs = [np.zeros(fn.size_out(i)[::-1]) for i in range(fn.n_out())]
-    for i, out in enumerate(outs):
-        buf.set_res(i, memoryview(out))
-    run()
-    return outs
+    """``fn`` at NumPy arguments without ``DM`` conversions (:func:`linmodel.buffered.evaluate_once`:
+    for a Jacobian's thousands of entries they cost more than the evaluation), each output returned
+    as the transpose of its (rows, cols) value: (cols, rows), C-ordered."""
+    return [out.reshape(fn.size_out(i)[::-1]) for i, out in enumerate(evaluate_once(fn, *args))]
 
 
 class LastJacobians:

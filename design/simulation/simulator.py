@@ -28,7 +28,7 @@ import numpy as np
 import linmodel
 from linmodel import N_VEHICLE, CompileError, Layout, compiler_available
 from linmodel.discrete import rk4_step
-from linmodel.buffered import buffered
+from linmodel.buffered import buffered, evaluate_once
 from linmodel.compile import compile_stepper
 from linmodel.latency import estimator_latency_s
 from linmodel.parametric_dynamics import parametric_dynamics
@@ -43,7 +43,7 @@ from .controller import ControllerModel, sampled_layout, sampled_rest_state
 from .motion import BaseMotion, motion_function
 from .options import SimulationOptions, SimulationResult, tip_force_samples
 from .parameters import parameter_layout, parameter_vector
-from .period_map import LastJacobians, PeriodMap, _evaluate
+from .period_map import LastJacobians, PeriodMap
 from .plant import Plant, plant_parameters, work_integrals
 
 __all__ = ["Simulator", "simulator", "simulate", "jit_available"]
@@ -350,9 +350,9 @@ class Simulator:
         K = X.shape[1]
         zeros = np.zeros((3, K))
         # through the Function's buffers: the same numbers as a call, without its DM conversions
-        out = _evaluate(self._batch_of("step_c" if compiled else "step", K), [X, np.zeros((1, K)), zeros, zeros,
-                                                                               np.asarray(P, float).reshape(-1, K)])[0]
-        return np.ascontiguousarray(out.T)
+        out = evaluate_once(self._batch_of("step_c" if compiled else "step", K), X, np.zeros((1, K)), zeros, zeros,
+                            np.asarray(P, float).reshape(-1, K))[0]
+        return np.ascontiguousarray(out.reshape(-1, K, order="F"))
 
     def _batch_of(self, which: str, K: int) -> ca.Function:
         """``init_fn``, ``step_fn_c`` or (``"step_c"``) ``step_fn`` compiled, mapped over ``K`` points
