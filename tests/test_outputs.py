@@ -225,6 +225,22 @@ def test_report_of_a_robot_that_does_not_certify_exits_1_with_a_complete_page(fa
     assert 'class="fail">FAIL (' in summary                            # the certificate's failed checks named
 
 
+def test_a_loop_called_stable_prints_a_pole_radius_below_one(monkeypatch):
+    """The certificate's prose: every loop it calls stable prints its largest |z| below 1, every one
+    it says diverges at or above 1 (enough digits: a 2-link arm's 0.99999, its PID integral's slow
+    pole, is not "1")."""
+    import re
+
+    from strategies import example_arm
+    monkeypatch.setattr(report.certify_section, "QUICK_GRID", 2)
+    res = report.certify_section.compute(linmodel.robot_from_dict(example_arm(2)), quick=True)
+    found = re.findall(r"(stays stable on this grid|diverges|grow): max \|z\| = ([0-9.]+)",
+                       report.certify_section.render(res))
+    assert len(found) == 2
+    for verdict, radius in found:
+        assert (float(radius) < 1) == (verdict == "stays stable on this grid"), (verdict, radius)
+
+
 def test_same_robot_same_bytes(failing_robot_reports):
     (_, a, _, _), (_, b, _, _) = failing_robot_reports
     assert a == b
