@@ -23,7 +23,7 @@ from reports.sections import zmp as zmp_section
 from strategies import example_arm
 
 #: Phrases that belong to the paper's robot or the paper's tables only.
-PAPER_ONLY = ("paper w/o", "paper DDC", "robots of Table 1", "robot of Table 1", "Table 1's",
+PAPER_ONLY = ("paper w/o", "paper DDC", "robots of Table 1", "robot of Table 1", "Table 1's", "the Table 1 gains",
               "0.25 Hz", "anti-resonance", "45, -45, -45", "the paper reports", "the paper's Table 2 amplitude",
               "this package's defaults", "7-8 kg", "13-25 Hz", "Where we differ from the paper",
               "ours beside the paper's", "choices the paper leaves open")

@@ -16,7 +16,7 @@ from design.tuning.linear import Evaluation, Gains
 from ..templating import render as _render
 
 ORDER = 42
-TITLE = "Tuned gains (ddc tune) against the Table 1 gains"
+TITLE = "Gains against the tuning specification (ddc tune)"
 
 #: The shipped result of ``ddc tune`` on the paper's robot (default specification).
 TUNED_FILE = "data/tuned_paper_robot.toml"
