@@ -12,7 +12,7 @@ from hypothesis import assume, given, settings, strategies as st
 
 import linmodel
 from design.loops.closed_loop import default_blocks
-from design.loops.mu import mu_bounds
+from design.loops.mu import mu_bounds, mu_upper, mu_upper_osborne
 from design.loops.disk_margins import (broken_loop_of, disk_gain_phase, joint_loops_broken,
                                        loop_at_a_time_disk_margins, multiloop_disk_margin,
                                        perturbation_realisation, perturbed_closed_loop_poles,
@@ -146,6 +146,22 @@ def test_mu_bounds_sandwich_and_destabilise(M):
     assert abs(np.linalg.det(np.eye(n) - M @ np.diag(delta))) < 1e-8 * max(1.0, np.abs(M).max()) ** n
     if n <= 3:
         assert up - lo <= 1e-5 * up
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5])
+def test_stacked_osborne_bound_is_the_one_matrix_bound_bit_for_bit(n):
+    """The coarse frequency grid's bounds, all matrices at once, equal ``mu_upper(refine=False)``
+    of each: badly scaled rows, zero rows and columns (Osborne skips them), all-zero matrices."""
+    rng = np.random.default_rng(n)
+    Ms = rng.normal(size=(120, n, n)) + 1j * rng.normal(size=(120, n, n))
+    Ms[::7] *= 10.0 ** rng.uniform(-6, 6, (len(Ms[::7]), n, 1))
+    if n > 1:
+        Ms[::11, 0, 1:] = 0
+        Ms[::13, 1:, 0] = 0
+    Ms[::17] = 0
+    one_at_a_time = np.array([mu_upper(M, refine=False)[0] for M in Ms])
+    assert np.array_equal(mu_upper_osborne(Ms), one_at_a_time)
+    assert mu_upper_osborne(Ms[:0]).shape == (0,)
 
 
 @settings(max_examples=8, deadline=None)

@@ -47,7 +47,7 @@ from scipy.optimize import brentq, minimize_scalar
 from linmodel.linearise import joint_names, torque_names
 
 from .closed_loop import Blocks, _torque_sum
-from .mu import mu_bounds, mu_upper
+from .mu import mu_bounds, mu_upper, mu_upper_osborne
 
 __all__ = ["BrokenLoop", "DiskMargin", "broken_loop_of", "sensitivity_response",
            "disk_gain_phase", "loop_at_a_time_disk_margins", "multiloop_disk_margin",
@@ -284,8 +284,7 @@ def multiloop_disk_margin(loop: BrokenLoop, sigma: float = 0.0, points: int = 30
         return sensitivity_response(loop, x)[0] + shift * I
 
     def coarse(w: np.ndarray) -> np.ndarray:      # Osborne's scaling alone locates the peaks
-        Ms = sensitivity_response(loop, w) + shift * I
-        return np.array([mu_upper(Mk, refine=False)[0] for Mk in Ms])
+        return mu_upper_osborne(sensitivity_response(loop, w) + shift * I)
 
     last = {"d": None}                              # warm start along the frequency search
 

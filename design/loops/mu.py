@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.optimize import minimize
 
-__all__ = ["mu_upper", "mu_lower", "mu_bounds"]
+__all__ = ["mu_upper", "mu_lower", "mu_bounds", "mu_upper_osborne", "osborne_scalings"]
 
 
 def _osborne(M: np.ndarray, sweeps: int = 50) -> np.ndarray:
@@ -34,6 +34,47 @@ def _osborne(M: np.ndarray, sweeps: int = 50) -> np.ndarray:
         if change < 1e-12:
             break
     return d / d[0]
+
+
+def osborne_scalings(Ms: np.ndarray, sweeps: int = 50) -> np.ndarray:
+    """:func:`_osborne` of each matrix of a stack (K, n, n) at once: (K, n), ``d[:, 0] = 1``.
+
+    Each matrix is swept on its own (Gauss-Seidel over ``i``, stopping once its largest change in
+    a sweep is below 1e-12), its arithmetic in the same order: the same ``d`` bit for bit as one
+    matrix at a time, in a few NumPy operations per sweep instead of Python's per entry."""
+    A = np.abs(Ms)
+    K, n = A.shape[0], A.shape[1]
+    d = np.ones((K, n))
+    active = np.ones(K, dtype=bool)
+    for _ in range(sweeps):
+        change = np.zeros(K)
+        for i in range(n):
+            r, c = np.zeros(K), np.zeros(K)
+            for j in range(n):
+                if j != i:
+                    r = r + A[:, i, j] * d[:, i] / d[:, j]
+                    c = c + A[:, j, i] * d[:, j] / d[:, i]
+            move = active & (r > 0) & (c > 0)
+            f = np.sqrt(np.divide(c, r, out=np.ones(K), where=move))
+            d[:, i] = np.where(move, d[:, i] * f, d[:, i])
+            change = np.maximum(change, np.where(move, np.abs(f - 1), 0.0))
+        active &= ~(change < 1e-12)
+        if not active.any():
+            break
+    return d / d[:, :1]
+
+
+def mu_upper_osborne(Ms: np.ndarray) -> np.ndarray:
+    """(K,) ``mu_upper(M, refine=False)[0]`` of each matrix of a stack (K, n, n): ``sigma_max``
+    under Osborne's scaling, the same numbers, the matrices balanced and decomposed together."""
+    Ms = np.asarray(Ms)
+    if Ms.shape[0] == 0:
+        return np.zeros(0)
+    if Ms.shape[1] == 1:                # a scalar's abs (NumPy's array abs may differ by an ulp)
+        return np.array([abs(m) for m in Ms[:, 0, 0]], dtype=float)
+    x = np.log(np.maximum(osborne_scalings(Ms), 1e-150))[:, 1:]
+    d = np.exp(np.concatenate([np.zeros((Ms.shape[0], 1)), x], axis=1))
+    return np.linalg.svd(d[:, :, None] * Ms / d[:, None, :], compute_uv=False)[:, 0].astype(float)
 
 
 def _smax(M: np.ndarray, x: np.ndarray) -> float:
