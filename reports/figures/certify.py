@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.ticker import MaxNLocator
 
 from design.stability.certificate import Certificate
@@ -46,7 +47,10 @@ def _zoom_inset(ax, z: np.ndarray, colour: str) -> None:
 def poles_figure(cert: Certificate, axes=None):
     """One panel per loop of :data:`POLE_PANELS` (hidden where the certificate has none); unit
     circle drawn; an inset magnifies the poles near z = 1."""
-    fig, axes = axes_or_new(axes, 1, len(POLE_PANELS), figsize=(14, 4.8), layout="constrained")
+    # padded: with equal-aspect panels one pass of constrained layout leaves the x labels a few
+    # pixels below the canvas at its default pad
+    fig, axes = axes_or_new(axes, 1, len(POLE_PANELS), figsize=(14, 4.8),
+                            layout=ConstrainedLayoutEngine(h_pad=0.15))
     Ts = 1.0 / cert.robot.controller.sample_rate_hz
     for ax, (key, title) in zip(axes, POLE_PANELS):
         ev = cert.extras.get(key)

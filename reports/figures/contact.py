@@ -61,7 +61,7 @@ def _state_words(name: str) -> str:
 
 def fig11_figure(st: LocationStudy, axes=None):
     """RMS location error [mm] (all trials and by state) and state accuracy against force noise [N]."""
-    fig, ax = axes_or_new(axes, 1, 2, figsize=(10, 3.6))
+    fig, ax = axes_or_new(axes, 1, 2, figsize=(10, 3.6), layout="constrained")
     ax[0].plot(st.noise_n, 1e3 * np.array(st.rms_error_m), "o-", label="all single-point trials")
     for name, v in st.rms_by_state_m.items():
         ax[0].plot(st.noise_n, 1e3 * np.array(v), ".--", lw=0.8, label=_state_words(name))

@@ -100,7 +100,7 @@ def endpoints_figure(res: InsertionComparison, load_per_robot_n: float, axes=Non
         for c in (0, 1):
             ax[row, c].legend(fontsize=7)
     ax[0, 0].set_title("master endpoint (world)")
-    ax[0, 1].set_title(f"master: force it exerts on the segment (half the weight: {load_per_robot_n:.3g} N, dotted)")
+    ax[0, 1].set_title(f"master: force it exerts on the segment\n(half the weight: {load_per_robot_n:.3g} N, dotted)")
     ax[1, 0].set_title("slave endpoint (world)")
     ax[1, 1].set_title("slave: force it exerts on the segment")
     ax[1, 0].set_xlabel("t (s)")

@@ -13,7 +13,7 @@ def iteration_figure(iterations: dict, axes=None):
     """Histogram of the QP's iteration counts per sample of each run (``{label: counts}``), log axes,
     one bin per count up to 10 (the counts are the solver's own: the same on every run of the
     same data, so the figure belongs on a page that is the same bytes for the same robot)."""
-    fig, ax = axes_or_new(axes, 1, 1, figsize=(8, 3.5))
+    fig, ax = axes_or_new(axes, 1, 1, figsize=(8, 3.5), layout="constrained")
     runs = {k: np.asarray(v, dtype=int) for k, v in iterations.items()}
     hi = max([int(v.max()) for v in runs.values() if v.size] + [1])
     edges = np.unique(np.concatenate([np.round(np.logspace(0, np.log10(hi + 1), 40)), [hi + 1]])) - 0.5
@@ -34,7 +34,7 @@ def iteration_figure(iterations: dict, axes=None):
 
 def solve_time_figure(solve_s: dict, axes=None):
     """Histogram of the per-sample QP solve times [us] of each run (``{label: seconds}``), log x."""
-    fig, ax = axes_or_new(axes, 1, 1, figsize=(8, 3.5))
+    fig, ax = axes_or_new(axes, 1, 1, figsize=(8, 3.5), layout="constrained")
     t_all = np.concatenate([np.asarray(v, dtype=float) for v in solve_s.values()]) * 1e6
     t_all = t_all[t_all > 0]
     lo, hi = (max(1.0, t_all.min()), t_all.max() * 1.01) if t_all.size else (1.0, 10.0)
