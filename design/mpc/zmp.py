@@ -210,6 +210,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     statuses, resolves, iters = np.zeros(steps, int), np.zeros(steps, int), np.zeros(steps, int)
     tau_prev = tmap.evaluate(x[:nq], x[nq:], np.zeros(n))["tau"]
     refs = [_quintic(q0, q1, scenario.move_s, i * dt) for i in range(steps + N + 1)]
+    ref_q, ref_v, ref_a = (np.array([ref[i] for ref in refs]) for i in range(3))   # (steps + N + 1, n)
     solver = structure = None
     cost = jcost = 0.0
     for k in range(steps):
@@ -222,13 +223,12 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
             else:
                 solver.refresh(structure)
         r = np.zeros((N, 2 * nq))
-        for j in range(N):
-            r[j, 3:nq] = refs[k + j + 1][0] - x_op[3:nq]
-            r[j, nq + 3:] = refs[k + j + 1][1] - x_op[nq + 3:]
+        r[:, 3:nq] = ref_q[k + 1:k + N + 1] - x_op[3:nq]
+        r[:, nq + 3:] = ref_v[k + 1:k + N + 1] - x_op[nq + 3:]
         r /= sx
         t0 = tmap.evaluate(x[:nq], x[nq:], np.zeros(n))["tau"]
         Tm = np.column_stack([tmap.evaluate(x[:nq], x[nq:], np.eye(n)[i])["tau"] - t0 for i in range(n)])
-        u_ref = _blocked(structure, np.array([Tm @ refs[k + j][2] + t0 for j in range(N)]) - tau_op)
+        u_ref = _blocked(structure, ref_a[k:k + N] @ Tm.T + t0 - tau_op)
         x0 = (x - x_op) / sx
         # the linearisation's residual at the measured state under the last torque: every row shifted by it
         resid = (lin.rows(x, tau_prev) - (rows0 + model.Gx @ x0 + model.Gu @ ((tau_prev - tau_op) / tl)))
