@@ -74,6 +74,23 @@ def test_no_common_P_when_a_convex_combination_is_unstable():
     assert decay_rate(res.candidate, T).min() == pytest.approx(res.margin, rel=1e-6)
 
 
+def test_the_verdict_alone_takes_one_solve_for_a_certificate_and_a_dual_for_none():
+    """``refine=False``: the margin-maximising solve first. Where a common P exists its own P
+    certifies (one solve, a verified positive rate, the hand-built pair above); where none does
+    (the classic pair), a verified dual certificate proves it (``hi <= 0``) within the steps, the
+    margin solve's P kept as the best found."""
+    S = np.array([[1.0, 3.0], [0.0, 0.2]])
+    A = np.stack([np.linalg.solve(S, _rot(r, t) @ S) for r, t in ((0.95, 0.3), (0.90, 1.1))])
+    yes = robust_lmi(A, TS, refine=False)
+    assert yes.certified and yes.margin > 0 and yes.solves == 1 and yes.log[0][0] == "margin"
+    assert np.all(_gen_max(yes.P, A) < 0)
+    C1 = np.array([[-1.0, 10.0], [0.0, -1.0]])
+    no = robust_lmi(np.stack([sla.expm(TS * C1), sla.expm(TS * C1.T)]), TS, refine=False)
+    assert not no.certified and no.decay_upper <= 0 and "none exists" in no.reason
+    assert [e[0] for e in no.log][0] == "margin" and {e[0] for e in no.log[1:]} == {"dual"}
+    assert no.margin == no.log[0][3]
+
+
 def test_unstable_vertex_not_attempted():
     A = np.stack([_rot(0.9, 0.2), _rot(1.01, 0.2)])
     res = robust_lmi(A, TS)
