@@ -34,6 +34,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -196,16 +197,13 @@ class MpcController:
         """The front end's outputs by name, or the last good ones (and True) for a bad reading:
         one not finite or out of range, checked on the raw reading before it enters the sensor
         chain (whose low-passes and delay line would carry it on)."""
-        lay = self.sim.measurement
+        vehicle, theta, attitude = _reading_indices(self.sim.measurement)
         # (array methods, not np.all: this runs every sample and the wrappers cost more than the test)
-        ok = m.size == lay.size and bool(np.isfinite(m).all())
+        ok = m.size == self.sim.measurement.size and bool(np.isfinite(m).all())
         if ok:
-            r = lay.split(m)
-            vehicle = np.concatenate([np.ravel(r[k]) for k in ("accel", "gyro", "accel_true", "rate_true",
-                                                                "ang_accel", "velocity")])
-            ok = bool((np.abs(vehicle) <= self.settings.max_accel).all()
-                      and (np.abs(np.ravel(r["theta"]) - self.theta_op) <= math.pi).all()
-                      and (np.abs(np.concatenate([np.ravel(r["pitch"]), np.ravel(r["roll"])])) <= math.pi / 2).all())
+            ok = bool((np.abs(m[vehicle]) <= self.settings.max_accel).all()
+                      and (np.abs(m[theta] - self.theta_op) <= math.pi).all()
+                      and (np.abs(m[attitude]) <= math.pi / 2).all())
         vals = None
         if ok:
             try:
@@ -290,11 +288,9 @@ class MpcController:
         Table 2 it asks for about a thousand times the limits). ``alpha`` is kept in
         :attr:`feedforward_scale`."""
         ff = d[:, :N_VEHICLE] @ Fv.T + d[:, N_VEHICLE:]
-        b = self.structure.b_of_k
-        counts = np.bincount(b, minlength=self.structure.nb)[:, None]
         blocks = np.zeros((self.structure.nb, self.n))
-        np.add.at(blocks, b, ff)
-        blocks /= counts
+        np.add.at(blocks, self.structure.b_of_k, ff)
+        blocks /= self.structure.block_counts[:, None]
         room = np.maximum(self.tlim - np.abs(Gc), 0.0)
         peak = np.max(np.abs(blocks), axis=0)
         alpha = float(np.min(np.where(peak > 0, np.minimum(1.0, self.settings.feedforward_room * room
@@ -313,6 +309,16 @@ class MpcController:
 
 
 _FRONT_OUT = ("c_next", "theta", "w", "dd", "Gc", "Fv", "fvd")
+
+
+@lru_cache(maxsize=32)
+def _reading_indices(layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where a reading holds the vehicle's motion (accelerations, rates, velocity: bounded by
+    ``max_accel``), the joint angles and the attitude (pitch, roll), as index arrays."""
+    def at(*names):
+        return np.concatenate([np.arange(layout.slices[k].start, layout.slices[k].stop) for k in names])
+    return (at("accel", "gyro", "accel_true", "rate_true", "ang_accel", "velocity"), at("theta"),
+            at("pitch", "roll"))
 
 
 _FRONTENDS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()

@@ -52,13 +52,19 @@ class _ErrorRecord:
             self._compared[lead] = (ages[ok], ahead[ok])
         return self._compared[lead]
 
+    def _store(self, slot: int, pred: np.ndarray) -> None:
+        self._hist[slot] = pred
+
+    def _past(self, slots: np.ndarray, ahead: np.ndarray) -> np.ndarray:
+        """(ages, channels): the step ``ahead`` of the prediction kept in each slot."""
+        return self._hist[slots, ahead]
+
     def _record(self, y: np.ndarray, pred: np.ndarray, lead: int) -> None:
-        h = self._hist
-        N = h.shape[0]
+        N = self._hist.shape[0]
         self._newest = (self._newest - 1) % N        # the oldest slot takes the new prediction
-        h[self._newest] = pred
+        self._store(self._newest, pred)
         ages, ahead = self._ages(lead)
-        past = h[(self._newest + ages) % N, ahead]
+        past = self._past((self._newest + ages) % N, ahead)
         good = np.all(np.isfinite(past), axis=1)
         if good.any() and np.all(np.isfinite(y)):
             e = past[good] - y
@@ -80,6 +86,13 @@ class HoldPredictor(_ErrorRecord):
         super().__init__(N, channels)
         self.N, self.lead = N, lead
         self._last = np.zeros(channels)
+        self._held = np.full((N, channels), np.nan)   # a prediction is its held value at every step
+
+    def _store(self, slot: int, pred: np.ndarray) -> None:
+        self._held[slot] = pred[0]
+
+    def _past(self, slots: np.ndarray, ahead: np.ndarray) -> np.ndarray:
+        return self._held[slots]
 
     def update(self, y: np.ndarray) -> np.ndarray:
         y = np.asarray(y, dtype=float)

@@ -131,17 +131,19 @@ class QpStructure:
     N: int
     blocks: tuple[int, ...] | None = None
     b_of_k: np.ndarray = field(init=False)
+    block_counts: np.ndarray = field(init=False, repr=False)
     _cond: dict | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.N < 1:
             raise ValueError(f"horizon N must be >= 1 (got {self.N})")
         self.b_of_k = _block_index(self.N, self.blocks)
+        self.block_counts = np.bincount(self.b_of_k).astype(float)     # steps in each block
 
     # -- sizes --------------------------------------------------------------------------------
     @property
     def nb(self) -> int:
-        return int(self.b_of_k[-1]) + 1
+        return self.block_counts.size
 
     @property
     def n_vars(self) -> int:
@@ -177,8 +179,7 @@ class QpStructure:
         """``n_b R u_ref,b`` stacked (the linear cost of the input reference)."""
         if v.u_ref is None:
             return np.zeros(self.nb * self.model.sizes[1])
-        counts = np.bincount(self.b_of_k, minlength=self.nb).astype(float)
-        return (counts[:, None] * (np.asarray(v.u_ref) @ self.weights.R.T)).ravel()
+        return (self.block_counts[:, None] * (np.asarray(v.u_ref) @ self.weights.R.T)).ravel()
 
     def _state_weight(self) -> np.ndarray:
         nx = self.model.sizes[0]
@@ -347,10 +348,16 @@ class QpStructure:
         g0[0] = m.Gx @ v.x0
         g0[1:] = soft
         g0 = g0.ravel()
-        lo = np.concatenate([v.lo.ravel() - g0, np.full(nS, -BIG)])
-        up = np.concatenate([np.full(nS, BIG), v.hi.ravel() - g0])
-        w_lo = np.concatenate([np.tile(v.u_lo, self.nb), np.zeros(nS)])
-        w_hi = np.concatenate([np.tile(v.u_hi, self.nb), np.full(nS, BIG)])
+        # (filled in place: a sample's concatenations and tiles cost more than its products)
+        lo, up, w_lo, w_hi = np.empty(2 * nS), np.empty(2 * nS), np.empty(nU + nS), np.empty(nU + nS)
+        np.subtract(v.lo.ravel(), g0, out=lo[:nS])
+        lo[nS:] = -BIG
+        up[:nS] = BIG
+        np.subtract(v.hi.ravel(), g0, out=up[nS:])
+        w_lo[:nU].reshape(self.nb, nu)[:] = v.u_lo
+        w_lo[nU:] = 0.0
+        w_hi[:nU].reshape(self.nb, nu)[:] = v.u_hi
+        w_hi[nU:] = BIG
         return DenseQp(H=cm["H"], g=g, C=cm["C"], lo=lo, up=up, w_lo=w_lo, w_hi=w_hi)
 
     def objective(self, z: np.ndarray, v: QpVectors) -> float:

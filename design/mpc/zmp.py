@@ -139,7 +139,7 @@ def _blocked(structure: QpStructure, per_step: np.ndarray) -> np.ndarray:
     b = structure.b_of_k
     out = np.zeros((structure.nb, per_step.shape[1]))
     np.add.at(out, b, per_step)
-    return out / np.bincount(b, minlength=structure.nb)[:, None]
+    return out / structure.block_counts[:, None]
 
 
 def _next_rows(lin: _Linearisation, plant: _Plant, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
