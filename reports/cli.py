@@ -10,10 +10,13 @@ to stderr.
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
+import multiprocessing
 import os
 import pkgutil
 import sys
+import threading
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -25,7 +28,7 @@ import linmodel
 from . import commands
 from .output import OutputError
 
-__all__ = ["main", "InputError", "load_robot_arg", "add_robot_argument", "add_force_argument",
+__all__ = ["main", "console", "InputError", "load_robot_arg", "add_robot_argument", "add_force_argument",
            "add_quiet_argument", "INTERNAL_ERROR", "build_parser", "seed", "add_controller_argument",
            "load_controller_arg"]
 
@@ -175,8 +178,31 @@ def _main(argv: Sequence[str] | None) -> int:
         return INTERNAL_ERROR
 
 
+def console() -> None:
+    """The ``ddc`` command (and ``python -m reports.cli``): :func:`main`, its streams flushed, the
+    exit handlers run (temporary directories removed, compiled libraries released), then the
+    process ends without tearing the interpreter down: freeing every object of every module took
+    about 0.4 s after a report, which the operating system does at once. Where another thread or a
+    child process is still alive, the interpreter's normal exit joins them."""
+    rc = main()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):     # a closed pipe or stream: main has reported it
+            pass
+    if threading.active_count() > 1 or multiprocessing.active_children():
+        sys.exit(rc)
+    atexit._run_exitfuncs()               # (CPython's own exit runs these the same way)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
+
+
 if __name__ == "__main__":
     # Under `python -m reports.cli` this file is __main__; the commands import reports.cli,
-    # whose InputError is the one they raise: run that module's main.
-    from reports.cli import main as _main
-    sys.exit(_main())
+    # whose InputError is the one they raise: run that module's console entry.
+    from reports.cli import console as _console
+    _console()

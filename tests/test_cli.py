@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 import tomllib
 
 import pytest
@@ -13,6 +14,8 @@ import linmodel
 from reports import report
 from reports.cli import main
 from reports.output import MARKER
+
+from conftest import cli_output
 
 
 def test_robot_example_prints_a_loadable_file(capsys, tmp_path):
@@ -117,6 +120,21 @@ def test_console_script_prints_no_traceback(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert "vehicle.mass must be a number (got 'heavy')" in r.stderr
+
+
+def test_console_entry_ends_with_every_byte_written_and_the_exit_handlers_run(tmp_path):
+    """``ddc`` (``reports.cli:console``) ends the process without the interpreter's teardown: what
+    it printed arrives whole (a large stdout through a pipe, the same as ``main`` in this
+    process), its status is main's, and the exit handlers ran (one registered by a command)."""
+    code = ("import atexit, pathlib, sys; atexit.register(pathlib.Path(sys.argv[1]).write_text, 'ran'); "
+            "sys.argv[1:] = sys.argv[2:]; from reports.cli import console; console()")
+    flag = tmp_path / "flag"
+    r = subprocess.run([sys.executable, "-c", code, str(flag), "robot", "--example"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout == cli_output(["robot", "--example"])[1]
+    assert flag.read_text() == "ran"
+    r = subprocess.run([sys.executable, "-m", "reports.cli", "robot", "--robot", str(tmp_path / "none.toml")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
 
 
 def test_all_problems_of_a_robot_file_one_line_each_and_degree_warnings(capsys, tmp_path):

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: ``ddc report`` with Table 2's processes set first (argv[1]); the rest of argv is the command line.
 _SCRIPT = ("import sys; from reports.sections import table2 as t; t.REPORT_JOBS = int(sys.argv[1]); "
            "from reports import background as b; b.available = b.available if t.REPORT_JOBS > 1 else (lambda: False); "
-           "from reports.cli import main; sys.exit(main(sys.argv[2:]))")
+           "sys.argv[1:] = sys.argv[2:]; from reports.cli import console; console()")
 
 _TIMES: dict[str, tuple[float, str]] = {}
 
