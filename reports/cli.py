@@ -182,15 +182,16 @@ def console() -> None:
     """The ``ddc`` command (and ``python -m reports.cli``): :func:`main`, its streams flushed, the
     exit handlers run (temporary directories removed, compiled libraries released), then the
     process ends without tearing the interpreter down: freeing every object of every module took
-    about 0.4 s after a report, which the operating system does at once. Where another thread or a
-    child process is still alive, the interpreter's normal exit joins them."""
+    about 0.4 s after a report, which the operating system does at once. Where another (non-daemon)
+    thread or a child process is still alive, the interpreter's normal exit joins them."""
     rc = main()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):     # a closed pipe or stream: main has reported it
             pass
-    if threading.active_count() > 1 or multiprocessing.active_children():
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    if others or multiprocessing.active_children():
         sys.exit(rc)
     atexit._run_exitfuncs()               # (CPython's own exit runs these the same way)
     for stream in (sys.stdout, sys.stderr):

@@ -135,6 +135,12 @@ def test_console_entry_ends_with_every_byte_written_and_the_exit_handlers_run(tm
     r = subprocess.run([sys.executable, "-m", "reports.cli", "robot", "--robot", str(tmp_path / "none.toml")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
+    # a thread still working when the command returns: the normal exit waits for it
+    late = ("import pathlib, sys, threading, time; from reports.cli import console; flag = pathlib.Path(sys.argv[1]); "
+            "threading.Thread(target=lambda: (time.sleep(0.5), flag.write_text('done'))).start(); "
+            "sys.argv[1:] = sys.argv[2:]; console()")
+    r = subprocess.run([sys.executable, "-c", late, str(flag), "robot", "--example"], capture_output=True, text=True)
+    assert r.returncode == 0 and flag.read_text() == "done"
 
 
 def test_all_problems_of_a_robot_file_one_line_each_and_degree_warnings(capsys, tmp_path):
