@@ -125,16 +125,15 @@ def test_console_script_prints_no_traceback(tmp_path):
 def test_console_entry_ends_with_every_byte_written_and_the_exit_handlers_run(tmp_path):
     """``ddc`` (``reports.cli:console``) ends the process without the interpreter's teardown: what
     it printed arrives whole (a large stdout through a pipe, the same as ``main`` in this
-    process), its status is main's, and the exit handlers ran (one registered by a command)."""
+    process), its status is main's, and the exit handlers ran (one registered by a command); a
+    thread still working keeps the normal exit, which waits for it. (A bad input's exit 2 through
+    the console script: the test above.)"""
     code = ("import atexit, pathlib, sys; atexit.register(pathlib.Path(sys.argv[1]).write_text, 'ran'); "
             "sys.argv[1:] = sys.argv[2:]; from reports.cli import console; console()")
     flag = tmp_path / "flag"
     r = subprocess.run([sys.executable, "-c", code, str(flag), "robot", "--example"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout == cli_output(["robot", "--example"])[1]
     assert flag.read_text() == "ran"
-    r = subprocess.run([sys.executable, "-m", "reports.cli", "robot", "--robot", str(tmp_path / "none.toml")],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
     # a thread still working when the command returns: the normal exit waits for it
     late = ("import pathlib, sys, threading, time; from reports.cli import console; flag = pathlib.Path(sys.argv[1]); "
             "threading.Thread(target=lambda: (time.sleep(0.5), flag.write_text('done'))).start(); "
