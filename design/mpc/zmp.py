@@ -38,7 +38,7 @@ from linmodel.buffered import evaluate_once
 
 from ..zmp.filter import ZmpFilterSettings, zmp_filter
 from ..zmp.point import footprint_world, zmp_functions
-from ..zmp.scenario import (_PLANTS, ZmpRun, ZmpScenario, _endpoints, _Plant, _quintic, static_equilibrium)
+from ..zmp.scenario import (ZmpRun, ZmpScenario, _cached_plant, _endpoints, _Plant, _quintic, static_equilibrium)
 from .model import scale
 from .problem import BIG, MpcWeights, QpStructure, QpVectors
 from .solvers import SOLVED, SOLVERS
@@ -189,9 +189,7 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     scenario, s = scenario or ZmpScenario(), settings or ZmpMpcSettings()
     robot = dynamics.robot
     n, nq, dt = dynamics.n, dynamics.nq, 1.0 / robot.controller.sample_rate_hz
-    per = _PLANTS.setdefault(dynamics, {})
-    plant = per.get((dt, scenario.substeps)) or per.setdefault((dt, scenario.substeps),
-                                                               _Plant(dynamics, dt, scenario.substeps, compiled=True))
+    plant = _cached_plant(dynamics, dt, scenario.substeps)
     rear, front = footprint_world(robot)
     lin = _Linearisation(dynamics, plant, (rear + s.margin, front - s.margin))
     tmap = zmp_filter(dynamics, ZmpFilterSettings(margin=0.0, backend="auto"))

@@ -162,10 +162,11 @@ class _Plant:
     sample. Built on a :class:`linmodel.Dynamics`, a suspension the sub-steps cannot resolve is
     refused (:func:`linmodel.step_limit.check_rk4_step`: RobotConfigError naming
     ``ZmpScenario.substeps``); built on a shared symbolic model, ``p`` is the robot's numbers, and
-    :func:`simulate_zmp` checks each robot. ``compiled``: the step in C where a compiler works (built
-    once per robot, or per structure for a shared model); ``symbolic`` keeps the SX Function."""
+    :func:`simulate_zmp` checks each robot. The step is in C where a compiler works (built once per
+    robot, or per structure for a shared model: :func:`_cached_plant`); ``symbolic`` keeps the SX
+    Function."""
 
-    def __init__(self, dyn, dt: float, substeps: int, compiled: bool = False):
+    def __init__(self, dyn, dt: float, substeps: int):
         nq, n = dyn.nq, dyn.n
         if dyn.robot is not None:
             check_rk4_step(dyn, substeps, "ZmpScenario.substeps")   # dt = 1 / controller.sample_rate_hz
@@ -186,7 +187,7 @@ class _Plant:
         zx = ca.if_else(den > 0, zx, np.nan)
         self.symbolic = ca.Function("zmp_plant_step", [x, tau] + parameter_inputs(dyn), [xn, qdd, zx])
         # C where a compiler works: the virtual machine's numbers bit for bit, 8 us a call against 61 us
-        self.fn = compile_function(self.symbolic) if compiled else self.symbolic
+        self.fn = compile_function(self.symbolic)
         self._step = buffered(self.fn)      # called once a sample: no DM conversions, the same numbers
 
     def __call__(self, x: np.ndarray, tau: np.ndarray, *p: np.ndarray):
@@ -197,16 +198,23 @@ class _Plant:
 _PLANTS: "weakref.WeakKeyDictionary[linmodel.Dynamics, dict]" = weakref.WeakKeyDictionary()
 
 
-def _plant_of(dynamics, dt: float, substeps: int):
-    """``step(x, tau)`` of :class:`_Plant` for ``dynamics``: its own plant (cached per Dynamics), or
-    for a robot's view of a shared model (:func:`design.zmp.shared_zmp_dynamics`) the model's
-    compiled plant (cached per model) with the robot's numbers, its suspension checked here."""
+def _cached_plant(dynamics, dt: float, substeps: int) -> _Plant:
+    """The :class:`_Plant` of ``dynamics``, or of the shared model a robot's view is built on
+    (:func:`design.zmp.shared_zmp_dynamics`), built once per ``(dt, substeps)``."""
     model = getattr(dynamics, "symbolic", None)
-    per = _PLANTS.setdefault(model if model is not None else dynamics, {})
-    plant = per.get((dt, substeps))
-    if plant is None:
-        plant = per[(dt, substeps)] = _Plant(model if model is not None else dynamics, dt, substeps, compiled=True)
-    if model is None:
+    key = model if model is not None else dynamics
+    per = _PLANTS.setdefault(key, {})
+    if (dt, substeps) not in per:
+        per[(dt, substeps)] = _Plant(key, dt, substeps)
+    return per[(dt, substeps)]
+
+
+def _plant_of(dynamics, dt: float, substeps: int):
+    """``step(x, tau)`` of :class:`_Plant` for ``dynamics``: its own plant, or for a robot's view of
+    a shared model the model's compiled plant with the robot's numbers, its suspension checked here
+    (:func:`_cached_plant`)."""
+    plant = _cached_plant(dynamics, dt, substeps)
+    if getattr(dynamics, "symbolic", None) is None:
         return plant
     check_rk4_step(dynamics, substeps, "ZmpScenario.substeps")
     values = dynamics.values
