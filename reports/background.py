@@ -31,7 +31,7 @@ from .sections import mpc as mpc_section
 from .sections import table2 as table2_section
 from .sections import zmp as zmp_section
 
-__all__ = ["SECTIONS", "DRAWN_THERE", "DRAWN_BESIDE", "available", "start", "finish", "Beside", "beside", "mpc_last_case"]
+__all__ = ["SECTIONS", "DRAWN_THERE", "DRAWN_BESIDE", "available", "start", "finish", "Beside", "mpc_last_case"]
 
 #: The sections computed in the background (the MPC's: its simulations), in the page's order.
 SECTIONS: tuple[ModuleType, ...] = (certify_section, mpc_section)
@@ -82,14 +82,6 @@ class Beside:
             return self.fn()
         finally:
             self.pool.shutdown(wait=True, cancel_futures=True)
-
-
-def beside(fn: Callable[[], Any], here: Callable[[], Any]) -> tuple[Any, Any]:
-    """``(fn(), here())``: ``fn`` in a forked process (:class:`Beside`) while this process runs
-    ``here``; both here, one after the other, where :func:`available` is not or the process fails."""
-    far = Beside(fn)
-    mine = here()
-    return far.result(), mine
 
 
 def available() -> bool:

@@ -383,7 +383,7 @@ def test_a_failed_secondary_output_still_prints_the_result(tmp_path, monkeypatch
 @pytest.mark.skipif(not report.background.available(), reason="forks only on Linux with two or more cores")
 def test_beside_runs_forked_and_here_where_the_fork_fails():
     """``background.Beside``: the function runs in a forked process (another pid); where it fails
-    there, it is run here instead, and ``beside`` gives both results in order."""
+    there, it is run here instead."""
     from reports import background
 
     parent = os.getpid()
@@ -395,7 +395,6 @@ def test_beside_runs_forked_and_here_where_the_fork_fails():
         return "computed here"
 
     assert background.Beside(only_here).result() == "computed here"
-    assert background.beside(lambda: 1, lambda: 2) == (1, 2)
 
 
 def test_background_seconds_add_to_the_shares_run_here():
