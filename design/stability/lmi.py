@@ -334,11 +334,7 @@ class _Bracket:
             self.lo, self.best = -lam * self.r, (-lam * self.r, np.eye(self.Tn.shape[-1]), "P = I", "")
 
     def _margin(self) -> None:
-        status, solver, Pz = _margin_lmi(self.Tn, self.cap)
-        a_P = _verified_rate(Pz, self.Tn, self.r)
-        self.log.append(("margin", float("nan"), status, a_P))
-        if a_P > self.lo:
-            self.lo, self.best = a_P, (a_P, Pz, status, solver)
+        self.offer("margin", float("nan"), *_margin_lmi(self.Tn, self.cap))
 
     def bisect(self, steps: int, refine: bool = True) -> None:
         """Up to ``steps`` probes at the bracket's midpoint; ``refine=False`` stops as soon as the
