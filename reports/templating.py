@@ -11,6 +11,8 @@ from typing import Any
 
 import jinja2
 
+from linmodel.compile import cache_dir
+
 __all__ = ["environment", "render"]
 
 
@@ -52,6 +54,27 @@ _FILTERS = {"num": _num, "mm": _mm, "deg": _deg, "cell": _cell, "nums": _join, "
 _ENV: jinja2.Environment | None = None
 
 
+class _TemplateCache(jinja2.FileSystemBytecodeCache):
+    """Jinja2's compiled templates kept in the package's cache folder (``templates/`` there), keyed
+    by each template's source and the Python version: loading one takes a millisecond, compiling
+    the report's 13 about 0.45 s. A cache that cannot be written only costs the saving."""
+
+    def dump_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+        try:
+            super().dump_bytecode(bucket)
+        except OSError:
+            pass
+
+
+def _bytecode_cache() -> jinja2.BytecodeCache | None:
+    folder = cache_dir() / "templates"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return _TemplateCache(str(folder))
+
+
 def environment() -> jinja2.Environment:
     """The one environment (package templates, autoescaped HTML, undefined names are errors)."""
     global _ENV
@@ -59,7 +82,8 @@ def environment() -> jinja2.Environment:
         # ``*.html.j2`` named: select_autoescape's default ("html", ...) would not match the ".j2".
         env = jinja2.Environment(loader=jinja2.PackageLoader("reports", "templates"),
                                  autoescape=jinja2.select_autoescape(("html", "htm", "xml", "html.j2")),
-                                 undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+                                 undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                                 bytecode_cache=_bytecode_cache())
         env.filters.update(_FILTERS)
         env.globals["nan"] = float("nan")
         _ENV = env

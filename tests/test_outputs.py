@@ -410,3 +410,49 @@ def test_background_seconds_add_to_the_shares_run_here():
     runner.seconds["m"] = 1.5
     assert background.finish(done, None, False, runner) == {"m": "result"}
     assert runner.seconds == {"m": 3.5, "c": 5.0} and runner.drawn == {"c": entry}
+
+
+
+def _fresh_environment(monkeypatch, cache):
+    from reports import templating
+    monkeypatch.setenv("MOBILE_DDC_CACHE", str(cache))
+    monkeypatch.setattr(templating, "_ENV", None)
+    return templating.environment()
+
+
+def _counting_compiles(monkeypatch, env) -> list:
+    names, real = [], env.compile
+    monkeypatch.setattr(env, "compile", lambda source, name=None, *a, **k: names.append(name) or real(source, name, *a, **k))
+    return names
+
+
+def test_templates_compiled_once_are_loaded_from_the_cache(tmp_path, monkeypatch):
+    """A later process loads the compiled template instead of compiling its source again; an edited
+    source is compiled anew."""
+    env = _fresh_environment(monkeypatch, tmp_path)
+    assert _counting_compiles(monkeypatch, env) == [] and env.get_template("summary.html.j2")
+    assert len(list((tmp_path / "templates").iterdir())) == 1
+    env = _fresh_environment(monkeypatch, tmp_path)
+    compiled = _counting_compiles(monkeypatch, env)
+    env.get_template("summary.html.j2")
+    assert compiled == []
+    source, filename, uptodate = env.loader.get_source(env, "summary.html.j2")
+    monkeypatch.setattr(env.loader, "get_source", lambda e, name: (source + "<!-- edited -->", filename, uptodate))
+    env.cache.clear()
+    env.get_template("summary.html.j2")
+    assert compiled == ["summary.html.j2"]
+
+
+def test_an_unwritable_template_cache_only_costs_the_saving(tmp_path, monkeypatch):
+    import jinja2.bccache
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    env = _fresh_environment(monkeypatch, blocked)        # the cache folder cannot be made
+    assert env.bytecode_cache is None and env.get_template("summary.html.j2")
+    env = _fresh_environment(monkeypatch, tmp_path / "cache")
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(jinja2.bccache.tempfile, "NamedTemporaryFile", full)
+    assert env.get_template("summary.html.j2") is not None          # compiled, not saved
+    assert list((tmp_path / "cache" / "templates").iterdir()) == []

@@ -6,6 +6,7 @@ Run: ``pytest tests/benchmarks/bench_report.py -s``. The peer in the same run is
 report in one process: Table 2's forced response in one process instead of two
 (``REPORT_JOBS = 1``) and nothing computed or drawn beside the rest (``reports.background``
 off); the machine's load average is printed with each time, since the machine may be shared.
+The package's modules are byte-compiled first, as an installed package's are.
 """
 
 from __future__ import annotations
@@ -35,11 +36,20 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def _report(tmp_path: Path, robot: str | None, jobs: int, *extra: str) -> float:
+@pytest.fixture(scope="module")
+def bytecode() -> dict[str, str]:
+    """The environment of an installed package: its modules byte-compiled (pip does so on install;
+    here into the tree's ``__pycache__``), since a machine with ``PYTHONDONTWRITEBYTECODE`` set
+    would otherwise compile the package's source on every run (0.3 s here)."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", *(str(ROOT / p) for p in ("linmodel", "design", "reports"))],
+                   check=True)
+    return dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _report(tmp_path: Path, env: dict[str, str], robot: str | None, jobs: int, *extra: str) -> float:
     args = [sys.executable, "-c", _SCRIPT, str(jobs), "report", "--quiet", "--out", str(tmp_path / "out"), *extra]
     if robot is not None:
         args += ["--robot", robot]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     t0 = time.perf_counter()
     r = subprocess.run(args, env=env, capture_output=True, text=True, cwd=tmp_path)
     seconds = time.perf_counter() - t0
@@ -49,14 +59,14 @@ def _report(tmp_path: Path, robot: str | None, jobs: int, *extra: str) -> float:
 
 
 @pytest.mark.parametrize("case", ["paper", "paper-1-process", "paper-quick", "5-link", "5-link-quick"])
-def test_bench_report(benchmark, tmp_path, case):
+def test_bench_report(benchmark, tmp_path, bytecode, case):
     robot = None
     if case.startswith("5-link"):
         robot = str(tmp_path / "arm5.toml")
         Path(robot).write_text(linmodel.robot_to_toml(linmodel.robot_from_dict(example_arm(5))))
     jobs = 1 if case.endswith("1-process") else 2
     extra = ("--quick",) if case.endswith("quick") else ()
-    seconds = benchmark.pedantic(_report, args=(tmp_path, robot, jobs, *extra), rounds=1, iterations=1)
+    seconds = benchmark.pedantic(_report, args=(tmp_path, bytecode, robot, jobs, *extra), rounds=1, iterations=1)
     _TIMES[case] = (seconds, _load())
     print(f"\nddc report {case}: {seconds:.1f} s (load average {_TIMES[case][1]})")
     if {"paper", "paper-1-process"} <= _TIMES.keys():
