@@ -262,3 +262,49 @@ def test_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(paper_mpc, blo
         assert abs(gap - gap2) <= 1e-9 * max(1.0, abs(gap)), sample
         soft = dq.C[:nS] @ w - S.ravel()            # the lower rows: G w + S
         np.testing.assert_allclose(soft + (v.lo.ravel() - dq.lo[:nS]), np.ravel(rows), rtol=1e-10, atol=1e-10)
+
+
+def _without_torque_limits(robot: linmodel.Robot) -> linmodel.Robot:
+    import tomllib
+    d = tomllib.loads(linmodel.robot_to_toml(robot))
+    d.pop("actuators", None)
+    return linmodel.robot_from_dict(d)
+
+
+def test_torque_scale_is_the_limit_or_the_stretched_arms_gravity_torque():
+    """By hand for two links: joint 1 carries both links and the payload at full reach, joint 2
+    its own link and the payload; a joint with a limit keeps it."""
+    from design.mpc.model import torque_scale
+    from design.simulation.parameters import UNLIMITED_TORQUE
+    from strategies import example_arm
+    r = linmodel.robot_from_dict(example_arm(2, payload=4.0))
+    (a, b), g, mp = r.links, r.world.gravity, 4.0
+    want = g * np.array([a.mass * a.com * a.length + b.mass * (a.length + b.com * b.length) + mp * (a.length + b.length),
+                         b.mass * b.com * b.length + mp * b.length])
+    np.testing.assert_allclose(torque_scale(r, None), want, rtol=1e-12)
+    np.testing.assert_allclose(torque_scale(r, [np.inf, UNLIMITED_TORQUE]), want, rtol=1e-12)
+    np.testing.assert_allclose(torque_scale(r, [300.0, UNLIMITED_TORQUE]), [300.0, want[1]], rtol=1e-12)
+
+
+def test_mpc_of_a_robot_without_torque_limits_holds_the_pose(paper_mpc):
+    """No ``[actuators]`` table: the torques are scaled by the arm's gravity torques, not by the
+    never-binding 10^12 N m limit (which made every torque weight vanish and the loop diverge)."""
+    _, _, settings, sc = paper_mpc
+    robot = scenario_robot(_without_torque_limits(linmodel.paper_robot()), sc)
+    sim = simulator(robot, "prescribed", True, sc.substeps, jit=False)
+    P = sim.params(sc.motion(1.0), SimulationOptions(ddc=False))
+    ctrl, res, stats = _short_run(sim, P, settings, sc)
+    assert stats.fallbacks == 0 and stats.bad_measurements == 0
+    assert np.all(np.isfinite(res.error)) and np.max(np.abs(res.error)) < 5e-3
+    assert np.max(np.abs(res.tau)) < 1e3
+
+
+def test_zmp_swing_with_mpc_runs_without_torque_limits():
+    from design.mpc import simulate_zmp_mpc
+    from design.zmp.point import footprint_world
+    from design.zmp.scenario import ZmpScenario
+    dyn = linmodel.derive(_without_torque_limits(linmodel.paper_robot()))
+    m = simulate_zmp_mpc(dyn, ZmpScenario(hold_s=0.05))        # the default swing, a shorter hold
+    rear, front = footprint_world(dyn.robot)
+    assert m.fallbacks == 0 and np.all(np.isfinite(m.run.tau)) and np.all(np.isfinite(m.run.zmp))
+    assert m.run.zmp.min() >= rear + 0.05 - 1e-6 and m.run.zmp.max() <= front - 0.05 + 1e-6

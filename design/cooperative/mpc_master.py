@@ -90,13 +90,15 @@ class MpcMasterStats:
     refreshes: int
     iterations: np.ndarray | None = None
 
-    def summary(self, torque_limit: np.ndarray) -> dict:
-        """The ``ddc insert --controller mpc --json`` entry of one run."""
+    def summary(self, torque_limit: np.ndarray | None) -> dict:
+        """The ``ddc insert --controller mpc --json`` entry of one run (``torque_limit`` None: the
+        robot file gives none, so every torque is within it)."""
         s = self.solve_s * 1e6
         peak = np.max(np.abs(self.tau), axis=0)
+        within = torque_limit is None or bool(np.all(np.abs(self.tau) <= np.asarray(torque_limit) * (1 + 1e-12)))
         return {"peak_torque_nm": [float(v) for v in peak],
-                "torque_limit_nm": [float(v) for v in torque_limit],
-                "within_limits": bool(np.all(np.abs(self.tau) <= np.asarray(torque_limit) * (1 + 1e-12))),
+                "torque_limit_nm": None if torque_limit is None else [float(v) for v in torque_limit],
+                "within_limits": within,
                 "solve_us_median": float(np.median(s)), "solve_us_p99": float(np.percentile(s, 99)),
                 "iterations_median": float(np.median(self.iterations)) if self.iterations is not None else None,
                 "fallbacks": int(self.fallbacks), "bad_measurements": int(self.bad_measurements),

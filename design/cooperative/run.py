@@ -264,7 +264,8 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
     run = _summarise(sc, scene, ddc_mode(options.ddc) != "off", y, np.array(phases), planner,
                      time.perf_counter() - t_wall)
     if master is not None:
-        run.mpc = master.stats().summary(np.asarray(scene.robot.actuators.torque_limit, dtype=float))
+        lim = scene.robot.actuators.torque_limit
+        run.mpc = master.stats().summary(None if lim is None else np.asarray(lim, dtype=float))
         run.mpc["failure"] = run.failure(sc)
     return run
 

@@ -48,7 +48,7 @@ from ..simulation.controller import (CHANNELS, channel_time_constants, encoder, 
                                      sampled_sensors, select)
 from .model import ScaledModel, arm_model
 from .preview import predictor
-from .problem import MpcWeights, QpStructure, QpVectors
+from .problem import BIG, MpcWeights, QpStructure, QpVectors
 from .solvers import SOLVED, SOLVERS
 
 __all__ = ["MpcSettings", "MpcStep", "MpcController", "mpc_weights"]
@@ -245,7 +245,9 @@ class MpcController:
         d = np.hstack([dd, np.repeat(fvd[None, :], dd.shape[0], axis=0)])   # f_v d held
         Gc = vals["Gc"] if self._tau_ff is None else vals["Gc"] + self._tau_ff
         big = 1e6 if not self.settings.constrained else 1.0
-        u_lo, u_hi = (-big * self.tlim - Gc) / sm.su, (big * self.tlim - Gc) / sm.su
+        # (a never-binding limit, 10^12 N m, is no bound: at most BIG in scaled units)
+        u_lo = np.maximum((-big * self.tlim - Gc) / sm.su, -BIG)
+        u_hi = np.minimum((big * self.tlim - Gc) / sm.su, BIG)
         N = self.settings.horizon
         u_ref = self._feedforward(vals["Fv"].reshape(N_VEHICLE, self.n).T, d, Gc)
         ns = sm.model.sizes[3]

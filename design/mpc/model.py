@@ -22,8 +22,9 @@ at ``theta_op`` (the tip relative to the vehicle CG, vehicle axes: :attr:`linmod
 with the vehicle at rest). The soft rows are the joint rates (their limits).
 
 **Scaling.** The QP works in scaled units: angles in mrad, rates in rad/s, integrals in mrad s,
-torques in units of their limits, so that every entry of the model is of order one (OSQP's
-convergence depends on it). :class:`ScaledModel` holds the scales and converts.
+torques in units of their limits (:func:`torque_scale`: of the largest gravity torque a joint can
+carry where the robot file gives no limit), so that every entry of the model is of order one
+(OSQP's convergence depends on it). :class:`ScaledModel` holds the scales and converts.
 """
 
 from __future__ import annotations
@@ -33,12 +34,14 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+import linmodel
 from linmodel import N_VEHICLE
 
 from ..simulation.controller import gravity_torque
+from ..simulation.parameters import UNLIMITED_TORQUE
 from .problem import LinearModel
 
-__all__ = ["ScaledModel", "arm_model", "operating_point"]
+__all__ = ["ScaledModel", "arm_model", "operating_point", "torque_scale"]
 
 
 @dataclass
@@ -104,12 +107,36 @@ def _jacobians(sim) -> tuple[ca.Function, ca.Function]:
     return hit[1], hit[2]
 
 
+def torque_scale(robot: linmodel.Robot, limit) -> np.ndarray:
+    """The MPC's unit of torque per joint [N m]: its scaled inputs are torques in this unit and its
+    torque weights are per unit squared. The torque limit ``limit`` (per joint) where it binds; where
+    it does not (None, not finite, or :data:`~design.simulation.parameters.UNLIMITED_TORQUE` and
+    above: a robot file without ``[actuators] torque_limit``) the largest gravity torque the joint
+    can carry, ``g (sum_j m_j d_ij + m_payload d_i,tip)`` with the links outboard of joint ``i``
+    and the payload held horizontal (``d`` their centres' and the tip's distances from the joint):
+    of the order of the torques the arm works with, where a never-binding limit would make every
+    torque weight vanish and the scaled input matrix 10^12 times too large."""
+    links, g = robot.links, robot.world.gravity
+    stretched = np.zeros(robot.n)
+    for i in range(robot.n):
+        reach = 0.0
+        for link in links[i:]:
+            stretched[i] += link.mass * (reach + link.com * link.length)
+            reach += link.length
+        stretched[i] += robot.payload.mass * reach
+    stretched = np.maximum(g * stretched, 1.0)
+    lim = np.full(robot.n, np.inf) if limit is None else np.asarray(limit, dtype=float).ravel()
+    binds = np.isfinite(lim) & (lim < UNLIMITED_TORQUE)
+    return np.where(binds, lim, stretched)
+
+
 def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray,
               rate_limit: np.ndarray | None, angle_scale: float = 1e-3) -> ScaledModel:
     """The prescribed-vehicle arm model of the module docstring for the simulator ``sim`` (sampled,
     ``vehicle="prescribed"``) under parameters ``P`` (its motion's amplitude zero: the rest), at the
-    joint angles ``theta_op`` [rad]; ``torque_limit`` [N m] and ``rate_limit`` [rad/s] scale the
-    input and the soft rows (None: no rate rows); ``angle_scale`` [rad] the angles."""
+    joint angles ``theta_op`` [rad]; ``torque_limit`` [N m] (its :func:`torque_scale`) and
+    ``rate_limit`` [rad/s] scale the input and the soft rows (None: no rate rows); ``angle_scale``
+    [rad] the angles."""
     n, nq, T = sim.n, sim.nq, sim.dt
     theta_op = np.asarray(theta_op, dtype=float)
     x_op, tau_op = operating_point(sim, theta_op)
@@ -133,7 +160,7 @@ def arm_model(sim, P: np.ndarray, theta_op: np.ndarray, torque_limit: np.ndarray
     Gx = np.zeros((ns, 3 * n))
     Gx[:, n:2 * n] = np.eye(n)[:ns]
     sx = np.concatenate([np.full(n, angle_scale), np.ones(n), np.full(n, angle_scale)])
-    su = np.asarray(torque_limit, dtype=float)
+    su = torque_scale(sim.robot, torque_limit)
     sg = np.ones(0) if rate_limit is None else np.asarray(rate_limit, dtype=float) * np.ones(n)
     names = [f"e{i + 1}" for i in range(n)] + [f"theta{i + 1}_dot" for i in range(n)] + [f"z{i + 1}" for i in range(n)]
     model = scale(A, B, E, np.zeros(3 * n), Gx, np.zeros((ns, n)), sx, su, sg, names)

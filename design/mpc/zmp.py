@@ -39,7 +39,7 @@ from linmodel.buffered import evaluate_once
 from ..zmp.filter import ZmpFilterSettings, zmp_filter
 from ..zmp.point import footprint_world, zmp_functions
 from ..zmp.scenario import (ZmpRun, ZmpScenario, _cached_plant, _endpoints, _Plant, _quintic, static_equilibrium)
-from .model import scale
+from .model import scale, torque_scale
 from .problem import BIG, MpcWeights, QpStructure, QpVectors
 from .solvers import SOLVED, SOLVERS
 
@@ -198,7 +198,9 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
     kp, kd = scenario.omega ** 2, 2 * scenario.zeta * scenario.omega
     x = np.concatenate([static_equilibrium(dynamics, q0), np.zeros(nq)])
     steps = int(round((scenario.move_s + scenario.hold_s) / dt))
-    tl = np.asarray(robot.actuators.torque_limit, dtype=float)
+    # the torques' unit (their limits, or the largest gravity torque where the robot file has none) and their bounds
+    lim = np.full(n, np.inf) if robot.actuators.torque_limit is None else np.asarray(robot.actuators.torque_limit, float)
+    tl = torque_scale(robot, lim)
     sx = np.concatenate([np.full(nq, 1e-3), np.full(nq, 1.0)])
     weights = _weights(s, nq, n, sx, tl)
     N = s.horizon
@@ -231,18 +233,18 @@ def simulate_zmp_mpc(dynamics: linmodel.Dynamics, scenario: ZmpScenario | None =
         # the linearisation's residual at the measured state under the last torque: every row shifted by it
         resid = (lin.rows(x, tau_prev) - (rows0 + model.Gx @ x0 + model.Gu @ ((tau_prev - tau_op) / tl)))
         v = QpVectors(x0=x0, d=np.zeros((N, 0)), r=r, u_prev=(tau_prev - tau_op) / tl,
-                      u_lo=(-tl - tau_op) / tl, u_hi=(tl - tau_op) / tl,
+                      u_lo=np.maximum((-lim - tau_op) / tl, -BIG), u_hi=np.minimum((lim - tau_op) / tl, BIG),
                       lo=np.tile(-rows0 - resid, (N, 1)), hi=np.full((N, 2), BIG), u_ref=u_ref / tl)
         U, statuses[k], solve[k], resolves[k], iters[k] = _solve_held(
-            solver, v, lambda U: _next_rows(lin, plant, x, np.clip(tau_op + U[0] * tl, -tl, tl)), s.corrections)
+            solver, v, lambda U: _next_rows(lin, plant, x, np.clip(tau_op + U[0] * tl, -lim, lim)), s.corrections)
         qr, vr, ar = refs[k]
         qj, vj = x[3:nq], x[nq + 3:]
         a_cmd = ar + kd * (vr - vj) + kp * (qr - qj)
         if statuses[k] in SOLVED and np.all(np.isfinite(U)):
-            tau = np.clip(tau_op + U[0] * tl, -tl, tl)
+            tau = np.clip(tau_op + U[0] * tl, -lim, lim)
         else:
             fallback[k] = True
-            tau = np.clip(Tm @ a_cmd + t0, -tl, tl)
+            tau = np.clip(Tm @ a_cmd + t0, -lim, lim)
         x_next, qdd, zmp_true[k] = plant(x, tau)
         a = qdd[3:nq]
         for name, val in (("joints", qj), ("ref", qr), ("a_cmd", a_cmd), ("a", a), ("tau", tau)):

@@ -17,7 +17,7 @@ from .motion import MOTION, BaseMotion
 from .options import SimulationOptions
 
 #: A torque limit that never binds [N m] (the limits are parameters, always applied).
-_UNLIMITED = 1e12
+UNLIMITED_TORQUE = 1e12
 
 
 def parameter_layout(n: int, geometric: bool = False) -> Layout:
@@ -52,7 +52,7 @@ def parameter_vector(robot: linmodel.Robot, vehicle: str, sampled: bool, dt: flo
     ideal = r.sensors.ideal if options.ideal is None else options.ideal
     m_model = r.payload.mass if options.model_payload_kg is None else options.model_payload_kg
     lim = r.actuators.torque_limit
-    tlim = np.full(r.n, _UNLIMITED) if (lim is None or not options.torque_limits) else np.array(lim)
+    tlim = np.full(r.n, UNLIMITED_TORQUE) if (lim is None or not options.torque_limits) else np.array(lim)
     thd = r.nominal_joints if options.setpoint is None else np.asarray(options.setpoint, dtype=float)
     enc = 2 * np.pi / 2 ** r.sensors.encoder_bits if (options.quantise and sampled) else 0.0
     bias = 1.0 if options.bias else 0.0

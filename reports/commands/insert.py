@@ -94,8 +94,10 @@ def run(args: argparse.Namespace) -> int:
                 m = r["mpc"]
                 sys.stdout.write(
                     f"{'':12s} master MPC: peak torques {', '.join(f'{v:.1f}' for v in m['peak_torque_nm'])} N m "
-                    f"(limits {', '.join(f'{v:g}' for v in m['torque_limit_nm'])}; "
-                    f"{'within' if m['within_limits'] else 'BEYOND'} on every step), solve median "
-                    f"{m['solve_us_median']:.0f} us, p99 {m['solve_us_p99']:.0f} us, {m['fallbacks']} fallbacks\n"
+                    + ("(no torque limits), " if m["torque_limit_nm"] is None else
+                       f"(limits {', '.join(f'{v:g}' for v in m['torque_limit_nm'])}; "
+                       f"{'within' if m['within_limits'] else 'BEYOND'} on every step), ")
+                    + f"solve median {m['solve_us_median']:.0f} us, p99 {m['solve_us_p99']:.0f} us, "
+                      f"{m['fallbacks']} fallbacks\n"
                     + (f"{'':12s} failed: {m['failure']}\n" if m["failure"] else ""))
     return 0 if out["with_ddc"]["success"] else 1
