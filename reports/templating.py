@@ -17,13 +17,18 @@ __all__ = ["environment", "render"]
 
 
 def _num(x: Any, spec: str = ".4g") -> str:
-    """``format(x, spec)``; ``None`` -> ``""`` (a table cell left empty)."""
-    return "" if x is None else format(x, spec)
+    """``format(x, spec)``; ``None`` -> ``""`` (a table cell left empty), NaN -> ``"n/a"``."""
+    if x is None:
+        return ""
+    return "n/a" if isinstance(x, float) and math.isnan(x) else format(x, spec)
 
 
 def _mm(x_m: float | None, spec: str = ".3g") -> str:
-    """Metres shown in millimetres."""
-    return "" if x_m is None else format(1e3 * x_m, spec)
+    """Metres shown in millimetres: a simulated length, so a value that is not finite is a run
+    that diverged (``"diverged"``)."""
+    if x_m is None:
+        return ""
+    return format(1e3 * x_m, spec) if math.isfinite(x_m) else "diverged"
 
 
 def _deg(x_rad: float | None, spec: str = ".1f") -> str:
@@ -44,8 +49,8 @@ def _join(values, spec: str = ".4g", sep: str = ", ") -> str:
 
 
 def _pct(x: float, spec: str = ".0f") -> str:
-    """A fraction shown in percent (without the sign)."""
-    return format(100 * x, spec)
+    """A fraction shown in percent (without the sign); NaN -> ``"n/a"``."""
+    return "n/a" if math.isnan(x) else format(100 * x, spec)
 
 
 _FILTERS = {"num": _num, "mm": _mm, "deg": _deg, "cell": _cell, "nums": _join, "pct": _pct,

@@ -60,6 +60,37 @@ def test_fits_of_many_series_equal_numpy_lstsq_one_by_one():
         assert fit.amplitudes == pytest.approx(alone.amplitudes, rel=1e-12)
 
 
+def test_a_diverged_run_has_a_nan_fit_and_leaves_the_others_alone():
+    """A run that blew up (inf, then NaN) in the window: its fit is NaN throughout, its seeds'
+    spread NaN (shown as diverged), and every other column's fit is the one it has alone."""
+    from design.simulation.forced_response import SeedStats
+    rng = np.random.default_rng(3)
+    f, dt, periods, start = 0.5, 1e-3, 2, 0.5
+    t = np.arange(int((start + periods / f) / dt) + 5) * dt
+    Y = np.sin(2 * np.pi * f * t)[:, None] * [1e-3, 2e-3, 3e-3] + 1e-5 * rng.standard_normal((t.size, 3))
+    Y[2000:, 1] = np.inf
+    Y[2100:, 1] = np.nan
+    fits = sinusoid_fits(t, Y, f, start, periods)
+    bad = fits[1]
+    assert all(np.isnan(v) for v in (*bad.amplitudes, *bad.phases_rad, bad.offset, bad.trend_per_s, bad.periodic,
+                                       bad.residual_rms))
+    for j in (0, 2):
+        alone = sinusoid_fit(t, Y[:, j], f, start, periods)
+        assert fits[j].amplitudes == pytest.approx(alone.amplitudes, rel=1e-12)
+        assert fits[j].residual_rms == pytest.approx(alone.residual_rms, rel=1e-12)
+    st = SeedStats((fits[0].amplitude, bad.amplitude))
+    assert np.isnan(st.mean) and np.isnan(st.spread)
+    assert SeedStats((0.0, 0.0)).spread == 0.0
+
+
+def test_page_filters_name_what_a_nan_means():
+    from reports.templating import environment
+    env = environment()
+    assert env.filters["mm"](float("nan")) == "diverged" and env.filters["mm"](float("inf")) == "diverged"
+    assert env.filters["mm"](1.5e-3) == "1.5" and env.filters["num"](float("nan")) == "n/a"
+    assert env.filters["pct"](float("nan")) == "n/a" and env.filters["pct"](0.25) == "25"
+
+
 def test_fit_window_outside_the_run_is_refused():
     t = np.arange(1000) * 1e-3
     with pytest.raises(ValueError, match="outside the run"):

@@ -83,7 +83,8 @@ def sinusoid_fits(t: np.ndarray, Y: np.ndarray, frequency_hz: float, start_s: fl
                   harmonics: int = 3) -> list[SinusoidFit]:
     """:func:`sinusoid_fit` of every column of ``Y`` (N, k) sampled at ``t`` (N,), with one
     factorisation: least squares by a QR decomposition of the regressors (``numpy.linalg.qr``;
-    over whole periods, with the trend centred, they are well conditioned)."""
+    over whole periods, with the trend centred, they are well conditioned). A column with a sample
+    that is not finite in the window (a run that diverged) gets a fit whose values are all NaN."""
     dt = t[1] - t[0]
     k0 = int(round(start_s / dt))
     m = int(round(periods / frequency_hz / dt))
@@ -97,7 +98,13 @@ def sinusoid_fits(t: np.ndarray, Y: np.ndarray, frequency_hz: float, start_s: fl
         cols += [np.cos(k * w * tt), np.sin(k * w * tt)]
     A = np.column_stack(cols)
     Q, R = np.linalg.qr(A)
-    C = solve_triangular(R, Q.T @ YY)
+    # a run that diverged (a sample not finite in the window) has no fit: every value NaN
+    finite = np.isfinite(YY).all(axis=0)
+    if finite.all():
+        C = solve_triangular(R, Q.T @ YY)
+    else:
+        C = np.full((A.shape[1], YY.shape[1]), np.nan)
+        C[:, finite] = solve_triangular(R, Q.T @ YY[:, finite])
     fits = []
     for j in range(YY.shape[1]):
         c, yy = C[:, j], YY[:, j]

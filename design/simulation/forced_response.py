@@ -76,7 +76,10 @@ class SeedStats:
 
     @property
     def spread(self) -> float:
+        """``(max - min) / mean``; 0 for a zero mean, NaN where a run diverged (a value NaN)."""
         m = self.mean
+        if not np.isfinite(m):
+            return float("nan")
         return float((max(self.values) - min(self.values)) / m) if m > 0 else 0.0
 
     def to_dict(self, key: str) -> dict[str, Any]:
