@@ -176,3 +176,20 @@ def test_certify_close_pair_robust_check_passes():
     c = {x.name: x for x in cert.checks}["robust_common_lyapunov"]
     assert c.passed and c.margin > 0, c.note
     assert c.numbers["a_posteriori_max_eig"] < 0
+
+
+def test_an_lmi_too_large_for_its_time_is_reported_not_run(monkeypatch):
+    """Past the estimated time of one solve the robust LMI is not attempted: a 'not run' check
+    (information, with the estimate and the reason), unless it counts for the verdict."""
+    import design.stability.certificate as cert
+    from design.stability.lmi import solve_seconds
+    robot = linmodel.paper_robot()
+    grid = certification_grid(robot, 2)
+    S = np.array([[1.0, 3.0], [0.0, 0.2]])
+    A = np.stack([np.linalg.solve(S, _rot(0.9, 0.2 + 0.01 * k) @ S) for k in range(grid.size)])
+    monkeypatch.setattr(cert, "MAX_SOLVE_SECONDS", 0.5 * solve_seconds(int(grid.vertex_mask().sum()), 2))
+    skipped = cert._robust_check(robot, grid, A, TS, False, {})
+    assert skipped.verdict == "not run" and not skipped.required and not skipped.passed
+    assert "not attempted" in skipped.numbers["reason"] and skipped.numbers["estimated_seconds_per_solve"] > 0
+    ran = cert._robust_check(robot, grid, A, TS, True, {})
+    assert ran.verdict == "pass" and ran.required

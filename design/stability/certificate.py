@@ -52,7 +52,7 @@ from .grid import (DEFAULT_GRID, DEFAULT_POSE_HALFWIDTH, CertificationGrid, Grid
 from .statics import ddc_torque_check, statics_checks
 from .period_loop import (EQUILIBRIUM_STEP_TOL, LoopOptions, PeriodLoop, broken_loop, check_loop_step, coupled_blocks,
                           ddc_loop_gain, period_loop)
-from .lmi import LMIResult, check_common_lyapunov, robust_lmi
+from .lmi import MAX_SOLVE_SECONDS, LMIResult, check_common_lyapunov, robust_lmi, solve_seconds
 from .lyapunov import check_premises, lyapunov_runs
 from .disk_margin_check import disk_margin_check
 
@@ -285,6 +285,13 @@ def _robust_check(robot: linmodel.Robot, grid: CertificationGrid, A: np.ndarray,
     if vidx.size == 0:  # a grid too coarse to hold the box's corners (one point per axis): its points
         vidx, used = np.arange(grid.size), "grid points (the grid holds no box vertex)"
     centre = int(np.argmin(np.abs(grid.masses[vidx] - robot.payload.mass)))
+    estimate = solve_seconds(len(vidx), A.shape[1])
+    if estimate > MAX_SOLVE_SECONDS and not require_robust:
+        reason = (f"not attempted: {len(vidx)} vertex LMIs of {A.shape[1]} states, one SDP estimated at "
+                  f"{estimate:,.0f} s (limit {MAX_SOLVE_SECONDS:g} s); ddc certify --require-robust runs it anyway")
+        return Check("robust_common_lyapunov", "sampled", f"{len(vidx)} {used} (LMI)", "not run", float("nan"),
+                     {"reason": reason, "estimated_seconds_per_solve": estimate, "vertices": int(len(vidx)),
+                      "states": int(A.shape[1]), "status": "not attempted"}, required=False)
     # the verdict, not the best rate: a bracket refined past a verified sign costs seconds
     lmi: LMIResult = robust_lmi(A[vidx], Ts, centre=centre, refine=False)
     extras["lmi"] = lmi

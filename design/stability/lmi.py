@@ -57,7 +57,22 @@ from linmodel.discrete import bilinear_to_continuous
 from .lmi_coordinates import lmi_coordinates
 
 __all__ = ["LMIResult", "robust_lmi", "check_common_lyapunov",
-           "a_posteriori", "decay_rate", "dual_bound"]
+           "a_posteriori", "decay_rate", "dual_bound", "solve_seconds", "MAX_SOLVE_SECONDS"]
+
+#: An interior-point step on ``N`` LMIs of ``n`` states factors ``N`` dense blocks of
+#: ``m = n (n + 1) / 2`` rows (one per entry of P): about ``N m^3`` work, at this many seconds
+#: per unit over a whole solve (measured on the README's 2-core machine: 16 vertices of 15
+#: states, 0.83 s a solve, 23 iterations; 128 vertices of 30 states ran past 5 minutes and 2 GB).
+SECONDS_PER_WORK = 3.0e-8
+#: The robust LMI is left out (reported as not run, with this estimate) where one solve is
+#: estimated above this [s], unless it counts for the verdict (``require_robust``).
+MAX_SOLVE_SECONDS = 10.0
+
+
+def solve_seconds(vertices: int, states: int) -> float:
+    """Estimated seconds of one SDP of the robust LMI on ``vertices`` loops of ``states`` states."""
+    m = states * (states + 1) / 2
+    return SECONDS_PER_WORK * vertices * m ** 3
 
 #: Solvers tried in order (cvxpy names).
 SOLVERS = ("CLARABEL", "SCS")
