@@ -25,7 +25,8 @@ class SuppressionStudy:
 
     ``ideal``: Bode data at ``frequencies_hz`` with ideal sensors and the exact model.
     ``without_predictor``: suppression (without / with DDC), shape (2, len(frequencies_hz)), rows
-    x and y error (vehicle frame), with ``sensors.attitude_prediction = false``.
+    x and y error (vehicle frame), with ``sensors.attitude_prediction = false`` (inf where the
+    error with DDC is zero).
     ``chain_latency_s``: ``tau_LP + T``, the gyro low-pass's lag plus the delay (0 if ideal) [s];
     ``lag_estimate``: the low-frequency estimate ``1 / (w (tau_LP + T))`` at ``frequencies_hz``.
     ``high_hz``: the highest frequency of the Bode data, where ``lowpass_phase_deg`` (``atan(f /
@@ -48,7 +49,8 @@ def _without_predictor(data: BodeData, frequencies_hz: Sequence[float]) -> np.nd
     raw = replace(data.blocks.sensor_model, attitude_prediction=False)
     swapped = data.blocks.replace(sensors=sensor_block(raw))
     g0, g1 = (np.abs(closed_loop(swapped, w).response(list(frequencies_hz))[:2, 2]) for w in (False, True))
-    return g0 / g1
+    with np.errstate(divide="ignore"):       # inf where DDC cancels exactly (one link: it can)
+        return g0 / g1
 
 
 def suppression_study(robot: linmodel.Robot, data: BodeData,
