@@ -48,9 +48,10 @@ def _join(values, spec: str = ".4g", sep: str = ", ") -> str:
     return sep.join(format(v, spec) for v in values)
 
 
-def _pct(x: float, spec: str = ".0f") -> str:
-    """A fraction shown in percent (without the sign); NaN -> ``"n/a"``."""
-    return "n/a" if math.isnan(x) else format(100 * x, spec)
+def _pct(x: float, spec: str = ".0f", sign: str = "") -> str:
+    """A fraction shown in percent, followed by ``sign`` (``"%"`` where the text wants it); NaN ->
+    ``"n/a"`` (without the sign)."""
+    return "n/a" if math.isnan(x) else format(100 * x, spec) + sign
 
 
 _FILTERS = {"num": _num, "mm": _mm, "deg": _deg, "cell": _cell, "nums": _join, "pct": _pct,
