@@ -55,3 +55,40 @@ def example_arm(n: int, payload: float | None = None, lengths: list[float] | Non
     for link, length in zip(d["links"], lengths or []):
         link["length"] = length
     return d
+
+
+def random_robot(seed: int) -> dict:
+    """A robot file drawn at random, as a user's might be (1-6 links; every key of the example
+    file; torque limits absent in about a third): a dict for ``linmodel.robot_from_dict``. The
+    draws are Python's ``random.Random(seed)``, the same on every machine."""
+    import random
+    R = random.Random(seed)
+    n = R.choice([1, 2, 3, 3, 4, 5, 6])
+    links = []
+    for _ in range(n):
+        L, m = R.uniform(0.2, 1.2), R.uniform(0.5, 15)
+        links.append({"length": L, "mass": m, "inertia": m * L * L / 12 * R.uniform(0.5, 2), "com": R.uniform(0.2, 0.8)})
+    d = {"name": f"random {seed}",
+         "vehicle": {"mass": R.uniform(5, 200), "inertia": R.uniform(0.5, 50),
+                     "stiffness": [10 ** R.uniform(3.5, 6.5) for _ in range(3)],
+                     "damping": [10 ** R.uniform(1.5, 4) for _ in range(3)], "wheels": [],
+                     "mount": [R.uniform(-0.3, 0.3), R.uniform(0, 0.3)], "cg_height": R.uniform(0.1, 1.0),
+                     "footprint": [-R.uniform(0.3, 1.5), R.uniform(0.3, 1.5)]},
+         "links": links,
+         "controller": {"kp": [R.uniform(20, 300) for _ in range(n)], "kd": [R.uniform(1, 20) for _ in range(n)],
+                        "ki": [R.uniform(0, 2) for _ in range(n)], "kfp": [1.0] * n, "kfi": [0.5] * n,
+                        "derivative_filter_s": R.choice([0.001, 0.002, 0.005]),
+                        "sample_rate_hz": R.choice([250.0, 500.0, 1000.0, 1000.0, 2000.0])},
+         "payload": {"mass": R.choice([0.0, R.uniform(0, 20)])},
+         "world": {"gravity": 9.81},
+         "sensors": {"ideal": R.random() < 0.2, "accel_bandwidth_hz": R.uniform(50, 400),
+                     "gyro_bandwidth_hz": R.uniform(50, 400), "accel_noise_density": 1.4715e-3 * R.uniform(0.1, 10),
+                     "gyro_noise_density": 1.7453e-4 * R.uniform(0.1, 10), "accel_bias": 0.0, "gyro_bias": 0.0,
+                     "delay_s": R.choice([0.0, 0.001, 0.002]), "attitude_prediction": R.random() < 0.7,
+                     "encoder_bits": R.choice([12, 14, 16, 18]),
+                     "thv_ddot_estimator": R.choice(["tracking", "difference"]),
+                     "estimator_bandwidth_hz": R.uniform(5, 40)},
+         "nominal": {"joints": [R.uniform(-1.5, 1.5) for _ in range(n)]}}
+    if R.random() < 0.7:
+        d["actuators"] = {"torque_limit": [R.uniform(50, 1000) for _ in range(n)]}
+    return d

@@ -20,7 +20,7 @@ from reports.cli import main
 from reports.sections import cooperative as cooperative_section
 from reports.sections import table2 as table2_section
 from reports.sections import zmp as zmp_section
-from strategies import example_arm
+from strategies import example_arm, random_robot
 
 #: Phrases that belong to the paper's robot or the paper's tables only.
 PAPER_ONLY = ("paper w/o", "paper DDC", "robots of Table 1", "robot of Table 1", "Table 1's", "the Table 1 gains",
@@ -193,6 +193,27 @@ def test_report_on_an_arm_that_cannot_reach_the_stage_exits_1(tmp_path, capsys):
     assert rc == 1 and "Traceback" not in out.err and page.errors == ()
     assert cooperative_section.TITLE in {c.section for c in page.checks if not c.passed}
     assert "required check failed: Cooperative insertion with DDC succeeds (out of reach)" in out.out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed, what", [(1, "2 links, no torque limits"), (2, "6 links: the robust LMI too large"),
+                                        (5, "4 links: the loop with DDC diverges")])
+def test_report_on_a_random_robot_is_complete(tmp_path, capsys, seed, what):
+    """Robots of the kind a user writes, drawn at random: each of these broke the report once (an
+    MPC without torque limits raised, Table 2 of a diverging loop raised, a 6-link LMI ran for
+    minutes). The page is complete, says 'diverged' or 'n/a' where a number does not exist (never
+    nan), and stderr holds no warning."""
+    rc, page, robot, results = _run_report(tmp_path, random_robot(seed), "--quick")
+    err = capsys.readouterr().err
+    assert rc in (0, 1) and page.errors == (), page.errors
+    _check_exit(rc, page)
+    assert "Traceback" not in err and "Warning" not in err
+    text = _text(page.html)
+    assert not re.search(r"\bnan\b", text)
+    assert_page_is_this_robots(page, robot, results)
+    if seed == 2:
+        assert "robust_common_lyapunov" in results.certify.checks
+        assert results.certify.checks["robust_common_lyapunov"].verdict == "not run"
 
 
 def test_forced_response_in_two_processes_gives_the_same_numbers():
