@@ -184,3 +184,22 @@ def test_chain_slave_force_loop(controllers):
     pc2 = co.PARAM_LAYOUT.join(**{**co.PARAM_LAYOUT.split(pc), "thdA": np.zeros(3)})
     np.testing.assert_array_equal(slave(cs, m, wr, P, pc, 0.3)[0].full(), slave(cs, m, wr, P, pc2, 0.3)[0].full())
     assert np.max(np.abs(slave(cs, m, wr, P, pc, 0.3)[0].full() - slave(cs, m, wr + 1.0, P, pc, 0.3)[0].full())) > 1e-3
+
+
+def test_a_planned_pose_out_of_reach_ends_the_run_as_a_failure(monkeypatch):
+    """The reach check covers the start, pre-insertion and seated poses; a pose on the way (the
+    planner's corrections) can still leave an arm's reach. The run then stops there and fails,
+    with that reason, instead of raising."""
+    from design.cooperative import planner as planner_module
+    real, calls = planner_module.InsertionPlanner.setpoints, []
+
+    def setpoints(self, c_next, reading):
+        calls.append(1)
+        if len(calls) == 3:
+            raise ValueError("pose out of reach: wrist at (9.000, 9.000) m, links 0.813 + 0.508 m")
+        return real(self, c_next, reading)
+    monkeypatch.setattr(planner_module.InsertionPlanner, "setpoints", setpoints)
+    sc = co.CooperativeScenario()
+    run = co.run_insertion(sc, True)
+    assert len(calls) == 3 and not run.success and not run.seated
+    assert "out of reach" in run.events[-1][1] and "out of reach" in run.failure(sc)

@@ -254,7 +254,14 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
         if planner.finished:
             break
         c_cmd = planner.c_cmd
-        Yd = sim.interval(planner.setpoints(c_next, reading))
+        try:
+            setpoints = planner.setpoints(c_next, reading)
+        except ValueError as e:     # the planned pose (with its corrections) left an arm's reach
+            if not Ys:
+                raise
+            planner.events.append((sim.k * sim.dt, f"stopped: the planned segment pose is out of reach ({e})"))
+            break
+        Yd = sim.interval(setpoints)
         Ys.append(Yd)
         phases.extend([PHASES.index(planner.phase)] * sim.Np)
         cmds.append(np.repeat(c_cmd[None, :], sim.Np, axis=0))
