@@ -16,8 +16,8 @@ Per sample, from what the sensors read (``m``, :func:`design.simulation.controll
 
 Cost: ``|C_tip e|^2`` per mm^2 of tip error (vehicle frame) times ``tip_weight``, small weights on
 the joint errors, rates and integrals, ``torque_weight`` on ``u - u_ref`` and ``increment_weight``
-on its increments, both per (torque limit)^2; ``u_ref`` the torque ``F_v dd_k`` that cancels the
-previewed vehicle acceleration (DDC's feed-forward along the horizon, scaled down where the limits
+on its increments, both per (torque unit)^2 (the limit: :func:`design.mpc.model.torque_scale`);
+``u_ref`` the torque ``F_v dd_k`` that cancels the previewed vehicle acceleration (DDC's feed-forward along the horizon, scaled down where the limits
 could not deliver it: :meth:`MpcController._feedforward`); the terminal weight is the Riccati solution of the same
 stage cost (the unconstrained MPC is then the LQR of the model, whatever the horizon).
 
@@ -60,7 +60,7 @@ class MpcSettings:
 
     ``horizon`` N samples; ``blocks`` move-blocking sample counts (None: none); ``tip_weight`` per
     mm^2 of tip error; ``joint_weight``, ``rate_weight``, ``integral_weight`` per mrad^2, (rad/s)^2
-    and (mrad s)^2; ``torque_weight``, ``increment_weight`` per (torque limit)^2; ``rate_limit``
+    and (mrad s)^2; ``torque_weight``, ``increment_weight`` per (torque unit)^2 (the limit); ``rate_limit``
     [rad/s] the joint-rate limit (soft rows; None: none, as the robot file gives none; at 100 Hz in
     Table 2 the vehicle alone swings the joints at about 20 rad/s relative to it); ``rho`` the soft
     rows' l1 penalty; ``preview`` "harmonic", "hold" or "none"; ``solver`` "daqp" (the fastest

@@ -49,8 +49,8 @@ __all__ = ["ZmpMpcSettings", "ZmpMpcRun", "simulate_zmp_mpc"]
 @dataclass(frozen=True)
 class ZmpMpcSettings:
     """``horizon`` samples, ``refresh`` samples between linearisations, weights per mrad^2
-    (``joint_weight``), (rad/s)^2 (``rate_weight``), (torque limit)^2 (``torque_weight``,
-    ``increment_weight``); ``margin`` [m] the footprint's shrink; ``rho`` the ZMP rows' l1 penalty
+    (``joint_weight``), (rad/s)^2 (``rate_weight``), (torque unit)^2 (``torque_weight``,
+    ``increment_weight``; the unit is the limit: :func:`design.mpc.model.torque_scale`); ``margin`` [m] the footprint's shrink; ``rho`` the ZMP rows' l1 penalty
     (per unit of the weight, about metres); ``solver`` by name (DAQP: the dense active set solved
     every ZMP-constrained sample here, where ProxSuite within its iteration limit did not);
     ``vehicle_weight`` per (m/s)^2 and (rad/s)^2 of the vehicle's velocities (damps the suspension's
