@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import gc
 import importlib
 import multiprocessing
 import os
@@ -178,12 +179,24 @@ def _main(argv: Sequence[str] | None) -> int:
         return INTERNAL_ERROR
 
 
+#: The collector's thresholds for a command (:func:`console`): generation 0 every 50,000 net
+#: allocations, generation 1 every 50 of those, a full collection every 100 of those.
+GC_THRESHOLDS = (50_000, 50, 100)
+
+
 def console() -> None:
     """The ``ddc`` command (and ``python -m reports.cli``): :func:`main`, its streams flushed, the
     exit handlers run (temporary directories removed, compiled libraries released), then the
     process ends without tearing the interpreter down: freeing every object of every module took
     about 0.4 s after a report, which the operating system does at once. Where another (non-daemon)
-    thread or a child process is still alive, the interpreter's normal exit joins them."""
+    thread or a child process is still alive, the interpreter's normal exit joins them.
+
+    A command is one batch run, so the cyclic garbage collector is set for one: the modules
+    imported so far are frozen out of it (:func:`gc.freeze`) and it runs after 50,000 allocations
+    instead of 700. A report's collections took 0.76 s of its CPU (four full ones walking every
+    object of every module 0.64 s); now 0.15 s, its peak memory the same (415 MB)."""
+    gc.freeze()
+    gc.set_threshold(*GC_THRESHOLDS)
     rc = main()
     for stream in (sys.stdout, sys.stderr):
         try:

@@ -128,12 +128,15 @@ def test_console_entry_ends_with_every_byte_written_and_the_exit_handlers_run(tm
     process), its status is main's, and the exit handlers ran (one registered by a command); a
     thread still working keeps the normal exit, which waits for it. (A bad input's exit 2 through
     the console script: the test above.)"""
-    code = ("import atexit, pathlib, sys; atexit.register(pathlib.Path(sys.argv[1]).write_text, 'ran'); "
+    code = ("import atexit, gc, pathlib, sys; flag = pathlib.Path(sys.argv[1]); "
+            "atexit.register(lambda: flag.write_text(f'ran {gc.get_threshold()} {gc.get_freeze_count() > 0}')); "
             "sys.argv[1:] = sys.argv[2:]; from reports.cli import console; console()")
     flag = tmp_path / "flag"
     r = subprocess.run([sys.executable, "-c", code, str(flag), "robot", "--example"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout == cli_output(["robot", "--example"])[1]
-    assert flag.read_text() == "ran"
+    # ... and the collector was set for one batch run (the modules imported before it frozen)
+    from reports.cli import GC_THRESHOLDS
+    assert flag.read_text() == f"ran {GC_THRESHOLDS} True"
     # a thread still working when the command returns: the normal exit waits for it
     late = ("import pathlib, sys, threading, time; from reports.cli import console; flag = pathlib.Path(sys.argv[1]); "
             "threading.Thread(target=lambda: (time.sleep(0.5), flag.write_text('done'))).start(); "
