@@ -92,3 +92,41 @@ def random_robot(seed: int) -> dict:
     if R.random() < 0.7:
         d["actuators"] = {"torque_limit": [R.uniform(50, 1000) for _ in range(n)]}
     return d
+
+
+def extreme_robot(seed: int) -> dict:
+    """A robot file drawn from wider ranges than :func:`random_robot` (a 1-4 link arm of 5 cm to 3 m
+    links and 0.1-100 kg, suspension 300 N/m to 1e8 N/m, 100 Hz to 5 kHz, encoders of 8-24 bits,
+    the Moon's and Mars's gravity): a dict for ``linmodel.robot_from_dict``."""
+    import random
+    R = random.Random(10_000 + seed)
+    n = R.choice([1, 2, 3, 3, 4])
+    links = []
+    for _ in range(n):
+        L, m = 10 ** R.uniform(-1.3, 0.5), 10 ** R.uniform(-1, 2)
+        links.append({"length": L, "mass": m, "inertia": m * L * L / 12 * R.uniform(0.1, 5), "com": R.uniform(0.0, 1.0)})
+    d = {"name": f"extreme {seed}",
+         "vehicle": {"mass": 10 ** R.uniform(0, 3.3), "inertia": 10 ** R.uniform(-1, 2.5),
+                     "stiffness": [10 ** R.uniform(2.5, 8) for _ in range(3)],
+                     "damping": [10 ** R.uniform(0, 5) for _ in range(3)], "wheels": [],
+                     "mount": [R.uniform(-0.5, 0.5), R.uniform(-0.2, 0.5)], "cg_height": R.uniform(0.02, 2.0),
+                     "footprint": [-R.uniform(0.1, 3), R.uniform(0.1, 3)]},
+         "links": links,
+         "controller": {"kp": [10 ** R.uniform(0, 3.3) for _ in range(n)], "kd": [10 ** R.uniform(-1, 2) for _ in range(n)],
+                        "ki": [R.choice([0.0, 10 ** R.uniform(-2, 1.3)]) for _ in range(n)], "kfp": [1.0] * n,
+                        "kfi": [0.5] * n, "derivative_filter_s": 10 ** R.uniform(-3.3, -1.3),
+                        "sample_rate_hz": R.choice([100.0, 200.0, 1000.0, 5000.0])},
+         "payload": {"mass": R.choice([0.0, 10 ** R.uniform(-1, 1.7)])},
+         "world": {"gravity": R.choice([9.81, 9.81, 1.62, 3.71])},
+         "sensors": {"ideal": R.random() < 0.3, "accel_bandwidth_hz": 10 ** R.uniform(1, 3),
+                     "gyro_bandwidth_hz": 10 ** R.uniform(1, 3),
+                     "accel_noise_density": 1.4715e-3 * R.choice([0.0, 10 ** R.uniform(-1, 2)]),
+                     "gyro_noise_density": 1.7453e-4 * R.choice([0.0, 10 ** R.uniform(-1, 2)]),
+                     "accel_bias": R.choice([0.0, 0.05]), "gyro_bias": R.choice([0.0, 0.001]),
+                     "delay_s": R.choice([0.0, 0.001, 0.005]), "attitude_prediction": R.random() < 0.5,
+                     "encoder_bits": R.choice([8, 12, 16, 24]), "thv_ddot_estimator": R.choice(["tracking", "difference"]),
+                     "estimator_bandwidth_hz": 10 ** R.uniform(0, 2)},
+         "nominal": {"joints": [R.uniform(-3.0, 3.0) for _ in range(n)]}}
+    if R.random() < 0.6:
+        d["actuators"] = {"torque_limit": [10 ** R.uniform(0, 4) for _ in range(n)]}
+    return d

@@ -95,9 +95,11 @@ def test_report_section_builds_and_states_the_numbers():
     assert f"{data.suppression('y_err_vehicle', 'theta_v')[k]:.4g}" in html
 
 
-def test_long_arm_margins_without_overflow_warnings():
+@pytest.mark.parametrize("which", ["8-link example", "extreme 1"])
+def test_long_arm_margins_without_overflow_warnings(which):
     """An 8-link arm's joint loops overflow python-control's polynomial margins far above their
-    crossovers: they are read on the frequency grid instead, with no warning, and agree with the
+    crossovers, and a soft arm on a stiff suspension (``strategies.extreme_robot(1)``) makes them
+    NaN: they are read on the frequency grid instead, with no warning, and agree with the
     polynomial method's numbers."""
     import warnings
 
@@ -105,9 +107,9 @@ def test_long_arm_margins_without_overflow_warnings():
 
     from design.loops.closed_loop import default_blocks, joint_loop
     from design.loops.frequency import continuous_joint_margins, margin_summary
-    from strategies import example_arm
+    from strategies import example_arm, extreme_robot
 
-    blocks = default_blocks(linmodel.robot_from_dict(example_arm(8)))
+    blocks = default_blocks(linmodel.robot_from_dict(example_arm(8) if which.startswith("8") else extreme_robot(1)))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         got = continuous_joint_margins(blocks)

@@ -109,9 +109,10 @@ def continuous_joint_margins(blocks: Blocks) -> list[dict[str, Any]]:
         try:
             # python-control reads a continuous loop's margins from its transfer function's
             # polynomials, which overflow far above the crossovers on long arms (an 8-link arm's
-            # loops): there the margins are read on the frequency grid instead, by the same rules
-            # (design.sweep.margins; on that arm the two agree to 1e-9, without the warnings)
-            with np.errstate(over="raise"):
+            # loops) or give NaN (a stiff suspension with a soft arm): there the margins are read
+            # on the frequency grid instead, by the same rules (design.sweep.margins; on the 8-link
+            # arm the two agree to 1e-9, without the warnings)
+            with np.errstate(over="raise", invalid="raise"):
                 gm, pm, sm, wpc, wgc, wms = (np.atleast_1d(np.asarray(x, dtype=float))
                                              for x in ct.stability_margins(L, returnall=True))
         except FloatingPointError:
