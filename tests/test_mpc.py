@@ -83,6 +83,11 @@ def test_iteration_counts_are_the_solvers_own_and_repeat(paper_mpc, cls):
         capped = OsqpMpc(s, max_iter=3)
         capped.solve(vs[0])
         assert capped.iterations == 3
+    if cls is DaqpMpc:        # DAQP's own cap, set on every workspace it sets up
+        import design.mpc.solvers as solvers
+        workspaces = [w._model for w in (solver._hard, solver._soft) if w._model is not None]
+        assert workspaces and all(m.settings["iter_limit"] == solvers.DAQP_ITER_LIMIT for m in workspaces)
+        assert solvers.DAQP_ITER_LIMIT > 5 * max(it for _, it in runs[0])
 
 
 @pytest.mark.parametrize("rate_limit", [None, 3.0])

@@ -35,6 +35,11 @@ SOLVED = frozenset({1, 2})
 FAILED = -100
 #: DAQP's exit flag of a problem it proved infeasible (not retried from a fresh start).
 DAQP_INFEASIBLE = -1
+#: DAQP's active-set changes allowed in one solve (its Python build's default is 10,000). The
+#: paper robot's samples take at most 138 over all their solves; a problem DAQP cycles on (a 2-link
+#: arm sampled at 100 Hz on a stiff suspension) then fails in 1,000 and falls back, instead of
+#: spending 0.7 s a sample on four attempts of 10,000 (86 s for a swing of 120 samples).
+DAQP_ITER_LIMIT = 1000
 #: OSQP's infinity (rows bounded by it are free; a finite large bound would be a constraint row).
 OSQP_INF = 1e30
 
@@ -168,6 +173,7 @@ class _DaqpWorkspace:
             flag = int(model.setup(H, g, np.ascontiguousarray(C[keep]), bu, bl, np.zeros(bu.size, dtype=np.int32))[0])
             if flag < 0:            # e.g. a row infeasible on its own (DAQP's setup checks)
                 return np.full(H.shape[0], np.nan), flag, False
+            model.settings = {"iter_limit": DAQP_ITER_LIMIT}
             self._model, self._keep = model, keep
         self.stale = False
         x, _, flag, info = self._model.solve()
