@@ -313,3 +313,24 @@ def test_zmp_swing_with_mpc_runs_without_torque_limits():
     rear, front = footprint_world(dyn.robot)
     assert m.fallbacks == 0 and np.all(np.isfinite(m.run.tau)) and np.all(np.isfinite(m.run.zmp))
     assert m.run.zmp.min() >= rear + 0.05 - 1e-6 and m.run.zmp.max() <= front - 0.05 + 1e-6
+
+
+def test_a_prediction_that_overflows_falls_back_without_a_warning(paper_mpc, monkeypatch):
+    """A state far outside the model's range overflows the condensed prediction (a random 3-link
+    arm's diverging swing did): the step falls back, and nothing is printed on stderr."""
+    import warnings
+    sim, P, settings, sc = paper_mpc
+    ctrl = MpcController(sim, P, settings)
+    real = ctrl.solver.solve
+
+    def overflowing(v):
+        U, status, dt = real(v)
+        return U * (np.float64(1e308) * 10.0), status, dt        # inf * ..., as an overflowed horizon gives
+    monkeypatch.setattr(ctrl.solver, "solve", overflowing)
+    m = np.zeros(sim.measurement.size)
+    m[sim.measurement.slices["theta"]] = ctrl.theta_op
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", RuntimeWarning)
+        step = ctrl.step(m)
+    assert [str(w.message) for w in seen] == []
+    assert step.fallback and np.all(np.isfinite(step.tau))

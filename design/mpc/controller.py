@@ -254,7 +254,10 @@ class MpcController:
         v = QpVectors(x0=x0, d=d, r=self._state_reference(N, x0.size), u_prev=self.u_prev / sm.su, u_lo=u_lo, u_hi=u_hi,
                       lo=-np.ones((N, ns)), hi=np.ones((N, ns)), u_ref=u_ref / sm.su)
         try:
-            U, status, solve_s = self.solver.solve(v)
+            # a state that has left the model's range overflows the prediction: a non-finite
+            # answer, the fallback below (not a warning on the command's stderr)
+            with np.errstate(over="ignore", invalid="ignore"):
+                U, status, solve_s = self.solver.solve(v)
             iterations = int(getattr(self.solver, "iterations", 0))
         except Exception:       # a solver's own wrapper failing: the fallback, never an exception
             U, status, solve_s, iterations = np.full((1, self.n), np.nan), -3, 0.0, 0

@@ -162,7 +162,8 @@ def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.n
     and the QP solved again (warm-started), at most ``corrections`` times; each correction shrinks the
     shortfall by the linear prediction's relative error over one sample. The last solved answer is kept.
     Returns ``(U, status, seconds, re-solves, the solver's iterations over all solves)``."""
-    U, status, dt = solver.solve(v)
+    with np.errstate(over="ignore", invalid="ignore"):     # a diverged state: non-finite, the fallback
+        U, status, dt = solver.solve(v)
     resolves, iterations = 0, int(getattr(solver, "iterations", 0))
     if v.lo.shape[0] < 2:
         return U, status, dt, resolves, iterations
@@ -175,7 +176,8 @@ def _solve_held(solver, v: QpVectors, rows_next, corrections: int) -> tuple[np.n
         lo = v.lo.copy()
         lo[1] += np.maximum(short, 0.0)
         v = replace(v, lo=lo)
-        U1, status1, dt1 = solver.solve(v)
+        with np.errstate(over="ignore", invalid="ignore"):
+            U1, status1, dt1 = solver.solve(v)
         dt, resolves, iterations = dt + dt1, resolves + 1, iterations + int(getattr(solver, "iterations", 0))
         if status1 not in SOLVED or not np.all(np.isfinite(U1)):
             break
