@@ -37,9 +37,10 @@ def _deg(x_rad: float | None, spec: str = ".1f") -> str:
 
 
 def _cell(c: Any) -> str:
-    """A table cell as the old report wrote it: floats to 4 significant digits, None empty."""
+    """A table cell as the old report wrote it: floats to 4 significant digits, None empty, NaN
+    ``"n/a"`` (a table that knows why says so itself: "diverged", "undefined")."""
     if isinstance(c, float):
-        return f"{c:.4g}"
+        return "n/a" if math.isnan(c) else f"{c:.4g}"
     return "" if c is None else str(c)
 
 

@@ -259,7 +259,9 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
         except ValueError as e:     # the planned pose (with its corrections) left an arm's reach
             if not Ys:
                 raise
-            planner.events.append((sim.k * sim.dt, f"stopped: the planned segment pose is out of reach ({e})"))
+            why = (f"the planned segment pose is out of reach ({e})" if np.all(np.isfinite(c_next + planner.corr))
+                   else "the simulation diverged (the planned segment pose is not finite)")
+            planner.events.append((sim.k * sim.dt, f"stopped: {why}"))
             break
         Yd = sim.interval(setpoints)
         Ys.append(Yd)
