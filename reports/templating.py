@@ -92,6 +92,8 @@ def environment() -> jinja2.Environment:
                                  undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
                                  bytecode_cache=_bytecode_cache())
         env.filters.update(_FILTERS)
+        # ``x is nan``: a value that a run could not give (diverged, undefined, not run)
+        env.tests["nan"] = lambda x: isinstance(x, float) and math.isnan(x)
         env.globals["nan"] = float("nan")
         _ENV = env
     return _ENV

@@ -196,7 +196,7 @@ def test_a_planned_pose_out_of_reach_ends_the_run_as_a_failure(monkeypatch):
     def setpoints(self, c_next, reading):
         calls.append(1)
         if len(calls) == 3:
-            raise ValueError("pose out of reach: wrist at (9.000, 9.000) m, links 0.813 + 0.508 m")
+            raise co.scene.OutOfReach("pose out of reach: wrist at (9.000, 9.000) m, links 0.813 + 0.508 m")
         return real(self, c_next, reading)
     monkeypatch.setattr(planner_module.InsertionPlanner, "setpoints", setpoints)
     sc = co.CooperativeScenario()

@@ -90,6 +90,8 @@ def test_page_filters_name_what_a_nan_means():
     assert env.filters["mm"](1.5e-3) == "1.5" and env.filters["num"](float("nan")) == "n/a"
     assert env.filters["pct"](float("nan"), ".0f", "%") == "n/a" and env.filters["pct"](0.25, ".0f", "%") == "25%"
     assert env.filters["cell"](float("nan")) == "n/a" and env.filters["cell"](0.123456) == "0.1235"
+    assert env.tests["nan"](float("nan")) and not env.tests["nan"](1.0) and not env.tests["nan"](None)
+    assert env.from_string("{{ 'd' if x is nan else x }}").render(x=float("nan")) == "d"
 
 
 def test_fit_window_outside_the_run_is_refused():

@@ -429,8 +429,7 @@ def _counting_compiles(monkeypatch, env) -> list:
 def test_templates_compiled_once_are_loaded_from_the_cache(tmp_path, monkeypatch):
     """A later process loads the compiled template instead of compiling its source again; an edited
     source is compiled anew."""
-    env = _fresh_environment(monkeypatch, tmp_path)
-    assert _counting_compiles(monkeypatch, env) == [] and env.get_template("summary.html.j2")
+    _fresh_environment(monkeypatch, tmp_path).get_template("summary.html.j2")
     assert len(list((tmp_path / "templates").iterdir())) == 1
     env = _fresh_environment(monkeypatch, tmp_path)
     compiled = _counting_compiles(monkeypatch, env)

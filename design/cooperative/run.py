@@ -43,7 +43,7 @@ from .chain_loop import ChainLoop
 from .mpc_master import MpcMaster, SampledJoint
 from .planner import PHASES, InsertionPlanner, IntervalReading
 from .scenario import CooperativeScenario
-from .scene import Scene
+from .scene import OutOfReach, Scene
 from .wrist_sensing import wrist_contact_wrench
 
 __all__ = ["CooperativeRun", "InsertionComparison", "run_insertion", "compare_insertion", "chain_model", "software_loop",
@@ -256,7 +256,7 @@ def run_insertion(sc: CooperativeScenario | None = None, ddc: bool = True, *, id
         c_cmd = planner.c_cmd
         try:
             setpoints = planner.setpoints(c_next, reading)
-        except ValueError as e:     # the planned pose (with its corrections) left an arm's reach
+        except OutOfReach as e:     # the planned pose (with its corrections) left an arm's reach
             if not Ys:
                 raise
             why = (f"the planned segment pose is out of reach ({e})" if np.all(np.isfinite(c_next + planner.corr))
@@ -363,7 +363,7 @@ def insertion_not_applicable(sc: CooperativeScenario, robot: linmodel.Robot) -> 
     for label, c in (("start", planner.c_start), ("pre-insertion", planner.c_pre), ("seated", scene.home)):
         try:
             scene.joints(c)
-        except ValueError as e:
+        except OutOfReach as e:
             return "reach", (f"the insertion stage is out of this arm's reach: at the segment's {label} pose "
                              f"(centre x = {c[0]:.3f} m, y = {c[1]:.3f} m) {e}")
     return "", ""

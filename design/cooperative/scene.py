@@ -21,7 +21,11 @@ from linmodel.frames import cross2, rotation, unit
 from .. import contact as _contact
 from .scenario import CooperativeScenario
 
-__all__ = ["arm_ik", "Scene", "segment_axis"]
+__all__ = ["arm_ik", "OutOfReach", "Scene", "segment_axis"]
+
+
+class OutOfReach(ValueError):
+    """A tip pose that the arm's links cannot reach (:func:`arm_ik`)."""
 
 
 def segment_axis(theta: float) -> np.ndarray:
@@ -38,7 +42,7 @@ def arm_ik(robot: linmodel.Robot, p: np.ndarray, phi: float, elbow: float = -1.0
     wx, wy = p[0] - l3 * math.cos(phi) - mx, p[1] - l3 * math.sin(phi) - my
     c2 = (wx * wx + wy * wy - l1 * l1 - l2 * l2) / (2 * l1 * l2)
     if not -1.0 <= c2 <= 1.0:
-        raise ValueError(f"pose out of reach: wrist at ({wx:.3f}, {wy:.3f}) m, links {l1:g} + {l2:g} m")
+        raise OutOfReach(f"pose out of reach: wrist at ({wx:.3f}, {wy:.3f}) m, links {l1:g} + {l2:g} m")
     t2 = elbow * math.acos(c2)
     t1 = math.atan2(wy, wx) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
     return np.array([t1, t2, phi - t1 - t2])
